@@ -1,0 +1,556 @@
+"""FH-OCP by iLQR: the one solver of this project.
+
+The problem, with the names of this module (paper eq. (FH-OCP); ``beta < 1`` is D-ACOCP's weighting):
+
+    minimize over us [T, m]   J(us) = sum_{k<T} beta^k c(xs[k], us[k]) + beta^T phi(xs[T])
+    subject to                xs[k+1] = f(xs[k], us[k]),  xs[0] = x0,   xs [T+1, n]
+
+Backward pass (:func:`backward_pass`), in current-value form V_T = phi, V_k = c + beta V_{k+1}:
+
+    Qx  = cx  + beta fx' Vx            Qu  = cu  + beta fu' Vx
+    Qxx = cxx + beta fx' Vxx fx        Quu = cuu + beta fu' Vxx fu
+    Qux = cux + beta fu' Vxx fx
+    K = -(Quu + mu I)^-1 Qux           k = -(Quu + mu I)^-1 Qu
+    Vx  = Qx  + K' Quu k + K' Qu + Qux' k
+    Vxx = Qxx + K' Quu K + K' Qux + Qux' K
+
+Forward pass / line search: ``u = us[k] + alpha k[k] + K[k] (x - xs[k])`` for every alpha of
+``Options.alphas`` in backtracking order (a backend may try several at once); a step is accepted when the true cost decreases by at least
+``armijo`` times the decrease the quadratic model predicts,
+``-(alpha sum beta^k k'Qu + alpha^2/2 sum beta^k k'Quu k)``. No accepted step ever raises J.
+``mu`` (Levenberg-Marquardt) starts at 0, grows on a failed backward pass or line search and
+shrinks after success.
+
+The horizon is padded: a program is compiled for a *capacity* ``Tp >= T`` and T is a traced
+integer, stages ``k >= T`` being no-ops (x frozen, zero cost, zero gains). Solving many
+horizons below one capacity compiles once.
+
+Systems plug in through a *backend* (rollouts and linearizations); the iteration below is
+written once: JAX systems run it inside one compiled ``lax.while_loop``, backends that are not
+JAX-traceable (MuJoCo's C library) run the same step function from Python.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Any, Callable, NamedTuple
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from freehorizon.problem import Problem, as_vector
+
+# ----------------------------------------------------------------------------- results
+
+
+class Status(enum.Enum):
+    """Why the solver stopped; ``.message`` says what to do about it."""
+
+    RUNNING = 0
+    CONVERGED = 1
+    MAX_ITERATIONS = 2
+    NO_DESCENT = 3
+    NON_FINITE = 4
+
+    @property
+    def message(self) -> str:
+        return _STATUS_MESSAGES[self]
+
+
+_STATUS_MESSAGES = {
+    Status.RUNNING: "The solver has not finished.",
+    Status.CONVERGED: "Converged: the predicted decrease, the relative cost change or the step is below tolerance.",
+    Status.MAX_ITERATIONS: (
+        "Stopped at the iteration limit before convergence: increase `Options.max_iter`, "
+        "or warm-start with a better `us_init`."
+    ),
+    Status.NO_DESCENT: (
+        "No step lowered the cost even with regularization `Options.mu_max`: the plan is a "
+        "stationary point to within round-off or the model is not smooth there; check the "
+        "derivatives, loosen `Options.rtol`, or start from a different `us_init`."
+    ),
+    Status.NON_FINITE: (
+        "The rollout of the initial guess is not finite: the dynamics or costs returned NaN/inf "
+        "along it. Check `dynamics` and the costs, and pass a smaller or different `us_init`."
+    ),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class IterationRecord:
+    """One iteration of the trace: the cost before the step and what the step did."""
+
+    iteration: int
+    cost: float
+    mu: float
+    alpha: float  # accepted step size; 0 when no step was accepted
+    expected_decrease: float  # predicted by the quadratic model at the accepted alpha
+    accepted: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class Solution:
+    """The FH-OCP solution at horizon ``T``.
+
+    xs [T+1, n], us [T, m]; K [T, m, n] and k [T, m] are the feedback and feedforward terms of
+    the backward pass at the returned plan (time-varying LQR about it: u = us + K (x - xs)).
+    ``running_cost`` = sum beta^k c, ``terminal_cost`` = phi(xs[T]) (not discounted),
+    ``total_cost`` = running_cost + beta^T phi(xs[T]).
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    running_cost: float
+    terminal_cost: float
+    total_cost: float
+    T: int
+    beta: float
+    iterations: int
+    status: Status
+    trace: tuple[IterationRecord, ...]
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    @property
+    def message(self) -> str:
+        return self.status.message
+
+
+# ----------------------------------------------------------------------------- options
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """Solver settings; every field is keyword-only and validated.
+
+    max_iter: iteration limit (>= 1). rtol: stop when the relative cost decrease of an accepted
+    step falls below it. gtol: stop when the model's predicted first-order decrease
+    ``-sum beta^k k'Qu`` falls below ``gtol * (1 + |J|)`` (the plan is stationary). utol: stop
+    when the largest control change of an accepted step is below ``utol * (1 + max|u|)``.
+    alphas: line-search step sizes, tried largest first; the first accepted wins. armijo: the
+    sufficient-decrease fraction in (0, 1). mu_min, mu_max, mu_factor: the regularization
+    schedule (mu = 0 until the first failure; a failure sets mu = max(mu_min, mu * mu_factor);
+    a success divides by mu_factor and drops below mu_min to 0). second_order: add the
+    dynamics' second derivatives to Qxx, Quu, Qux (DDP); a backend without them (MuJoCo) ignores it.
+    """
+
+    max_iter: int = 200
+    rtol: float = 1e-12
+    gtol: float = 1e-14
+    utol: float = 1e-12
+    alphas: tuple[float, ...] = tuple(0.5**i for i in range(12))
+    armijo: float = 1e-4
+    mu_min: float = 1e-8
+    mu_max: float = 1e10
+    mu_factor: float = 10.0
+    second_order: bool = False
+
+    def __post_init__(self):
+        if not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
+            raise ValueError(f"`max_iter` must be an integer >= 1; got {self.max_iter!r}")
+        for name in ("rtol", "gtol", "utol", "mu_min"):
+            if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
+                raise ValueError(f"`{name}` must be finite and >= 0; got {getattr(self, name)!r}")
+        alphas = tuple(float(a) for a in self.alphas)
+        if not alphas or any(not (0 < a <= 1) for a in alphas):
+            raise ValueError(f"`alphas` must be a non-empty sequence in (0, 1]; got {self.alphas!r}")
+        object.__setattr__(self, "alphas", tuple(sorted(alphas, reverse=True)))
+        if not 0 < self.armijo < 1:
+            raise ValueError(f"`armijo` must lie in (0, 1); got {self.armijo!r}")
+        if not self.mu_factor > 1:
+            raise ValueError(f"`mu_factor` must be > 1; got {self.mu_factor!r}")
+        if not self.mu_max > self.mu_min:
+            raise ValueError("`mu_max` must be larger than `mu_min`.")
+
+
+# ----------------------------------------------------------------------------- backend protocol
+
+
+class Derivatives(NamedTuple):
+    """Linearization of dynamics and quadratic model of the costs along a plan (tangent space).
+
+    fx [Tp, n, n], fu [Tp, n, m], cx [Tp, n], cu [Tp, m], cxx [Tp, n, n], cuu [Tp, m, m],
+    cux [Tp, m, n], px [n], pxx [n, n] (phi at xs[T]); stage costs are undiscounted.
+    """
+
+    fx: Any
+    fu: Any
+    cx: Any
+    cu: Any
+    cxx: Any
+    cuu: Any
+    cux: Any
+    px: Any
+    pxx: Any
+    fxx: Any = None  # [Tp, n, n, n]  second derivatives of f (DDP); None for iLQR
+    fuu: Any = None  # [Tp, n, m, m]
+    fux: Any = None  # [Tp, n, m, n]
+
+
+class Rollout(NamedTuple):
+    xs: Any  # [Tp+1, nx]
+    us: Any  # [Tp, m]
+    running: Any  # sum_{k<T} beta^k c
+    phi: Any  # phi(xs[T])
+
+
+class JaxBackend:
+    """Rollouts and exact derivatives of a JAX :class:`Problem` (autodiff)."""
+
+    traceable = True
+    batch = 1  # line-search step sizes per trial: sequential backtracking is cheapest on a CPU
+
+    def __init__(
+        self, dynamics: Callable, running_cost: Callable, terminal_cost: Callable, capacity: int, *, second_order: bool
+    ):
+        self.f, self.c, self.phi = dynamics, running_cost, terminal_cost
+        self.capacity = capacity
+        self.second_order = second_order
+
+    def rollout_policy(self, x0, xs_ref, us_ref, K, k, alpha, T, beta) -> Rollout:
+        """Closed-loop rollout u = us_ref + alpha k + K (x - xs_ref); stages k >= T are no-ops."""
+
+        def stage(x, inp):
+            i, x_ref, u_ref, K_i, k_i = inp
+            active = i < T
+            u = jnp.where(active, u_ref + alpha * k_i + K_i @ (x - x_ref), u_ref)
+            x_next = jnp.where(active, self.f(x, u), x)
+            cost = jnp.where(active, beta**i * self.c(x, u), 0.0)
+            return x_next, (x_next, u, cost)
+
+        steps = jnp.arange(self.capacity)
+        x_T, (xs_tail, us, costs) = jax.lax.scan(stage, x0, (steps, xs_ref[:-1], us_ref, K, k))
+        xs = jnp.concatenate([x0[None], xs_tail])
+        return Rollout(xs, us, jnp.sum(costs), self.phi(x_T))
+
+    def rollout(self, x0, us, T, beta) -> Rollout:
+        n, m = x0.shape[0], us.shape[1]
+        zeros_xs = jnp.zeros((self.capacity + 1, n))
+        return self.rollout_policy(
+            x0, zeros_xs, us, jnp.zeros((self.capacity, m, n)), jnp.zeros((self.capacity, m)), 0.0, T, beta
+        )
+
+    def line_search(self, x0, xs, us, K, k, alphas, T, beta) -> Rollout:
+        return jax.vmap(self.rollout_policy, in_axes=(None, None, None, None, None, 0, None, None))(
+            x0, xs, us, K, k, alphas, T, beta
+        )
+
+    def derivatives(self, xs, us, T) -> Derivatives:
+        fx, fu = jax.vmap(jax.jacfwd(self.f, argnums=(0, 1)))(xs[:-1], us)
+        cx, cu = jax.vmap(jax.grad(self.c, argnums=(0, 1)))(xs[:-1], us)
+        (cxx, _), (cux, cuu) = jax.vmap(jax.hessian(self.c, argnums=(0, 1)))(xs[:-1], us)
+        x_T = xs[T]
+        D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, jax.grad(self.phi)(x_T), jax.hessian(self.phi)(x_T))
+        if self.second_order:
+            (fxx, _), (fux, fuu) = jax.vmap(jax.hessian(self.f, argnums=(0, 1)))(xs[:-1], us)
+            D = D._replace(fxx=fxx, fuu=fuu, fux=fux)
+        return D
+
+
+# ----------------------------------------------------------------------------- backward pass
+
+
+class BackwardPass(NamedTuple):
+    K: Any  # [Tp, m, n]
+    k: Any  # [Tp, m]
+    d1: Any  # sum_{k<T} beta^k k'Qu   (<= 0 for a descent direction)
+    d2: Any  # sum_{k<T} beta^k k'Quu k
+    ok: Any  # every Quu + mu I was positive definite
+
+
+@jax.jit
+def backward_pass(D: Derivatives, mu, beta, T) -> BackwardPass:
+    """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through."""
+    Tp, _, m = D.fu.shape
+    eye = jnp.eye(m)
+
+    second_order = D.fxx is not None
+
+    def stage(carry, inp):
+        Vx, Vxx = carry
+        i, fx, fu, cx, cu, cxx, cuu, cux = inp[:8]
+        Qx = cx + beta * fx.T @ Vx
+        Qu = cu + beta * fu.T @ Vx
+        Qxx = cxx + beta * fx.T @ Vxx @ fx
+        Quu = cuu + beta * fu.T @ Vxx @ fu
+        Qux = cux + beta * fu.T @ Vxx @ fx
+        if second_order:  # DDP: the dynamics' curvature weighted by the costate
+            fxx, fuu, fux = inp[8:]
+            Qxx = Qxx + beta * jnp.tensordot(Vx, fxx, 1)
+            Quu = Quu + beta * jnp.tensordot(Vx, fuu, 1)
+            Qux = Qux + beta * jnp.tensordot(Vx, fux, 1)
+        L = jnp.linalg.cholesky(0.5 * (Quu + Quu.T) + mu * eye)
+        ok = jnp.all(jnp.isfinite(L))
+        K = -jax.scipy.linalg.cho_solve((L, True), Qux)
+        k = -jax.scipy.linalg.cho_solve((L, True), Qu)
+        Vx_new = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
+        Vxx_new = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+        Vxx_new = 0.5 * (Vxx_new + Vxx_new.T)
+        active = i < T
+        weight = jnp.where(active, beta**i, 0.0)
+        out = (
+            jnp.where(active, K, 0.0),
+            jnp.where(active, k, 0.0),
+            weight * (k @ Qu),
+            weight * (k @ Quu @ k),
+            ok | ~active,
+        )
+        return (jnp.where(active, Vx_new, Vx), jnp.where(active, Vxx_new, Vxx)), out
+
+    steps = jnp.arange(Tp)
+    xs = (steps, D.fx, D.fu, D.cx, D.cu, D.cxx, D.cuu, D.cux)
+    if second_order:
+        xs = xs + (D.fxx, D.fuu, D.fux)
+    _, (K, k, d1, d2, ok) = jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)
+    d1, d2, ok = jnp.sum(d1), jnp.sum(d2), jnp.all(ok)
+    return BackwardPass(jnp.where(ok, K, 0.0), jnp.where(ok, k, 0.0), jnp.where(ok, d1, 0.0), jnp.where(ok, d2, 0.0), ok)
+
+
+# ----------------------------------------------------------------------------- the iteration
+
+
+class _Carry(NamedTuple):
+    xs: Any
+    us: Any
+    J: Any
+    D: Derivatives
+    mu: Any
+    it: Any
+    status: Any
+    trace_J: Any
+    trace_mu: Any
+    trace_alpha: Any
+    trace_expected: Any
+    trace_accepted: Any
+
+
+def _cond(traceable: bool, pred, true_fn, false_fn):
+    if traceable:
+        return jax.lax.cond(pred, true_fn, false_fn)
+    return true_fn() if bool(pred) else false_fn()
+
+
+def _while(traceable: bool, cond_fn, body_fn, init):
+    if traceable:
+        return jax.lax.while_loop(cond_fn, body_fn, init)
+    val = init
+    while bool(cond_fn(val)):
+        val = body_fn(val)
+    return val
+
+
+class _Trial(NamedTuple):
+    i: Any  # index of the next batch of step sizes
+    found: Any
+    xs: Any
+    us: Any
+    J: Any
+    alpha: Any
+    expected: Any
+
+
+def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T, beta) -> _Trial:
+    """Backtracking over ``options.alphas``, ``backend.batch`` step sizes per trial (tried at once).
+
+    Accepts the largest alpha whose true decrease is positive and at least ``armijo`` times the
+    model's prediction ``-(alpha d1 + alpha^2 d2 / 2)``; ``found`` is False when none is.
+    """
+    B = backend.batch
+    n_batches = -(-len(options.alphas) // B)
+    padded = list(options.alphas) + [options.alphas[-1]] * (n_batches * B - len(options.alphas))
+    alphas = jnp.asarray(padded).reshape(n_batches, B)
+
+    def trial(t: _Trial) -> _Trial:
+        a = alphas[t.i]
+        ls = backend.line_search(x0, c.xs, c.us, bw.K, bw.k, a, T, beta)
+        J_a = ls.running + beta**T * ls.phi
+        expected = -(a * bw.d1 + 0.5 * a**2 * bw.d2)
+        decrease = c.J - J_a
+        good = jnp.isfinite(J_a) & (decrease > 0) & (expected > 0) & (decrease >= options.armijo * expected)
+        j = jnp.argmax(good)
+        return _Trial(t.i + 1, jnp.any(good), ls.xs[j], ls.us[j], J_a[j], a[j], expected[j])
+
+    init = _Trial(jnp.asarray(0), jnp.asarray(False), c.xs, c.us, c.J, jnp.asarray(0.0), jnp.asarray(0.0))
+    return _while(backend.traceable, lambda t: ~t.found & (t.i < n_batches) & bw.ok, trial, init)
+
+
+def _iterate(backend, options: Options, x0, us0, T, beta):
+    """Run iLQR from ``us0``; returns the final carry. Written once for every backend."""
+    traceable = backend.traceable
+    n_iter = options.max_iter
+    first = backend.rollout(x0, us0, T, beta)
+    J0 = first.running + beta**T * first.phi
+    finite0 = jnp.isfinite(J0) & jnp.all(jnp.isfinite(first.xs))
+    carry = _Carry(
+        xs=first.xs,
+        us=first.us,
+        J=J0,
+        D=backend.derivatives(first.xs, first.us, T),
+        mu=jnp.asarray(0.0),
+        it=jnp.asarray(0),
+        status=jnp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
+        trace_J=jnp.full(n_iter + 1, jnp.nan).at[0].set(J0),
+        trace_mu=jnp.zeros(n_iter),
+        trace_alpha=jnp.zeros(n_iter),
+        trace_expected=jnp.zeros(n_iter),
+        trace_accepted=jnp.zeros(n_iter, dtype=bool),
+    )
+
+    def step(c: _Carry) -> _Carry:
+        bw = backward_pass(c.D, c.mu, beta, T)
+        stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + jnp.abs(c.J)))
+        ls = _line_search(backend, options, x0, c, bw, T, beta)
+        accepted = ls.found & bw.ok & ~stationary
+        xs_new = jnp.where(accepted, ls.xs, c.xs)
+        us_new = jnp.where(accepted, ls.us, c.us)
+        J_new = jnp.where(accepted, ls.J, c.J)
+        D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T), lambda: c.D)
+        rel = (c.J - J_new) / jnp.maximum(jnp.abs(c.J), 1e-300)
+        du = jnp.max(jnp.abs(us_new - c.us))
+        small_step = du <= options.utol * (1.0 + jnp.max(jnp.abs(c.us)))
+        converged = stationary | (accepted & ((rel < options.rtol) | small_step))
+        mu_up = jnp.maximum(options.mu_min, c.mu * options.mu_factor)
+        mu_down = jnp.where(c.mu / options.mu_factor < options.mu_min, 0.0, c.mu / options.mu_factor)
+        mu_new = jnp.where(accepted, mu_down, jnp.where(stationary, c.mu, mu_up))
+        failed = ~accepted & ~stationary & (mu_new > options.mu_max)
+        it_new = c.it + 1
+        status = jnp.where(
+            converged,
+            Status.CONVERGED.value,
+            jnp.where(
+                failed,
+                Status.NO_DESCENT.value,
+                jnp.where(it_new >= n_iter, Status.MAX_ITERATIONS.value, Status.RUNNING.value),
+            ),
+        )
+        return _Carry(
+            xs=xs_new,
+            us=us_new,
+            J=J_new,
+            D=D_new,
+            mu=mu_new,
+            it=it_new,
+            status=status,
+            trace_J=c.trace_J.at[it_new].set(J_new),
+            trace_mu=c.trace_mu.at[c.it].set(c.mu),
+            trace_alpha=c.trace_alpha.at[c.it].set(jnp.where(accepted, ls.alpha, 0.0)),
+            trace_expected=c.trace_expected.at[c.it].set(jnp.where(accepted, ls.expected, 0.0)),
+            trace_accepted=c.trace_accepted.at[c.it].set(accepted),
+        )
+
+    running = lambda c: c.status == Status.RUNNING.value  # noqa: E731
+    carry = _while(traceable, running, step, carry)
+    # Gains about the returned plan: a final backward pass there (mu = 0, else the last mu).
+    bw0 = backward_pass(carry.D, 0.0, beta, T)
+    bw_mu = backward_pass(carry.D, jnp.maximum(carry.mu, options.mu_min), beta, T)
+    K = jnp.where(bw0.ok, bw0.K, bw_mu.K)
+    k = jnp.where(bw0.ok, bw0.k, bw_mu.k)
+    final = backend.rollout(x0, carry.us, T, beta)
+    return carry, K, k, final
+
+
+# ----------------------------------------------------------------------------- programs and solve
+
+TRACE_COUNT = 0  # how many times a solver program was traced (compiled); read by tests
+
+
+_PROGRAMS: dict = {}
+
+
+def _program(problem: Problem, capacity: int, options: Options):
+    key = (problem.dynamics, problem.running_cost, problem.terminal_cost, capacity, options)
+    prog = _PROGRAMS.get(key)
+    if prog is None:
+        backend = JaxBackend(
+            problem.dynamics, problem.running_cost, problem.terminal_cost, capacity, second_order=options.second_order
+        )
+
+        def run(x0, us0, T, beta):
+            global TRACE_COUNT
+            TRACE_COUNT += 1
+            return _iterate(backend, options, x0, us0, T, beta)
+
+        prog = _PROGRAMS[key] = jax.jit(run)
+    return prog
+
+
+def solve(
+    problem: Problem,
+    T: int,
+    us_init=None,
+    *,
+    options: Options | None = None,
+    capacity: int | None = None,
+    x0=None,
+) -> Solution:
+    """Solve FH-OCP at horizon ``T`` from ``problem.x0`` (or ``x0``) by iLQR.
+
+    Args:
+      problem: the :class:`Problem` (its ``beta`` weights the stages).
+      T: the horizon, an integer >= 1.
+      us_init: initial controls [T, m]; zeros when omitted.
+      options: :class:`Options`.
+      capacity: the padded horizon the program is compiled for (>= T, default T). Solving many
+        horizons with one capacity compiles once.
+      x0: start state overriding ``problem.x0`` (checked for shape and finiteness only).
+    """
+    options = Options() if options is None else options
+    if not isinstance(options, Options):
+        raise TypeError(f"`options` must be a freehorizon.Options; got {type(options).__name__}")
+    if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
+        raise ValueError(f"`T` must be an integer >= 1; got {T!r}")
+    T = int(T)
+    capacity = T if capacity is None else capacity
+    if not isinstance(capacity, (int, np.integer)) or capacity < T:
+        raise ValueError(f"`capacity` must be an integer >= T = {T}; got {capacity!r}")
+    n, m = problem.state_dim, problem.control_dim
+    x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=n)
+    if us_init is None:
+        us_init = np.zeros((T, m))
+    us_init = np.asarray(us_init, dtype=np.float64)
+    if us_init.shape != (T, m):
+        raise ValueError(f"`us_init` must have shape (T, m) = ({T}, {m}); got {us_init.shape}.")
+    if not np.all(np.isfinite(us_init)):
+        raise ValueError("`us_init` contains NaN or inf; pass finite controls.")
+    us_pad = np.zeros((int(capacity), m))
+    us_pad[:T] = us_init
+    prog = _program(problem, int(capacity), options)
+    carry, K, k, final = prog(jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
+    return _to_solution(carry, K, k, final, T, problem.beta)
+
+
+def _to_solution(carry: _Carry, K, k, final: Rollout, T: int, beta: float) -> Solution:
+    c = jax.device_get(carry)
+    iterations = int(c.it)
+    trace = tuple(
+        IterationRecord(
+            iteration=i,
+            cost=float(c.trace_J[i]),
+            mu=float(c.trace_mu[i]),
+            alpha=float(c.trace_alpha[i]),
+            expected_decrease=float(c.trace_expected[i]),
+            accepted=bool(c.trace_accepted[i]),
+        )
+        for i in range(iterations)
+    )
+    running, phi = float(final.running), float(final.phi)
+    return Solution(
+        xs=np.asarray(final.xs)[: T + 1],
+        us=np.asarray(final.us)[:T],
+        K=np.asarray(K)[:T],
+        k=np.asarray(k)[:T],
+        running_cost=running,
+        terminal_cost=phi,
+        total_cost=running + beta**T * phi,
+        T=T,
+        beta=float(beta),
+        iterations=iterations,
+        status=Status(int(c.status)),
+        trace=trace,
+    )
