@@ -525,6 +525,27 @@ def solve(
     return _to_solution(carry, K, k, final, T, problem.beta)
 
 
+def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None) -> Solution:
+    """The same iLQR over any backend (e.g. MuJoCo's C library), driven from Python.
+
+    ``backend`` provides ``capacity``, ``batch`` (step sizes per line-search trial),
+    ``traceable`` (False here), ``rollout(x0, us, T, beta) -> Rollout``,
+    ``line_search(x0, xs, us, K, k, alphas [batch], T, beta) -> Rollout`` (stacked over alphas)
+    and ``derivatives(xs, us, T) -> Derivatives`` in the tangent space used by ``K``.
+    ``us_init`` is [T, m]; it is padded to ``backend.capacity``.
+    """
+    options = Options() if options is None else options
+    us_init = np.asarray(us_init, dtype=np.float64)
+    if us_init.ndim != 2 or us_init.shape[0] != T:
+        raise ValueError(f"`us_init` must have shape (T, m) with T = {T}; got {us_init.shape}.")
+    if not 1 <= T <= backend.capacity:
+        raise ValueError(f"`T` must lie in [1, backend.capacity = {backend.capacity}]; got {T}")
+    us_pad = np.zeros((backend.capacity, us_init.shape[1]))
+    us_pad[:T] = us_init
+    carry, K, k, final = _iterate(backend, options, np.asarray(x0, dtype=np.float64), us_pad, T, beta)
+    return _to_solution(carry, K, k, final, T, beta)
+
+
 def _to_solution(carry: _Carry, K, k, final: Rollout, T: int, beta: float) -> Solution:
     c = jax.device_get(carry)
     iterations = int(c.it)

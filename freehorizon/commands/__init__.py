@@ -1,0 +1,1 @@
+"""CLI command modules; each imports ``freehorizon.cli`` apps and registers its commands."""
