@@ -44,3 +44,8 @@ def _load_builtin() -> None:
 
     register("car-case1", lambda **kw: car.car(1, **kw))
     register("car-case2", lambda **kw: car.car(2, **kw))
+    from freehorizon.systems import cartpole, pendulum
+
+    register("pendulum", lambda **kw: pendulum.pendulum("down", **kw))
+    register("pendulum-75deg", lambda **kw: pendulum.pendulum("75deg", **kw))
+    register("cartpole", lambda **kw: cartpole.cartpole(**kw))

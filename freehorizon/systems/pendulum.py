@@ -1,0 +1,70 @@
+"""The predecessor paper's pendulum (arXiv 2304.00375; parameters in shared/paper/PARAMETERS.md).
+
+    state x = [theta, omega] (theta = 0 hanging down, theta = pi upright), input u = torque
+    theta' = omega,   omega' = -(g / l) sin(theta) + u / (m l^2)      (point mass, no friction)
+    m = 0.5 kg, l = 0.5 m, g = 9.81 m/s^2; discretized by one classical RK4 step per dt = 0.1 s,
+    u held over dt.
+    c(x, u) = 0.5 e'Qe + 0.5 u'Ru,  e = x - (pi, 0),  Q = I, R = 2
+    phi = the LQR cost-to-go of the linearization at the upright goal (:mod:`freehorizon.lqr`)
+
+Starts: ``start="down"`` x0 = (0, 0) (hanging), ``start="75deg"`` x0 = (75 deg, 0) (at rest,
+75 degrees from hanging: our reading of the predecessor's "second start at 75 degrees").
+M = 0.01 (not given by the predecessor; our choice, so that Omega_M lies well inside the region
+where the LQR policy stabilizes the pendulum).
+"""
+
+from __future__ import annotations
+
+import functools
+
+import jax.numpy as jnp
+import numpy as np
+
+from freehorizon.costs import quadratic_running_cost
+from freehorizon.integrators import rk4
+from freehorizon.problem import Problem
+
+MASS = 0.5
+LENGTH = 0.5
+GRAVITY = 9.81
+DT = 0.1
+GOAL = np.array([np.pi, 0.0])
+Q = np.eye(2)
+R = np.array([[2.0]])
+M = 0.01
+STARTS = {"down": np.array([0.0, 0.0]), "75deg": np.array([np.deg2rad(75.0), 0.0])}
+
+
+def pendulum_ode(x, u, mass: float = MASS, length: float = LENGTH, gravity: float = GRAVITY):
+    """Continuous-time pendulum: xdot for x = [theta, omega], u = [torque]."""
+    theta, omega = x
+    return jnp.stack([omega, -(gravity / length) * jnp.sin(theta) + u[0] / (mass * length**2)])
+
+
+pendulum_dynamics = rk4(pendulum_ode, DT)
+pendulum_running_cost = quadratic_running_cost(Q, R, GOAL)
+
+
+def _zero(x):
+    return jnp.zeros((), dtype=x.dtype)
+
+
+@functools.lru_cache(maxsize=None)
+def pendulum_lqr(beta: float = 1.0):
+    """The LQR terminal ingredients at the upright goal, computed once per beta (one compile)."""
+    from freehorizon.lqr import lqr_terminal
+
+    base = Problem(pendulum_dynamics, pendulum_running_cost, _zero, GOAL, control_dim=1, M=M, beta=beta,
+                   name="pendulum")
+    return lqr_terminal(base, GOAL, np.zeros(1))
+
+
+def pendulum(start: str = "down", *, x0=None, M: float = M, beta: float = 1.0) -> Problem:
+    """The pendulum swing-up with the LQR terminal cost; ``start`` is "down" or "75deg"."""
+    if x0 is None:
+        if start not in STARTS:
+            raise ValueError(f"`start` must be one of {sorted(STARTS)}; got {start!r}")
+        x0 = STARTS[start]
+    name = "pendulum" if start == "down" else f"pendulum-{start}"
+    return Problem(pendulum_dynamics, pendulum_running_cost, pendulum_lqr(float(beta)).terminal_cost, x0,
+                   control_dim=1, M=M, beta=beta, name=name)
