@@ -1,0 +1,222 @@
+"""MuJoCo systems: linearization vs a slow twin, agreement with a JAX twin, determinism, rejection.
+
+Tolerances:
+- mjd_transitionFD (centered, eps = 1e-6) against the twin's centered differences through mj_step
+  (same eps): both carry O(eps^2 f''') truncation (~1e-12 here) and O(1e-16 |x| / eps) ~ 1e-10
+  round-off, so 1e-6 relative to max|A| is a wide margin that still catches any convention error
+  (a wrong quaternion tangent gives O(1) differences).
+- MuJoCo pendulum vs the JAX pendulum: f is the same map to round-off (both semi-implicit Euler),
+  and centered FD gradients are exact to ~1e-10, so the two stationary points differ by that
+  divided by the curvature (R = 2): 1e-6 on u and 1e-9 relative on J, once both solvers stop on
+  the step size (measured: 4e-8 on u, 6e-14 on J).
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import freehorizon as fh
+from freehorizon import ilqr, systems
+from freehorizon.systems.fish import fish
+from freehorizon.systems.mujoco import MujocoSystem, QuadraticCost, StateTerm, load_model
+
+EPS = 1e-6
+
+
+def _twin_linearization(s: MujocoSystem, x, u, eps=EPS):
+    """Slow and obvious: centered differences of f through mj_step, in the tangent space."""
+    n, m = s.tangent_dim, s.control_dim
+    x1 = s.step(x, u)
+    A, B = np.zeros((n, n)), np.zeros((n, m))
+    for j in range(n):
+        e = np.zeros(n)
+        e[j] = eps
+        A[:, j] = (s.difference(x1, s.step(s.integrate(x, e), u)) - s.difference(x1, s.step(s.integrate(x, -e), u))) / (2 * eps)
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = eps
+        B[:, j] = (s.difference(x1, s.step(x, u + e)) - s.difference(x1, s.step(x, u - e))) / (2 * eps)
+    return A, B
+
+
+def _fish_state(s, rng):
+    """A generic fish state: case 2's yawed quaternion, tilted by a random rotation, moving."""
+    x = s.x0.copy()
+    x = s.integrate(x, np.concatenate([0.3 * rng.standard_normal(s.model.nv), 0.2 * rng.standard_normal(s.model.nv)]))
+    return x
+
+
+@pytest.mark.parametrize("substeps", [1, 3])
+def test_fish_linearization_equals_twin(substeps):
+    s = fish(2, centered=True, substeps=substeps, threads=1)
+    rng = np.random.default_rng(0)
+    x, u = _fish_state(s, rng), 0.5 * rng.standard_normal(s.control_dim)
+    assert abs(np.linalg.norm(x[3:7]) - 1) < 1e-12 and abs(x[3]) < 0.99  # a real rotation
+    A, B = s.linearize(x, u)
+    A_t, B_t = _twin_linearization(s, x, u)
+    assert np.abs(A - A_t).max() <= 1e-6 * np.abs(A).max()
+    assert np.abs(B - B_t).max() <= 1e-6 * np.abs(B).max()
+    # and the backend's per-stage derivatives are the same numbers
+    b = s.backend(2)
+    D = b.derivatives(np.stack([x, x, x]), np.stack([u, u]), 1)
+    np.testing.assert_array_equal(D.fx[0], A)
+    np.testing.assert_array_equal(D.fu[0], B)
+    np.testing.assert_array_equal(D.fx[1], np.eye(s.tangent_dim))  # stage k >= T is a no-op
+
+
+def test_fish_cost_gradient_is_finite_difference():
+    s = fish(2, threads=1)
+    rng = np.random.default_rng(1)
+    x, u = _fish_state(s, rng), rng.standard_normal(s.control_dim)
+    D = s.backend(1).derivatives(np.stack([x, x]), u[None], 1)
+    n = s.tangent_dim
+    g = np.array([(s.running(s.integrate(x, e), u) - s.running(s.integrate(x, -e), u)) / (2 * EPS) for e in EPS * np.eye(n)])
+    gp = np.array([(s.phi(s.integrate(x, e)) - s.phi(s.integrate(x, -e))) / (2 * EPS) for e in EPS * np.eye(n)])
+    # centered FD of a quadratic in p(x) (p = torso position, linear in the tangent): ~1e-9 accurate
+    np.testing.assert_allclose(D.cx[0], g, atol=1e-6 * (1 + np.abs(g).max()))
+    np.testing.assert_allclose(D.px, gp, atol=1e-6 * (1 + np.abs(gp).max()))
+    np.testing.assert_allclose(D.cu[0], 0.1 * u, rtol=1e-12)
+
+
+# ----------------------------------------------------------------------------- MuJoCo vs JAX pendulum
+
+MASS, LENGTH, DT, G = 0.5, 0.5, 0.1, 9.81
+PENDULUM_XML = f"""
+<mujoco>
+  <option timestep="{DT}" integrator="Euler" gravity="0 0 -{G}"/>
+  <worldbody>
+    <body name="pole">
+      <joint name="hinge" type="hinge" axis="0 1 0"/>
+      <inertial pos="0 0 -{LENGTH}" mass="{MASS}" diaginertia="1e-9 1e-9 1e-9"/>
+      <site name="tip" pos="0 0 -{LENGTH}"/>
+    </body>
+  </worldbody>
+  <actuator><motor joint="hinge" gear="1"/></actuator>
+</mujoco>
+"""
+INERTIA = MASS * LENGTH**2 + 1e-9
+X_UP = np.array([np.pi, 0.0])
+S_UP = 50.0 * np.eye(2)
+
+
+def _jax_pendulum(x, u):
+    """Semi-implicit Euler, as MuJoCo's Euler integrator: v' = v + h a(q, u), q' = q + h v'."""
+    v = x[1] + DT * (u[0] - MASS * G * LENGTH * jnp.sin(x[0])) / INERTIA
+    return jnp.stack([x[0] + DT * v, v])
+
+
+def _pendulums():
+    mj = MujocoSystem(
+        load_model(PENDULUM_XML),
+        np.zeros(2),
+        QuadraticCost((StateTerm(X_UP, np.eye(2)),), R=2.0 * np.eye(1)),
+        QuadraticCost((StateTerm(X_UP, S_UP),)),
+        M=0.1,
+        centered=True,
+        threads=2,
+    )
+    jx = fh.Problem(
+        _jax_pendulum,
+        fh.quadratic_running_cost(np.eye(2), 2.0 * np.eye(1), X_UP),
+        fh.quadratic_terminal_cost(S_UP, X_UP),
+        np.zeros(2),
+        control_dim=1,
+        M=0.1,
+    )
+    return mj, jx
+
+
+def test_pendulum_dynamics_agree():
+    mj, jx = _pendulums()
+    rng = np.random.default_rng(2)
+    for _ in range(5):
+        x, u = rng.standard_normal(2), rng.standard_normal(1)
+        np.testing.assert_allclose(mj.step(x, u), np.asarray(jx.dynamics(jnp.asarray(x), jnp.asarray(u))), rtol=1e-12, atol=1e-12)
+
+
+def test_pendulum_same_ilqr_solution_as_jax():
+    mj, jx = _pendulums()
+    T = 30
+    # Stop on the step size, not on the cost change: a relative cost change of rtol leaves u
+    # off by ~sqrt(rtol J / curvature) (1e-6 at the default rtol = 1e-12), more than the FD error.
+    opts = fh.Options(max_iter=300, rtol=0.0, utol=1e-14, gtol=1e-20)
+    a = mj.solve_fh(T, options=opts)
+    b = fh.solve(jx, T, options=opts)
+    assert a.status is fh.Status.CONVERGED and b.status is fh.Status.CONVERGED
+    np.testing.assert_allclose(a.us, b.us, atol=1e-6)
+    np.testing.assert_allclose(a.xs, b.xs, atol=1e-6)
+    assert abs(a.total_cost - b.total_cost) <= 1e-9 * b.total_cost
+    assert abs(a.terminal_cost - b.terminal_cost) <= 1e-6 * (1 + b.terminal_cost)
+
+
+# ----------------------------------------------------------------------------- determinism, threads, rejection
+
+
+def test_fish_solve_is_deterministic_and_thread_independent():
+    T = 15
+    opts = fh.Options(max_iter=4)
+    one = fish(1, threads=1).solve_fh(T, options=opts)
+    two = fish(1, threads=2).solve_fh(T, options=opts)
+    again = fish(1, threads=2).solve_fh(T, options=opts)
+    assert np.all(np.isfinite(one.xs)) and np.isfinite(one.total_cost)
+    for s in (two, again):
+        np.testing.assert_array_equal(one.us, s.us)
+        np.testing.assert_array_equal(one.xs, s.xs)
+        assert one.total_cost == s.total_cost
+    assert one.total_cost < one.trace[0].cost  # iLQR lowered the cost of the gait seed
+    np.testing.assert_allclose(np.linalg.norm(one.xs[:, 3:7], axis=1), 1.0, atol=1e-12)  # unit quaternions
+
+
+def test_solution_costs_match_the_plan():
+    s = fish(1, threads=1)
+    sol = s.solve_fh(10, options=fh.Options(max_iter=2), capacity=16)
+    assert sol.xs.shape == (11, 27) and sol.us.shape == (10, 5) and sol.K.shape == (10, 5, 26)
+    x = s.x0
+    running = 0.0
+    for k in range(10):
+        running += s.running(x, sol.us[k])
+        x = s.step(x, sol.us[k])
+    np.testing.assert_allclose(x, sol.xs[-1], rtol=0, atol=0)
+    assert running == pytest.approx(sol.running_cost, rel=1e-12)
+    assert s.phi(x) == pytest.approx(sol.terminal_cost, rel=1e-12)
+
+
+def test_blown_up_rollout_costs_infinity():
+    s = fish(1, threads=1)
+    b = s.backend(5)
+    x0 = s.x0.copy()
+    x0[s.model.nq :] = 1e12  # MuJoCo's bad-qvel warning (it would silently reset the data)
+    r = b.rollout(x0, np.zeros((5, 5)), 5, 1.0)
+    assert r.running == np.inf and r.phi == np.inf
+
+
+def test_validation_names_the_argument():
+    mj, _ = _pendulums()
+    with pytest.raises(ValueError, match="`substeps`"):
+        mj.replace(substeps=0)
+    with pytest.raises(ValueError, match="`us_init`"):
+        mj.solve_fh(5, np.zeros((4, 1)))
+    with pytest.raises(ValueError, match="no site named"):
+        from freehorizon.systems.mujoco import PointTerm
+
+        mj.replace(running_cost=QuadraticCost((PointTerm("site", "nose", np.zeros(3), np.eye(3)),)))
+
+
+@pytest.mark.parametrize("name", ["fish-case1", "fish-case2", "swimmer3", "swimmer6"])
+def test_registered_mujoco_systems(name):
+    s = systems.make(name, threads=1)
+    assert isinstance(s, MujocoSystem) and s.M > 0 and 0 < s.beta <= 1
+    T = 3
+    us = s.guess(T)
+    x = s.x0
+    for k in range(T):
+        x = s.step(x, us[k])
+    assert np.all(np.isfinite(x)) and np.isfinite(s.phi(x))
+    A, B = s.linearize(x, us[0])
+    assert A.shape == (s.tangent_dim, s.tangent_dim) and B.shape == (s.tangent_dim, s.control_dim)
+    a = s.solve_fh(T, options=fh.Options(max_iter=2))
+    b = s.solve_fh(T, options=fh.Options(max_iter=2))
+    np.testing.assert_array_equal(a.us, b.us)
+    assert isinstance(a, ilqr.Solution)
