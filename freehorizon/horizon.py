@@ -10,11 +10,16 @@ the FH-OCP solution at horizon T (:func:`freehorizon.ilqr.solve`). So the search
 
 **The rule that defines x^T.** iLQR finds a local optimum that depends on its initial guess,
 and on the car phi(x^T_T) is not monotone in T, so T* is only defined together with a rule
-for initializing every horizon. This module's rule (``warm="previous"``):
+for initializing every horizon. This module's rule (``warm="previous"``, ``restart_every=R``):
 
-    us_init(T_min) = 0;   us_init(T) = [us^(T-1), 0]   (the solution at T-1, one zero appended)
+    x^T = the better (lower J_T) of  iLQR from [us^(T-1), 0]  (the solution at T-1, one zero
+          appended: the authors' warm start at a 1-step stride)  and, when T = T_min or
+          T is a multiple of R, iLQR from zero controls (a cold restart).
 
--- the authors' rule (previous solution padded with zeros) at a 1-step stride.
+The cold restarts matter: a pure warm chain from T = 1 follows the optimum of horizons too
+short to reach the goal (on car case 1 it lands on a branch that enters Omega_M at T = 36
+with J^M = 576, against 287 on the branch every cold solve finds). ``warm="cold"`` solves
+every T from zero controls (path-independent, slower).
 
 **Why the search is exact.** ``first_hitting_time`` solves T = T_min, T_min + 1, ... in order
 under that rule and stops at the first T with phi(x^T_T) <= M. Every horizon below T* is
@@ -27,13 +32,25 @@ with *cold* solves (every T from zero controls). The speed comes from the warm s
 at T*, not from skipping horizons. All horizons share one compiled program (``capacity=T_max``).
 
 ``mode="grid"`` is the paper's procedure: T = step, 2 step, ... each warm-started from the
-previous grid solution padded with zeros; T*_grid is the first grid T that hits.
+previous grid solution padded with zeros, no restarts; T*_grid is the first grid T that hits.
+
+**Systems other than a JAX Problem** (MuJoCo) take part through duck typing: any object with
+``solve_fh(T, us_init, *, options, capacity) -> Solution`` and attributes ``M``, ``beta``,
+``control_dim`` can be searched.
+
+**Checkpoints.** With ``checkpoint_dir``, every solved horizon is written atomically
+(``sweep.json`` with the table and settings, ``us_<T>.npy`` with its controls); a killed sweep
+called again with the same arguments resumes after the last finished horizon and returns the
+identical result (the solver is deterministic; the hit is re-solved from its stored start).
 """
 
 from __future__ import annotations
 
 import dataclasses
 import enum
+import json
+import os
+from pathlib import Path
 from typing import Callable
 
 import jax.numpy as jnp
@@ -73,6 +90,7 @@ class HorizonRow:
     running: float
     iterations: int
     status: str
+    start: str = "warm"  # which initial guess gave this row: "warm" (previous T) or "cold" (zeros)
 
     def as_dict(self) -> dict:
         return dataclasses.asdict(self)
@@ -133,6 +151,49 @@ def _check_horizons(T_max, T_min):
         raise ValueError(f"`T_max` must be >= T_min = {T_min} (and >= 1); got {T_max}")
 
 
+def _solve_fn(problem):
+    if hasattr(problem, "solve_fh"):
+        return problem.solve_fh
+    return lambda T, us_init, *, options, capacity: solve(problem, T, us_init, options=options, capacity=capacity)
+
+
+def _atomic_write(path: Path, write) -> None:
+    tmp = path.with_name(path.name + ".tmp")
+    with open(tmp, "wb") as fh:
+        write(fh)
+        fh.flush()
+        os.fsync(fh.fileno())
+    os.replace(tmp, path)
+
+
+class _Checkpoint:
+    """Per-T records of a sweep in ``folder``; settings must match to resume."""
+
+    def __init__(self, folder, settings: dict):
+        self.folder = Path(folder)
+        self.folder.mkdir(parents=True, exist_ok=True)
+        self.settings = settings
+        self.rows: list[dict] = []
+        path = self.folder / "sweep.json"
+        if path.exists():
+            saved = json.loads(path.read_text())
+            if saved["settings"] != settings:
+                raise ValueError(
+                    f"`checkpoint_dir` {self.folder} holds a sweep with other settings "
+                    f"({saved['settings']}); pass an empty folder or the same arguments."
+                )
+            self.rows = saved["rows"]
+
+    def us(self, T: int) -> np.ndarray:
+        return np.load(self.folder / f"us_{T}.npy")
+
+    def save(self, row: "HorizonRow", us: np.ndarray) -> None:
+        _atomic_write(self.folder / f"us_{row.T}.npy", lambda fh: np.save(fh, us))
+        self.rows.append(row.as_dict())
+        blob = json.dumps({"settings": self.settings, "rows": self.rows}, indent=1).encode()
+        _atomic_write(self.folder / "sweep.json", lambda fh: fh.write(blob))
+
+
 def first_hitting_time(
     problem: Problem,
     T_max: int,
@@ -142,13 +203,16 @@ def first_hitting_time(
     T_min: int = 1,
     stop_at_hit: bool = True,
     warm: str = "previous",
+    restart_every: int = 10,
     options: Options | None = None,
+    checkpoint_dir=None,
     progress: Callable[[int, HorizonRow], None] | None = None,
 ) -> HorizonResult:
     """Solve AC-OCP (or D-ACOCP when ``problem.beta < 1``) by the first-hitting-time search.
 
     Args:
-      problem: the Problem; ``problem.M`` defines Omega_M.
+      problem: the Problem (or a duck-typed system, see the module docstring); ``problem.M``
+        defines Omega_M.
       T_max: the largest horizon tried (>= 1).
       mode: ``"exact"`` (every T from T_min, 1-step resolution) or ``"grid"`` (T = grid_step,
         2 grid_step, ...: the paper's sweep).
@@ -156,7 +220,10 @@ def first_hitting_time(
       T_min: the first horizon tried in exact mode.
       stop_at_hit: stop at T*; False solves every horizon up to T_max (brute force, same rule).
       warm: ``"previous"`` (the module's rule) or ``"cold"`` (every T from zero controls).
+      restart_every: in exact mode with ``warm="previous"``, also solve cold at multiples of it
+        and keep the lower J_T (0 turns restarts off).
       options: iLQR Options for every horizon.
+      checkpoint_dir: folder for per-T checkpoints; a rerun with the same arguments resumes.
       progress: called as ``progress(T, row)`` after each horizon (a progress bar hooks here).
     """
     _check_horizons(T_max, T_min)
@@ -164,35 +231,78 @@ def first_hitting_time(
         raise ValueError(f"`mode` must be 'exact' or 'grid'; got {mode!r}")
     if warm not in ("previous", "cold"):
         raise ValueError(f"`warm` must be 'previous' or 'cold'; got {warm!r}")
+    if not isinstance(restart_every, (int, np.integer)) or restart_every < 0:
+        raise ValueError(f"`restart_every` must be an integer >= 0; got {restart_every!r}")
     if mode == "grid":
         if not isinstance(grid_step, (int, np.integer)) or grid_step < 1:
             raise ValueError(f"`grid_step` must be an integer >= 1; got {grid_step!r}")
         horizons = list(range(grid_step, T_max + 1, grid_step))
         if not horizons:
             raise ValueError(f"`T_max` = {T_max} is below `grid_step` = {grid_step}: no grid horizon to try.")
+        restart_every = 0
     else:
         horizons = list(range(T_min, T_max + 1))
     options = Options() if options is None else options
+    solve_fh = _solve_fn(problem)
     capacity = horizons[-1]
+    m = problem.control_dim
+    ckpt = None
+    if checkpoint_dir is not None:
+        settings = dict(
+            mode=mode, T_max=T_max, T_min=T_min, grid_step=grid_step, warm=warm, restart_every=restart_every,
+            stop_at_hit=stop_at_hit, M=problem.M, beta=problem.beta, options=repr(options),
+            name=getattr(problem, "name", ""),
+        )
+        ckpt = _Checkpoint(checkpoint_dir, settings)
+
+    def solve_T(T, us_prev) -> tuple[Solution, str]:
+        if warm == "cold":
+            return solve_fh(T, np.zeros((T, m)), options=options, capacity=capacity), "cold"
+        sol = solve_fh(T, extend_controls(us_prev, T), options=options, capacity=capacity)
+        if restart_every and (T == horizons[0] or T % restart_every == 0) and us_prev.shape[0] > 0:
+            cold = solve_fh(T, np.zeros((T, m)), options=options, capacity=capacity)
+            if cold.status is not Status.NON_FINITE and not (cold.total_cost >= sol.total_cost):
+                return cold, "cold"
+        return sol, "warm"
+
     rows: list[HorizonRow] = []
-    us_prev = np.zeros((0, problem.control_dim))
+    us_prev = np.zeros((0, m))
+    hit_T: int | None = None
     hit: Solution | None = None
     last: Solution | None = None
+    done = {r["T"]: r for r in ckpt.rows} if ckpt else {}
     for T in horizons:
-        us_init = extend_controls(us_prev, T) if warm == "previous" else None
-        sol = solve(problem, T, us_init, options=options, capacity=capacity)
-        row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status.name)
+        if T in done:  # resume: replay the stored horizon
+            row = HorizonRow(**done[T])
+            rows.append(row)
+            if row.status != Status.NON_FINITE.name:
+                us_prev = ckpt.us(T)
+            if hit_T is None and row.status != Status.NON_FINITE.name and row.phi_T <= problem.M:
+                hit_T = T
+                if stop_at_hit:
+                    break
+            continue
+        sol, start = solve_T(T, us_prev)
+        row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status.name, start)
         rows.append(row)
+        if ckpt:
+            ckpt.save(row, sol.us)
         if progress is not None:
             progress(T, row)
         last = sol
         if sol.status is not Status.NON_FINITE:
             us_prev = sol.us
-        if hit is None and sol.status is not Status.NON_FINITE and sol.terminal_cost <= problem.M:
-            hit = sol
+        if hit_T is None and sol.status is not Status.NON_FINITE and sol.terminal_cost <= problem.M:
+            hit_T, hit = T, sol
             if stop_at_hit:
                 break
-    assert last is not None
+    if hit_T is not None and hit is None:  # resumed past the hit: re-solve it from its stored start
+        i = horizons.index(hit_T)
+        row = rows[i]
+        us0 = np.zeros((hit_T, m)) if row.start == "cold" or i == 0 else extend_controls(ckpt.us(horizons[i - 1]), hit_T)
+        hit = solve_fh(hit_T, us0, options=options, capacity=capacity)
+    if last is None:
+        last = hit if hit is not None else solve_fh(rows[-1].T, extend_controls(us_prev, rows[-1].T), options=options, capacity=capacity)
     if hit is None:
         return HorizonResult(None, None, last, tuple(rows), HorizonStatus.NOT_REACHED, mode, T_max, problem.M, problem.beta)
     status = HorizonStatus.REACHED if hit.status is Status.CONVERGED else HorizonStatus.UNCONVERGED

@@ -136,8 +136,10 @@ class Options:
     alphas: line-search step sizes, tried largest first; the first accepted wins. armijo: the
     sufficient-decrease fraction in (0, 1). mu_min, mu_max, mu_factor: the regularization
     schedule (mu = 0 until the first failure; a failure sets mu = max(mu_min, mu * mu_factor);
-    a success divides by mu_factor and drops below mu_min to 0). second_order: add the
-    dynamics' second derivatives to Qxx, Quu, Qux (DDP); a backend without them (MuJoCo) ignores it.
+    a success divides by mu_factor and drops below mu_min to 0). second_order: once a full
+    Gauss-Newton step lowers J by less than ``ddp_switch`` (relative), add the dynamics' second
+    derivatives to Qxx, Quu, Qux (DDP: quadratic convergence near the optimum); a failed DDP step
+    falls back to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
     """
 
     max_iter: int = 200
@@ -149,7 +151,8 @@ class Options:
     mu_min: float = 1e-8
     mu_max: float = 1e10
     mu_factor: float = 10.0
-    second_order: bool = False
+    second_order: bool = True
+    ddp_switch: float = 1e-3
 
     def __post_init__(self):
         if not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
@@ -241,14 +244,25 @@ class JaxBackend:
             x0, xs, us, K, k, alphas, T, beta
         )
 
-    def derivatives(self, xs, us, T) -> Derivatives:
+    def derivatives(self, xs, us, T, second=False) -> Derivatives:
         fx, fu = jax.vmap(jax.jacfwd(self.f, argnums=(0, 1)))(xs[:-1], us)
         cx, cu = jax.vmap(jax.grad(self.c, argnums=(0, 1)))(xs[:-1], us)
         (cxx, _), (cux, cuu) = jax.vmap(jax.hessian(self.c, argnums=(0, 1)))(xs[:-1], us)
         x_T = xs[T]
         D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, jax.grad(self.phi)(x_T), jax.hessian(self.phi)(x_T))
-        if self.second_order:
-            (fxx, _), (fux, fuu) = jax.vmap(jax.hessian(self.f, argnums=(0, 1)))(xs[:-1], us)
+        if self.second_order:  # computed only when the solver is in its DDP phase
+            n, m = xs.shape[1], us.shape[1]
+            hess = jax.vmap(jax.jacfwd(jax.jacfwd(self.f, argnums=(0, 1)), argnums=(0, 1)))
+            Tp = us.shape[0]
+
+            def curvature():
+                (fxx, _), (fux, fuu) = hess(xs[:-1], us)
+                return fxx, fuu, fux
+
+            def none():
+                return jnp.zeros((Tp, n, n, n)), jnp.zeros((Tp, n, m, m)), jnp.zeros((Tp, n, m, n))
+
+            fxx, fuu, fux = jax.lax.cond(second, curvature, none)
             D = D._replace(fxx=fxx, fuu=fuu, fux=fux)
         return D
 
@@ -265,8 +279,11 @@ class BackwardPass(NamedTuple):
 
 
 @jax.jit
-def backward_pass(D: Derivatives, mu, beta, T) -> BackwardPass:
-    """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through."""
+def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
+    """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through.
+
+    With ``second`` true and second derivatives in ``D``, the DDP terms Vx . fxx etc. are added.
+    """
     Tp, _, m = D.fu.shape
     eye = jnp.eye(m)
 
@@ -282,9 +299,10 @@ def backward_pass(D: Derivatives, mu, beta, T) -> BackwardPass:
         Qux = cux + beta * fu.T @ Vxx @ fx
         if second_order:  # DDP: the dynamics' curvature weighted by the costate
             fxx, fuu, fux = inp[8:]
-            Qxx = Qxx + beta * jnp.tensordot(Vx, fxx, 1)
-            Quu = Quu + beta * jnp.tensordot(Vx, fuu, 1)
-            Qux = Qux + beta * jnp.tensordot(Vx, fux, 1)
+            w = jnp.where(second, beta, 0.0)
+            Qxx = Qxx + w * jnp.tensordot(Vx, fxx, 1)
+            Quu = Quu + w * jnp.tensordot(Vx, fuu, 1)
+            Qux = Qux + w * jnp.tensordot(Vx, fux, 1)
         L = jnp.linalg.cholesky(0.5 * (Quu + Quu.T) + mu * eye)
         ok = jnp.all(jnp.isfinite(L))
         K = -jax.scipy.linalg.cho_solve((L, True), Qux)
@@ -328,6 +346,7 @@ class _Carry(NamedTuple):
     trace_alpha: Any
     trace_expected: Any
     trace_accepted: Any
+    near: Any  # in the DDP phase (second-order terms on)
 
 
 def _cond(traceable: bool, pred, true_fn, false_fn):
@@ -400,24 +419,29 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         trace_alpha=jnp.zeros(n_iter),
         trace_expected=jnp.zeros(n_iter),
         trace_accepted=jnp.zeros(n_iter, dtype=bool),
+        near=jnp.asarray(False),
     )
 
     def step(c: _Carry) -> _Carry:
-        bw = backward_pass(c.D, c.mu, beta, T)
+        bw = backward_pass(c.D, c.mu, beta, T, c.near)
         stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + jnp.abs(c.J)))
         ls = _line_search(backend, options, x0, c, bw, T, beta)
         accepted = ls.found & bw.ok & ~stationary
         xs_new = jnp.where(accepted, ls.xs, c.xs)
         us_new = jnp.where(accepted, ls.us, c.us)
         J_new = jnp.where(accepted, ls.J, c.J)
-        D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T), lambda: c.D)
         rel = (c.J - J_new) / jnp.maximum(jnp.abs(c.J), 1e-300)
+        # DDP phase: switch on after a full Gauss-Newton step with a small relative decrease;
+        # a failed DDP step falls back to Gauss-Newton without raising mu.
+        near_new = options.second_order & accepted & (c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)))
+        ddp_failed = c.near & ~accepted & ~stationary
+        D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, near_new), lambda: c.D)
         du = jnp.max(jnp.abs(us_new - c.us))
         small_step = du <= options.utol * (1.0 + jnp.max(jnp.abs(c.us)))
         converged = stationary | (accepted & ((rel < options.rtol) | small_step))
         mu_up = jnp.maximum(options.mu_min, c.mu * options.mu_factor)
         mu_down = jnp.where(c.mu / options.mu_factor < options.mu_min, 0.0, c.mu / options.mu_factor)
-        mu_new = jnp.where(accepted, mu_down, jnp.where(stationary, c.mu, mu_up))
+        mu_new = jnp.where(accepted, mu_down, jnp.where(stationary | ddp_failed, c.mu, mu_up))
         failed = ~accepted & ~stationary & (mu_new > options.mu_max)
         it_new = c.it + 1
         status = jnp.where(
@@ -442,6 +466,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             trace_alpha=c.trace_alpha.at[c.it].set(jnp.where(accepted, ls.alpha, 0.0)),
             trace_expected=c.trace_expected.at[c.it].set(jnp.where(accepted, ls.expected, 0.0)),
             trace_accepted=c.trace_accepted.at[c.it].set(accepted),
+            near=near_new,
         )
 
     running = lambda c: c.status == Status.RUNNING.value  # noqa: E731

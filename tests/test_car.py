@@ -1,0 +1,108 @@
+"""The paper's car: derivatives, stationarity at T*, the search, Lemma 3 (Bellman)."""
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+import pytest
+
+import freehorizon as fh
+from freehorizon.horizon import acocp_cost
+from freehorizon.systems.car import CASES, car, car_dynamics, car_running_cost
+
+
+def test_car_jacobians_equal_central_differences():
+    rng = np.random.default_rng(0)
+    f = car_dynamics
+    for _ in range(3):
+        x = jnp.asarray(CASES[1] + rng.normal(size=4))
+        u = jnp.asarray(rng.normal(size=2) * 0.3)
+        fx, fu = jax.jacfwd(f, argnums=(0, 1))(x, u)
+        h = 1e-6
+        # central differences have truncation error ~ h^2 |f'''| and round-off ~ eps |f| / h;
+        # with |f| ~ 10 and eps = 2.2e-16 both are below 1e-8 at h = 1e-6 (relative to |J| ~ 1..10)
+        tol = 1e-7 * max(1.0, float(np.max(np.abs(fx))))
+        for i in range(4):
+            e = jnp.zeros(4).at[i].set(h)
+            fd = (f(x + e, u) - f(x - e, u)) / (2 * h)
+            np.testing.assert_allclose(fx[:, i], fd, atol=tol)
+        for j in range(2):
+            e = jnp.zeros(2).at[j].set(h)
+            fd = (f(x, u + e) - f(x, u - e)) / (2 * h)
+            np.testing.assert_allclose(fu[:, j], fd, atol=tol * max(1.0, float(np.max(np.abs(fu)))))
+
+
+def _total_cost(problem, us):
+    def J(us):
+        def step(x, u):
+            return problem.dynamics(x, u), problem.running_cost(x, u)
+
+        xT, cs = jax.lax.scan(step, jnp.asarray(problem.x0), us)
+        return jnp.sum(cs) + problem.terminal_cost(xT)
+
+    return J
+
+
+def test_plan_at_T_star_is_stationary(car1_search):
+    res = car1_search
+    sol = res.solution
+    J = _total_cost(car(1), sol.us)
+    g = jax.grad(J)(jnp.asarray(sol.us))
+    assert abs(float(J(jnp.asarray(sol.us))) - sol.total_cost) < 1e-9 * sol.total_cost
+    assert float(jnp.max(jnp.abs(g))) < 1e-6 * sol.total_cost
+
+
+@pytest.mark.parametrize("case, expected_grid", [(1, 80), (2, 40)])
+def test_paper_grid_first_hitting_time(case, expected_grid):
+    res = fh.first_hitting_time(car(case), 150, mode="grid")
+    assert res.status is fh.HorizonStatus.REACHED
+    assert res.T_star == expected_grid
+    Ts = [row.T for row in res.table]
+    assert Ts == list(range(10, expected_grid + 1, 10))
+    assert all(row.phi_T > 0.1 for row in res.table[:-1])
+
+
+def test_exact_search_equals_brute_force_with_same_rule(car1_search, car2_search):
+    for brute, case in ((car1_search, 1), (car2_search, 2)):
+        fast = fh.first_hitting_time(car(case), brute.T_max)
+        assert fast.T_star == brute.T_star
+        assert fast.T_star == min(row.T for row in brute.table if row.phi_T <= 0.1)
+        assert abs(fast.J_M - brute.J_M) <= 1e-9 * brute.J_M
+        # everything below T* was solved and missed
+        assert [row.T for row in fast.table] == list(range(1, fast.T_star + 1))
+        assert all(row.phi_T > 0.1 for row in fast.table[:-1])
+
+
+def test_past_T_star_the_cost_flattens_to_the_reference(car1_search):
+    ref = fh.reference_solve(car(1), 500)
+    assert ref.status is fh.Status.CONVERGED
+    late = [row for row in car1_search.table if row.T >= car1_search.T_star]
+    for row in late:
+        assert abs(row.J_T - ref.total_cost) <= 1e-3 * ref.total_cost
+
+
+def test_bellman_equation_along_the_plan(car1_search):
+    """Lemma 3: J^M(x0) = sum_{k<40} c(x_k, u_k) + J^M(x_40) on our own plan.
+
+    Both sides come from converged solves (relative accuracy ~1e-12 on J); the two searches
+    land on the same branch, so the equation holds to round-off. 1e-8 relative leaves room.
+    """
+    res = car1_search
+    sol = res.solution
+    c = car_running_cost
+    head = sum(float(c(jnp.asarray(sol.xs[k]), jnp.asarray(sol.us[k]))) for k in range(40))
+    tail = fh.first_hitting_time(car(1, x0=sol.xs[40]), 100)
+    assert tail.T_star == res.T_star - 40
+    assert abs(res.J_M - (head + tail.J_M)) <= 1e-8 * res.J_M
+
+
+def test_case2_start_is_near_case1_state_at_40():
+    """Case 2's x0 is the paper's case-1 state at k = 40; on our grid plan (T = 80) it is close."""
+    grid = fh.first_hitting_time(car(1), 80, mode="grid")
+    x40 = grid.solution.xs[40]
+    assert np.max(np.abs(x40 - CASES[2])) < 0.1
+
+
+def test_acocp_cost_uses_max_phi_M(car2_search):
+    sol = car2_search.solution
+    assert car2_search.J_M == pytest.approx(acocp_cost(sol, 0.1))
+    assert car2_search.J_M == pytest.approx(sol.running_cost + 0.1)  # phi(x_T*) < M

@@ -1,0 +1,85 @@
+"""iLQR against the Riccati solution, the line search's monotonicity, compile counts."""
+
+import numpy as np
+import pytest
+
+import freehorizon as fh
+from freehorizon import ilqr
+from linear_quadratic import random_lq, riccati
+
+
+def rel(a, b):
+    return np.max(np.abs(np.asarray(a) - np.asarray(b))) / max(1.0, np.max(np.abs(b)))
+
+
+@pytest.mark.parametrize("unstable", [False, True])
+@pytest.mark.parametrize("seed", [0, 1])
+@pytest.mark.parametrize("T", [1, 7, 40])
+def test_lq_equals_riccati_in_two_iterations(seed, unstable, T):
+    problem, (A, B, Q, R, S, x0) = random_lq(seed, unstable=unstable)
+    sol = fh.solve(problem, T)
+    us, xs, K, J, V0 = riccati(A, B, Q, R, S, x0, T)
+    assert sol.status is fh.Status.CONVERGED, sol.message
+    assert sol.iterations <= 2
+    assert rel(sol.us, us) < 1e-8
+    assert rel(sol.xs, xs) < 1e-8
+    assert rel(sol.K, K) < 1e-8
+    assert abs(sol.total_cost - J) / abs(J) < 1e-8
+    # the optimal cost is the Riccati value function at x0
+    assert abs(sol.total_cost - V0) / abs(V0) < 1e-8
+
+
+def test_padding_gives_the_same_solution():
+    """A horizon solved inside a larger capacity equals the same horizon solved exactly."""
+    problem, (A, B, Q, R, S, x0) = random_lq(3, unstable=True)
+    a = fh.solve(problem, 12)
+    b = fh.solve(problem, 12, capacity=30)
+    assert rel(a.us, b.us) < 1e-12 and rel(a.K, b.K) < 1e-12
+    assert abs(a.total_cost - b.total_cost) <= 1e-12 * abs(a.total_cost)
+
+
+def test_one_compilation_across_a_sweep():
+    problem, _ = random_lq(4, unstable=False)
+    fh.solve(problem, 5, capacity=25)  # compiles (or reuses) the capacity-25 program
+    before = ilqr.TRACE_COUNT
+    for T in range(1, 26):
+        fh.solve(problem, T, capacity=25)
+    # and a new x0 (same functions) reuses it too
+    fh.solve(problem.replace(x0=problem.x0 * 2), 9, capacity=25)
+    assert ilqr.TRACE_COUNT == before
+
+
+def test_sweep_compiles_once():
+    problem, _ = random_lq(5, unstable=True)
+    before = ilqr.TRACE_COUNT
+    fh.first_hitting_time(problem, 30, stop_at_hit=False)
+    assert ilqr.TRACE_COUNT - before <= 1
+
+
+def test_line_search_never_increases_the_cost(car1_solution):
+    sol = car1_solution
+    costs = [r.cost for r in sol.trace] + [sol.total_cost]
+    assert all(b <= a for a, b in zip(costs, costs[1:]))
+    for r in sol.trace:
+        if r.accepted:
+            assert r.alpha > 0 and r.expected_decrease > 0
+
+
+def test_warm_start_at_the_optimum_stops_immediately():
+    problem, (A, B, Q, R, S, x0) = random_lq(6, unstable=True)
+    T = 15
+    us, *_ = riccati(A, B, Q, R, S, x0, T)
+    sol = fh.solve(problem, T, us)
+    assert sol.status is fh.Status.CONVERGED and sol.iterations == 1
+    assert rel(sol.us, us) < 1e-10
+
+
+def test_options_are_validated():
+    with pytest.raises(ValueError, match="max_iter"):
+        fh.Options(max_iter=0)
+    with pytest.raises(ValueError, match="alphas"):
+        fh.Options(alphas=(1.5,))
+    with pytest.raises(ValueError, match="armijo"):
+        fh.Options(armijo=1.0)
+    with pytest.raises(TypeError):
+        fh.Options(tolerance=1e-3)  # unknown keyword
