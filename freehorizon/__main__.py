@@ -1,0 +1,3 @@
+from freehorizon.cli import app
+
+app()
