@@ -7,6 +7,7 @@ system whose LQR answer is known. Case 1 and the full Table II are marked slow.
 
 from __future__ import annotations
 
+import jax.numpy as jnp
 import numpy as np
 import pytest
 import scipy.linalg
@@ -51,19 +52,17 @@ P_DI = scipy.linalg.solve_discrete_are(A_DI, B_DI, Q_DI, R_DI)
 K_DI = -np.linalg.solve(R_DI + B_DI.T @ P_DI @ B_DI, B_DI.T @ P_DI @ A_DI)
 
 
-def _double_integrator(M=1e-3):
-    import jax.numpy as jnp
+def _di_dynamics(x, u):
+    return jnp.asarray(A_DI) @ x + jnp.asarray(B_DI) @ u
 
-    A, B = jnp.asarray(A_DI), jnp.asarray(B_DI)
-    return fh.Problem(
-        lambda x, u: A @ x + B @ u,
-        quadratic_running_cost(Q_DI, R_DI, np.zeros(2)),
-        quadratic_terminal_cost(P_DI, np.zeros(2)),
-        np.array([1.0, 0.0]),
-        control_dim=1,
-        M=M,
-        name="double-integrator",
-    )
+
+# Module-level functions: every double-integrator problem below shares one compiled program per capacity.
+_DI_COST = quadratic_running_cost(Q_DI, R_DI, np.zeros(2))
+_DI_PHI = quadratic_terminal_cost(P_DI, np.zeros(2))
+
+
+def _double_integrator(M=1e-3):
+    return fh.Problem(_di_dynamics, _DI_COST, _DI_PHI, np.array([1.0, 0.0]), control_dim=1, M=M, name="double-integrator")
 
 
 def test_lqr_terminal_is_the_dare_gain_and_fixed_point_of_ilqr():
@@ -74,7 +73,7 @@ def test_lqr_terminal_is_the_dare_gain_and_fixed_point_of_ilqr():
     np.testing.assert_allclose(term.K, K_DI, rtol=1e-10, atol=1e-12)
     # With phi = 0.5 x'Px the Riccati recursion is at its fixed point: every iLQR gain is K_lqr
     # (python-control's "finite horizon with the DARE terminal cost reproduces LQR").
-    sol = fh.solve(problem, 20)
+    sol = fh.solve(problem, 20, capacity=60)  # capacity 60: the program of the re-solve test
     np.testing.assert_allclose(sol.K, np.broadcast_to(K_DI, sol.K.shape), rtol=1e-8, atol=1e-10)
     # And the optimal value is 0.5 x0'P x0 (LQ: iLQR is exact in one Newton step).
     x0 = problem.x0
@@ -96,8 +95,9 @@ def test_brake_to_stop_stops_in_one_step():
     x1 = np.asarray(problem.dynamics(x, u))
     # Euler with the input held: v_1 = v + dt a = 0 exactly (up to the 100-substep sum's round-off).
     assert abs(x1[3]) <= 1e-14
-    # Distance travelled while braking is |v| dt / 2.
-    assert abs(np.linalg.norm(x1[:2] - x[:2]) - 0.5 * 0.09 * 0.1) <= 1e-9
+    # Distance travelled while braking: forward Euler over 100 substeps of h = dt / 100 sums
+    # h v (1 - i/100) for i < 100, i.e. |v| dt (1 + 1/100) / 2 (the exact ODE gives |v| dt / 2).
+    assert abs(np.linalg.norm(x1[:2] - x[:2]) - 0.5 * 0.09 * 0.1 * 1.01) <= 1e-12
     assert x1[2] == pytest.approx(x[2], abs=1e-15)  # steering 0 and v -> 0: the heading is held
 
 
@@ -163,16 +163,19 @@ def test_tail_of_the_plan_is_optimal_for_the_tail_problem(case2):
 
 def test_mpc_with_n_at_least_t_star_follows_the_plan_cost(case2):
     problem, plan = case2
-    res = run_mpc(problem, T_PLAN, T_PLAN)
+    steps = 120  # MPC-40 settles in Omega_M at k = 88 on this case
+    res = run_mpc(problem, T_PLAN, steps)
     traj = res.trajectory
     assert res.status in (MPCStatus.CONVERGED, MPCStatus.BUDGET), res.message
     # Step 0 solves exactly the plan's problem from the same zero controls: the same input.
     np.testing.assert_allclose(traj.us[0], plan.us[0], rtol=0, atol=1e-12)
-    # Later steps re-plan over a horizon that recedes past T*. Every trajectory compared ends at
-    # T* inside Omega_M (phi <= M), and past the first hitting time the FH-OCP cost changes by
-    # less than the terminal level (Lemma 2; measured on this case: J^40 - J_ref(500) = 0.08 < M),
-    # so M bounds the difference between the MPC closed-loop score and the plan's cost.
-    assert abs(traj.cost_to(T_PLAN) - plan.total_cost) <= problem.M
+    # Later steps re-plan over a horizon receding past T*, so the closed loop leaves the plan
+    # (it enters Omega_M at 43, not 40) but its score once settled in Omega_M is again within M of
+    # the plan's cost: both are costs of reaching Omega_M from x0, and past the first hitting time
+    # the optimal cost moves by less than the terminal level (Lemma 2; measured here:
+    # J^40 - J_ref(T = 500, phi = 0) = 0.045 < M = 0.1).
+    assert traj.phi[-1] <= problem.M
+    assert abs(traj.cost_to(steps) - plan.total_cost) <= problem.M
 
 
 def test_mpc_is_deterministic(case2):

@@ -1,0 +1,104 @@
+"""Figures for the MPC comparison (paper Fig. 4) and the disturbance experiment.
+
+Free functions over result data (:mod:`freehorizon.experiments.mpc`); matplotlib is imported
+inside each, with the non-interactive Agg backend, so the library never depends on plotting.
+Each returns the Figure and saves it when ``path`` is given.
+"""
+
+from __future__ import annotations
+
+
+def _pyplot():
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    return plt
+
+
+def plot_table2(result, path=None):
+    """Total cost J(T) and terminal cost phi(x_T) vs T, one line per policy (paper Fig. 4).
+
+    Left: J(T) with the reference cost (horizon 500, phi = 0) dashed; right: phi(x_T) on a log
+    axis with the level M dotted.
+    """
+    plt = _pyplot()
+    fig, (ax_j, ax_phi) = plt.subplots(1, 2, figsize=(11, 4.2))
+    T = list(result.grid)
+    for row in result.rows:
+        style = dict(marker="o", ms=3, lw=2.0 if row.name.startswith("ours") else 1.3)
+        ax_j.plot(T, row.costs, label=row.name, **style)
+        ax_phi.plot(T, row.terminal, label=row.name, **style)
+    ax_j.axhline(result.reference_cost, color="k", ls="--", lw=1, label=f"reference {result.reference_cost:.2f}")
+    lo = result.reference_cost
+    ax_j.set_ylim(lo - 0.05 * abs(lo) - 0.5, lo + 0.25 * abs(lo) + 2.0)
+    ax_j.set_xlabel("T (steps)")
+    ax_j.set_ylabel("sum_{k<T} c + phi(x_T)")
+    ax_j.set_title(f"Car case {result.case}: total cost")
+    ax_j.legend(fontsize=8)
+    ax_phi.set_yscale("log")
+    ax_phi.axhline(result.M, color="k", ls=":", lw=1, label=f"M = {result.M}")
+    ax_phi.set_xlabel("T (steps)")
+    ax_phi.set_ylabel("phi(x_T)")
+    ax_phi.set_title(f"Car case {result.case}: terminal cost")
+    ax_phi.legend(fontsize=8)
+    for ax in (ax_j, ax_phi):
+        ax.grid(alpha=0.3)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_table2_paths(result, path=None):
+    """The car's path (p_x, p_y) under each policy, with the target."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(5.5, 5))
+    for name, traj in result.trajectories.items():
+        ax.plot(traj.xs[:, 0], traj.xs[:, 1], label=name, lw=2.0 if name.startswith("ours") else 1.2)
+    ax.plot([10.0], [5.0], "k*", ms=12, label="target")
+    ax.set_xlabel("p_x (m)")
+    ax.set_ylabel("p_y (m)")
+    ax.set_aspect("equal", adjustable="datalim")
+    ax.set_title(f"Car case {result.case}: closed-loop paths")
+    ax.legend(fontsize=8)
+    ax.grid(alpha=0.3)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
+def plot_disturbance(result, path=None):
+    """Per noise level: cost J(steps) per trial (box) and fraction of time in Omega_M after entry."""
+    plt = _pyplot()
+    policies = []
+    for (_, name) in result.samples:
+        if name not in policies:
+            policies.append(name)
+    fig, axes = plt.subplots(2, len(result.levels), figsize=(5.2 * len(result.levels), 7), squeeze=False)
+    for j, level in enumerate(result.levels):
+        costs = [result.samples[(level, p)]["cost"] for p in policies]
+        fracs = [result.samples[(level, p)]["in_set"] for p in policies]
+        ax = axes[0, j]
+        ax.boxplot(costs, showfliers=True)
+        ax.set_xticks(range(1, len(policies) + 1), policies, rotation=20, fontsize=8)
+        ax.axhline(result.nominal_cost, color="k", ls="--", lw=1, label=f"noise-free J^M {result.nominal_cost:.2f}")
+        ax.set_title(f"noise level {level:g}: J({result.steps})")
+        ax.legend(fontsize=8)
+        ax.grid(alpha=0.3)
+        ax = axes[1, j]
+        import numpy as np
+
+        means = [float(np.nanmean(f)) if np.any(np.isfinite(f)) else 0.0 for f in fracs]
+        ax.bar(range(1, len(policies) + 1), [100 * m for m in means])
+        ax.set_xticks(range(1, len(policies) + 1), policies, rotation=20, fontsize=8)
+        ax.set_ylim(0, 100)
+        ax.set_ylabel("% of steps in Omega_M after entry")
+        ax.grid(alpha=0.3, axis="y")
+    fig.suptitle(f"Car case {result.case}: {result.trials} seeded trials per level")
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
