@@ -29,7 +29,8 @@ Because the rule makes x^T depend on x^(T-1), "brute force with the same warm st
 same scan continued to T_max, and it gives the same T* by construction; the tests also compare
 with *cold* solves (every T from zero controls). The speed comes from the warm start (the
 (T-1) optimum is close to the T optimum: a few iterations instead of dozens) and from stopping
-at T*, not from skipping horizons. All horizons share one compiled program (``capacity=T_max``).
+at T*, not from skipping horizons. Horizons share a few compiled programs (``capacities``:
+16, 64, 256, ... capped at T_max), never one per T.
 
 ``mode="grid"`` is the paper's procedure: T = step, 2 step, ... each warm-started from the
 previous grid solution padded with zeros, no restarts; T*_grid is the first grid T that hits.
@@ -151,6 +152,19 @@ def _check_horizons(T_max, T_min):
         raise ValueError(f"`T_max` must be >= T_min = {T_min} (and >= 1); got {T_max}")
 
 
+def capacities(T_max: int, *, smallest: int = 16, factor: int = 4) -> list[int]:
+    """The padded horizons a sweep to T_max compiles for: 16, 64, 256, ... capped at T_max.
+
+    Each T runs on the smallest capacity >= T, so short horizons do not pay for T_max stages
+    (at most ``factor`` x wasted work) and a sweep compiles O(log T_max) programs, not T_max.
+    """
+    out, c = [], smallest
+    while c < T_max:
+        out.append(c)
+        c *= factor
+    return out + [T_max]
+
+
 def _solve_fn(problem):
     if hasattr(problem, "solve_fh"):
         return problem.solve_fh
@@ -244,7 +258,7 @@ def first_hitting_time(
         horizons = list(range(T_min, T_max + 1))
     options = Options() if options is None else options
     solve_fh = _solve_fn(problem)
-    capacity = horizons[-1]
+    buckets = capacities(horizons[-1])
     m = problem.control_dim
     ckpt = None
     if checkpoint_dir is not None:
@@ -256,6 +270,7 @@ def first_hitting_time(
         ckpt = _Checkpoint(checkpoint_dir, settings)
 
     def solve_T(T, us_prev) -> tuple[Solution, str]:
+        capacity = next(b for b in buckets if b >= T)
         if warm == "cold":
             return solve_fh(T, np.zeros((T, m)), options=options, capacity=capacity), "cold"
         sol = solve_fh(T, extend_controls(us_prev, T), options=options, capacity=capacity)
@@ -300,9 +315,12 @@ def first_hitting_time(
         i = horizons.index(hit_T)
         row = rows[i]
         us0 = np.zeros((hit_T, m)) if row.start == "cold" or i == 0 else extend_controls(ckpt.us(horizons[i - 1]), hit_T)
-        hit = solve_fh(hit_T, us0, options=options, capacity=capacity)
+        hit = solve_fh(hit_T, us0, options=options, capacity=next(b for b in buckets if b >= hit_T))
     if last is None:
-        last = hit if hit is not None else solve_fh(rows[-1].T, extend_controls(us_prev, rows[-1].T), options=options, capacity=capacity)
+        T_last = rows[-1].T
+        last = hit if hit is not None else solve_fh(
+            T_last, extend_controls(us_prev, T_last), options=options, capacity=next(b for b in buckets if b >= T_last)
+        )
     if hit is None:
         return HorizonResult(None, None, last, tuple(rows), HorizonStatus.NOT_REACHED, mode, T_max, problem.M, problem.beta)
     status = HorizonStatus.REACHED if hit.status is Status.CONVERGED else HorizonStatus.UNCONVERGED

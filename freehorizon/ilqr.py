@@ -347,6 +347,7 @@ class _Carry(NamedTuple):
     trace_expected: Any
     trace_accepted: Any
     near: Any  # in the DDP phase (second-order terms on)
+    first_trial: Any  # line-search batch to start from: one above the last accepted one
 
 
 def _cond(traceable: bool, pred, true_fn, false_fn):
@@ -377,6 +378,9 @@ class _Trial(NamedTuple):
 def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T, beta) -> _Trial:
     """Backtracking over ``options.alphas``, ``backend.batch`` step sizes per trial (tried at once).
 
+    It starts one trial above the last accepted one (after a failure: at alpha = 1), so a
+    solver that crawls at small alphas does not pay for every larger alpha on every iteration.
+
     Accepts the largest alpha whose true decrease is positive and at least ``armijo`` times the
     model's prediction ``-(alpha d1 + alpha^2 d2 / 2)``; ``found`` is False when none is.
     """
@@ -395,7 +399,7 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
         j = jnp.argmax(good)
         return _Trial(t.i + 1, jnp.any(good), ls.xs[j], ls.us[j], J_a[j], a[j], expected[j])
 
-    init = _Trial(jnp.asarray(0), jnp.asarray(False), c.xs, c.us, c.J, jnp.asarray(0.0), jnp.asarray(0.0))
+    init = _Trial(c.first_trial, jnp.asarray(False), c.xs, c.us, c.J, jnp.asarray(0.0), jnp.asarray(0.0))
     return _while(backend.traceable, lambda t: ~t.found & (t.i < n_batches) & bw.ok, trial, init)
 
 
@@ -420,6 +424,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         trace_expected=jnp.zeros(n_iter),
         trace_accepted=jnp.zeros(n_iter, dtype=bool),
         near=jnp.asarray(False),
+        first_trial=jnp.asarray(0),
     )
 
     def step(c: _Carry) -> _Carry:
@@ -467,6 +472,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             trace_expected=c.trace_expected.at[c.it].set(jnp.where(accepted, ls.expected, 0.0)),
             trace_accepted=c.trace_accepted.at[c.it].set(accepted),
             near=near_new,
+            first_trial=jnp.where(accepted, jnp.maximum(ls.i - 2, 0), 0),
         )
 
     running = lambda c: c.status == Status.RUNNING.value  # noqa: E731

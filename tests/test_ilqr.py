@@ -5,6 +5,7 @@ import pytest
 
 import freehorizon as fh
 from freehorizon import ilqr
+from freehorizon.horizon import capacities
 from linear_quadratic import random_lq, riccati
 
 
@@ -49,11 +50,13 @@ def test_one_compilation_across_a_sweep():
     assert ilqr.TRACE_COUNT == before
 
 
-def test_sweep_compiles_once():
+def test_sweep_compiles_once_per_capacity_bucket():
     problem, _ = random_lq(5, unstable=True)
     before = ilqr.TRACE_COUNT
-    fh.first_hitting_time(problem, 30, stop_at_hit=False)
-    assert ilqr.TRACE_COUNT - before <= 1
+    res = fh.first_hitting_time(problem, 70, stop_at_hit=False)
+    assert len(res.table) == 70
+    assert capacities(70) == [16, 64, 70]
+    assert ilqr.TRACE_COUNT - before <= 3  # 70 horizons, three programs
 
 
 def test_line_search_never_increases_the_cost(car1_solution):
