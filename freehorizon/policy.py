@@ -10,9 +10,9 @@ With no noise and no model mismatch the plant follows the plan exactly (x_k = xs
 feedback term is zero). After T* the paper only needs *some* policy pi that keeps Omega_M
 forward invariant (assumption A3); this module supplies two:
 
-* :func:`lqr_terminal`: u = u_eq + K_lqr (x - x_eq), the discrete-time LQR of the linearization
-  at the target (the predecessor paper's choice). It exists only where that linearization is
-  stabilizable; :func:`lqr_terminal` checks this (PBH test) and raises otherwise.
+* :func:`lqr_terminal_policy`: u = u_goal - K (x - x_goal), the discrete-time LQR of the
+  linearization at the goal (the predecessor paper's choice), from :func:`freehorizon.lqr.lqr_terminal`.
+  It exists only where that linearization is stabilizable; its PBH check raises otherwise.
 * :class:`BrakeToStop`: the car's. The car's linearization at rest is *not* stabilizable (at
   v = 0 the heading and the lateral position cannot be moved), so no LQR exists. Inside
   Omega_M the position is within about 0.01 m of the target and the speed within 0.1 m/s, and
@@ -43,12 +43,11 @@ import time
 from typing import Callable
 
 import jax
-import jax.numpy as jnp
 import numpy as np
-import scipy.linalg
 
 from freehorizon.horizon import HorizonResult, first_hitting_time
 from freehorizon.ilqr import Options, Solution
+from freehorizon.lqr import LQRTerminal, lqr_terminal
 from freehorizon.problem import Problem, as_vector, check_scalar
 
 # ----------------------------------------------------------------------------- jitted callables
@@ -99,86 +98,41 @@ def car_terminal() -> BrakeToStop:
     return BrakeToStop(speed_index=3, accel_index=0, control_dim=2, tau=car.DT)
 
 
-@dataclasses.dataclass(frozen=True)
-class LQRTerminal:
-    """u = u_eq + K (x - x_eq); K [m, n] the infinite-horizon discrete LQR gain, P [n, n] its DARE solution."""
+@dataclasses.dataclass(frozen=True, eq=False)
+class LinearTerminal:
+    """u = u_goal - K (x - x_goal) in NumPy, from :func:`freehorizon.lqr.lqr_terminal` (kept as ``lqr``)."""
 
     K: np.ndarray
-    P: np.ndarray
-    x_eq: np.ndarray
-    u_eq: np.ndarray
+    x_goal: np.ndarray
+    u_goal: np.ndarray
+    lqr: LQRTerminal
 
     def __call__(self, x, k: int = 0) -> np.ndarray:
-        return self.u_eq + self.K @ (np.asarray(x, dtype=np.float64) - self.x_eq)
+        return self.u_goal - self.K @ (np.asarray(x, dtype=np.float64) - self.x_goal)
 
 
-def is_stabilizable(A: np.ndarray, B: np.ndarray, *, tol: float = 1e-9) -> bool:
-    """PBH test: rank [A - lambda I, B] = n for every eigenvalue |lambda| >= 1 of A."""
-    n = A.shape[0]
-    for lam in np.linalg.eigvals(A):
-        if abs(lam) >= 1.0 - tol:
-            Mpbh = np.hstack([A - lam * np.eye(n), B])
-            s = np.linalg.svd(Mpbh, compute_uv=False)
-            if s[-1] <= tol * max(1.0, s[0]):
-                return False
-    return True
+def lqr_terminal_policy(problem: Problem, x_goal=None, u_goal=None) -> LinearTerminal:
+    """The LQR policy of the linearization at the goal, from :func:`freehorizon.lqr.lqr_terminal`.
 
-
-def lqr_terminal(problem: Problem, x_eq, u_eq=None) -> LQRTerminal:
-    """The LQR policy of the linearization of ``problem`` at the equilibrium (x_eq, u_eq).
-
-    A = df/dx, B = df/du at (x_eq, u_eq); Q = d2c/dx2, R = d2c/du2 there. Raises a ValueError
-    when (x_eq, u_eq) is not an equilibrium (f(x_eq, u_eq) != x_eq), when (A, B) is not
-    stabilizable (the car at rest), or when the DARE has no stabilizing solution.
+    Raises its :class:`~freehorizon.lqr.NotStabilizableError` (a ValueError) where the
+    linearization is not stabilizable (the car at rest): pass a nonlinear terminal policy then,
+    e.g. :func:`car_terminal` or an MPC controller.
     """
-    n, m = problem.state_dim, problem.control_dim
-    x_eq = as_vector(x_eq, "x_eq", size=n)
-    u_eq = np.zeros(m) if u_eq is None else as_vector(u_eq, "u_eq", size=m)
-    xj, uj = jnp.asarray(x_eq), jnp.asarray(u_eq)
-    drift = np.max(np.abs(np.asarray(problem.dynamics(xj, uj)) - x_eq))
-    if drift > 1e-9 * (1.0 + np.max(np.abs(x_eq))):
-        raise ValueError(
-            f"`x_eq`, `u_eq` is not an equilibrium: |f(x_eq, u_eq) - x_eq| = {drift:.3g}. "
-            "Pass the target state and the input that holds it."
-        )
-    A, B = (np.asarray(J) for J in jax.jacfwd(problem.dynamics, argnums=(0, 1))(xj, uj))
-    (Q, _), (_, R) = jax.hessian(problem.running_cost, argnums=(0, 1))(xj, uj)
-    Q, R = np.asarray(Q), np.asarray(R)
-    if not is_stabilizable(A, B):
-        raise ValueError(
-            "The linearization (A, B) at `x_eq` is not stabilizable, so no LQR terminal policy "
-            "exists (the car at rest is such a system). Pass a nonlinear terminal policy, e.g. "
-            "`terminal=car_terminal()` for the car, or an MPC controller."
-        )
-    try:
-        P = scipy.linalg.solve_discrete_are(A, B, Q, R)
-    except (np.linalg.LinAlgError, ValueError) as exc:
-        raise ValueError(
-            f"The discrete ARE at `x_eq` has no stabilizing solution ({exc}); (A, Q^1/2) may not be "
-            "detectable. Pass a terminal policy explicitly."
-        ) from exc
-    K = -np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
-    return LQRTerminal(K, P, x_eq, u_eq)
+    lqr = lqr_terminal(problem, x_goal, u_goal)
+    return LinearTerminal(np.asarray(lqr.K), np.asarray(lqr.x_goal), np.asarray(lqr.u_goal), lqr)
 
 
 def default_terminal(problem: Problem) -> Callable:
-    """The car's :class:`BrakeToStop` for car problems, else the LQR at the quadratic target.
+    """The car's :class:`BrakeToStop` for car problems, else the LQR policy at the goal.
 
-    The target is read from ``problem.terminal_cost.x_target`` (and ``running_cost.u_target``);
+    The goal is the running cost's ``x_target`` / ``u_target`` (see :func:`freehorizon.lqr.lqr_terminal`);
     raises a ValueError asking for ``terminal=`` when there is none or no LQR exists.
     """
     from freehorizon.systems import car
 
     if problem.dynamics is car.car_dynamics:
         return car_terminal()
-    x_eq = getattr(problem.terminal_cost, "x_target", None)
-    if x_eq is None:
-        raise ValueError(
-            "`terminal` is required: the problem's terminal cost has no `x_target` to linearize at. "
-            "Pass `terminal=lqr_terminal(problem, x_eq, u_eq)` or another callable u = terminal(x, k)."
-        )
-    u_eq = getattr(problem.running_cost, "u_target", None)
-    return lqr_terminal(problem, np.asarray(x_eq), None if u_eq is None else np.asarray(u_eq))
+    return lqr_terminal_policy(problem)
 
 
 # ----------------------------------------------------------------------------- the policy

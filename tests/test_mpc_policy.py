@@ -22,7 +22,7 @@ from freehorizon.policy import (
     SimStatus,
     car_terminal,
     default_terminal,
-    lqr_terminal,
+    lqr_terminal_policy,
     simulate,
 )
 from freehorizon.systems.car import car
@@ -67,10 +67,12 @@ def _double_integrator(M=1e-3):
 
 def test_lqr_terminal_is_the_dare_gain_and_fixed_point_of_ilqr():
     problem = _double_integrator()
-    term = lqr_terminal(problem, np.zeros(2))
+    term = lqr_terminal_policy(problem)
     # Known answer: scipy's DARE; tolerance: both are direct solves of a well-conditioned 2x2 DARE.
-    np.testing.assert_allclose(term.P, P_DI, rtol=1e-10, atol=1e-12)
-    np.testing.assert_allclose(term.K, K_DI, rtol=1e-10, atol=1e-12)
+    # freehorizon.lqr expands c to second order (Q = c_xx / 2), so its value matrix is P_DI / 2.
+    np.testing.assert_allclose(term.lqr.P, 0.5 * P_DI, rtol=1e-10, atol=1e-12)
+    x = np.array([0.3, -0.7])
+    np.testing.assert_allclose(term(x, 0), K_DI @ x, rtol=1e-10, atol=1e-12)
     # With phi = 0.5 x'Px the Riccati recursion is at its fixed point: every iLQR gain is K_lqr
     # (python-control's "finite horizon with the DARE terminal cost reproduces LQR").
     sol = fh.solve(problem, 20, capacity=60)  # capacity 60: the program of the re-solve test
@@ -84,7 +86,7 @@ def test_lqr_terminal_is_the_dare_gain_and_fixed_point_of_ilqr():
 def test_car_has_no_lqr_terminal_policy():
     problem = car(2)
     with pytest.raises(ValueError, match="not stabilizable"):
-        lqr_terminal(problem, np.array([10.0, 5.0, 0.0, 0.0]))
+        lqr_terminal_policy(problem, np.array([10.0, 5.0, 0.0, 0.0]))
     assert isinstance(default_terminal(problem), BrakeToStop)
 
 
@@ -215,7 +217,7 @@ def test_plant_noise_is_injected_and_seeded(case2):
 
 def test_trajectory_scores():
     problem = _double_integrator(M=0.05)
-    term = lqr_terminal(problem, np.zeros(2))
+    term = lqr_terminal_policy(problem)
     traj = simulate(problem, term, 60)
     # cost_to is sum_{k<T} c + phi(x_T); phi = 0.5 x'Px is the exact LQR cost-to-go, so under the
     # LQR policy cost_to(T) is constant in T (Bellman equation of the LQ problem).
