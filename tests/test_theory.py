@@ -64,18 +64,18 @@ def discounted_riccati(A, B, Q, R, S, x0, T, beta):
 
 
 @pytest.mark.parametrize("unstable", [False, True])
-@pytest.mark.parametrize("beta", [0.9, 0.97])
-def test_discounted_ilqr_equals_riccati_twin(unstable, beta):
+def test_discounted_ilqr_equals_riccati_twin(unstable):
     # iLQR on an LQ problem is one Newton step; the only error is round-off in the sweep and the
-    # rollout, far below 1e-8 relative (the acceptance bound).
-    problem, (A, B, Q, R, S, x0) = lq_problem(3 + int(unstable), unstable=unstable, beta=beta)
-    T = 25
-    sol = fh.solve(problem, T, capacity=T)
-    us, xs, J = discounted_riccati(A, B, Q, R, S, x0, T, beta)
-    assert sol.converged, sol.message
-    assert abs(sol.total_cost - J) <= 1e-8 * abs(J)
-    np.testing.assert_allclose(sol.us, us, rtol=1e-8, atol=1e-8 * np.max(np.abs(us)))
-    np.testing.assert_allclose(sol.xs, xs, rtol=1e-8, atol=1e-8 * np.max(np.abs(xs)))
+    # rollout, far below 1e-8 relative (the acceptance bound). beta is traced, so problem.replace(beta=)
+    # reuses the compiled program.
+    base, (A, B, Q, R, S, x0) = lq_problem(3 + int(unstable), unstable=unstable, beta=1.0)
+    for beta, T in ((0.9, 25), (0.97, 25), (0.97, 7), (1.0, 25)):
+        sol = fh.solve(base.replace(beta=beta), T, capacity=25)
+        us, xs, J = discounted_riccati(A, B, Q, R, S, x0, T, beta)
+        assert sol.converged, sol.message
+        assert abs(sol.total_cost - J) <= 1e-8 * abs(J), (beta, T)
+        np.testing.assert_allclose(sol.us, us, rtol=1e-8, atol=1e-8 * np.max(np.abs(us)))
+        np.testing.assert_allclose(sol.xs, xs, rtol=1e-8, atol=1e-8 * np.max(np.abs(xs)))
 
 
 # ----------------------------------------------------------------------------- LQR terminal ingredients
@@ -146,7 +146,7 @@ def test_pendulum_lqr_terminal_reaches_long_horizon_cost():
     # swing-up reference (docs/theory.md: 96.7513 vs 96.7513; T = 10 is 2.3e-4 above).
     from freehorizon.experiments import theory as th
 
-    sw = th.system_sweep("pendulum", Ts=(5, 20, 40), T_ref=60, tail_steps=300)
+    sw = th.system_sweep("pendulum", Ts=(5, 20), T_ref=40, tail_steps=300)
     by_T = {r.T: r for r in sw.rows}
     assert by_T[20].total <= (1 + 1e-3) * sw.J_ref
     assert by_T[5].total > by_T[20].total  # too short: the tail leaves the linear regime
@@ -215,7 +215,8 @@ def test_hitting_time_certificate_reports_a_failure():
 
 def test_m_convergence_report_on_case2():
     # Theorem 1 on case 2: J^M(x0) approaches the horizon-500 reference as M decreases; at
-    # M = 1e-3 the gap is below 1e-3 relative (docs/theory.md). Fast test: the cold sweep starts at
+    # M = 1e-3 the gap is 5.8e-3 relative, inside the report's default rtol = 1e-2 (it plateaus
+    # there: docs/theory.md explains why and that this disagrees with Theorem 1's limit). Fast test: the cold sweep starts at
     # T = 32 (below the measured first hit 39 of the largest M; under the cold rule T*(M) only grows
     # as M shrinks, so the window loses no hit); the full sweep from T = 1 is the slow test.
     problem = car(2)

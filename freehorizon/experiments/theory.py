@@ -1,0 +1,353 @@
+"""Experiments on the paper's theory: LQR-terminal sweeps, M -> 0 convergence, the discount.
+
+1. :func:`lqr_sweep` (predecessor paper; Remark 1). For a linearly controllable system with
+   phi = the LQR cost-to-go x'Px, solve FH-OCP at T in ``Ts`` and score each transfer by
+
+       total(T) = transfer(T) + tail(T),   transfer = sum_{k<T} c(x_k, u_k),
+       tail     = sum_{j<tail_steps} c(x'_j, pi(x'_j)),  x'_0 = x_T, x'_{j+1} = f(x'_j, pi(x'_j))
+
+   (the LQR policy pi run on the nonlinear f), against FH-OCP at horizon ``T_ref`` = 150 with
+   phi = 0. The reference is solved twice: from zero controls (:func:`freehorizon.reference_solve`'s
+   start) and warm-started from the best transfer followed by its LQR tail, because from zero
+   controls a swing-up reference can stay in the hanging local minimum.
+2. :func:`m_convergence_experiment` (Theorem 1): :func:`freehorizon.certify.m_convergence` on car
+   cases 1 and 2.
+3. :func:`discount_experiment` (Section IV, final remark): for each beta, which car starts on a
+   grid around the target reach Omega_M within T_max under D-ACOCP, and when.
+
+Each returns a frozen dataclass with ``as_dict()`` (JSON-ready); plots are free functions below.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import math
+from typing import Callable, Sequence
+
+import numpy as np
+
+from freehorizon.horizon import first_hitting_time, reference_solve
+from freehorizon.ilqr import Options, solve
+from freehorizon.problem import Problem
+
+
+def _jsonable(obj):
+    if dataclasses.is_dataclass(obj):
+        return {k: _jsonable(v) for k, v in dataclasses.asdict(obj).items()}
+    if isinstance(obj, dict):
+        return {str(k): _jsonable(v) for k, v in obj.items()}
+    if isinstance(obj, (list, tuple)):
+        return [_jsonable(v) for v in obj]
+    if isinstance(obj, np.ndarray):
+        return _jsonable(obj.tolist())
+    if isinstance(obj, (np.floating, float)):
+        v = float(obj)
+        return v if math.isfinite(v) else None
+    if isinstance(obj, np.integer):
+        return int(obj)
+    return obj
+
+
+# ----------------------------------------------------------------------------- 1. LQR-terminal sweeps
+
+
+@dataclasses.dataclass(frozen=True)
+class SweepRow:
+    """One horizon: transfer = sum c over the plan, tail = LQR closed-loop cost from x_T, phi_T = x_T'Px_T."""
+
+    T: int
+    transfer: float
+    tail: float
+    total: float
+    phi_T: float
+    iterations: int
+    status: str
+
+
+@dataclasses.dataclass(frozen=True)
+class LQRSweep:
+    """The LQR-terminal sweep of one system (see the module docstring).
+
+    rows: one per T. J_ref_cold / J_ref_warm: the horizon-T_ref references (phi = 0) from zero
+    controls and from the best transfer + LQR tail; J_ref = J_ref_warm (the branch that reaches
+    the goal; J_ref_cold when no transfer had a finite total). ref_cold_final_state shows where
+    the zero-control reference ends (near hanging on the pendulum and the cart-pole). T_short: the smallest T
+    whose total is within ``match_rtol`` of J_ref (None if none); T_hit: the first T with
+    phi(x_T) <= M.
+    """
+
+    system: str
+    x0: tuple[float, ...]
+    rows: tuple[SweepRow, ...]
+    T_ref: int
+    J_ref_cold: float
+    J_ref_warm: float
+    J_ref: float
+    ref_cold_final_state: tuple[float, ...]
+    tail_steps: int
+    match_rtol: float
+    T_short: int | None
+    T_hit: int | None
+    M: float
+
+    def as_dict(self) -> dict:
+        return _jsonable(self)
+
+
+def lqr_sweep(
+    problem: Problem,
+    lqr,
+    *,
+    Ts: Sequence[int] = (5, 10, 15, 20, 25, 30, 40, 50, 60, 80, 100, 150),
+    T_ref: int = 150,
+    tail_steps: int = 500,
+    match_rtol: float = 1e-3,
+    capacity: int | None = None,
+    options: Options | None = None,
+    progress: Callable[[int], None] | None = None,
+) -> LQRSweep:
+    """Sweep T with phi = ``lqr.terminal_cost`` (``problem`` must use it) and score transfer + LQR tail.
+
+    Args:
+      problem: a Problem whose terminal cost is the LQR cost-to-go (e.g. ``systems.make("pendulum")``).
+      lqr: its :class:`freehorizon.lqr.LQRTerminal` (for the tail policy).
+      Ts: horizons to solve (each from zero controls), all below one ``capacity`` (default max(Ts)).
+      T_ref: the reference horizon (phi = 0). tail_steps: the length of the LQR tail (>= 1).
+      match_rtol: "reaches the long-horizon cost" means total <= (1 + match_rtol) J_ref.
+    """
+    from freehorizon.lqr import policy_rollout
+
+    Ts = tuple(sorted(int(t) for t in Ts))
+    if not Ts or Ts[0] < 1:
+        raise ValueError(f"`Ts` must be a non-empty sequence of horizons >= 1; got {Ts}")
+    capacity = max(Ts) if capacity is None else int(capacity)
+    rows, best, tails = [], None, {}
+    for T in Ts:
+        sol = solve(problem, T, options=options, capacity=capacity)
+        _, us_tail, costs = policy_rollout(problem, lqr.policy, sol.xs[-1], tail_steps)
+        beta_T = problem.beta**T
+        tail = float(beta_T * np.sum(problem.beta ** np.arange(tail_steps) * costs))
+        total = sol.running_cost + tail
+        if not np.isfinite(total):
+            total = tail = float("inf")
+        rows.append(SweepRow(T, sol.running_cost, tail, total, sol.terminal_cost, sol.iterations, sol.status.name))
+        tails[T] = (sol.us, us_tail)
+        if np.isfinite(total) and (best is None or total < best[1]):
+            best = (T, total)
+        if progress is not None:
+            progress(T)
+    ref_cold = reference_solve(problem, T_ref, options=options)
+    J_ref_warm = float("inf")
+    if best is not None:
+        us_plan, us_tail = tails[best[0]]
+        us_init = np.concatenate([us_plan, us_tail])[:T_ref]
+        if us_init.shape[0] < T_ref:
+            us_init = np.concatenate([us_init, np.zeros((T_ref - us_init.shape[0], problem.control_dim))])
+        zero_phi = ref_cold_problem(problem)
+        J_ref_warm = solve(zero_phi, T_ref, us_init, options=options).total_cost
+    # The swing-up branch is the infinite-horizon candidate: the zero-control reference may stay near
+    # the hanging equilibrium, whose cost grows without bound with the horizon.
+    J_ref = J_ref_warm if np.isfinite(J_ref_warm) else ref_cold.total_cost
+    T_short = next((r.T for r in rows if r.total <= (1 + match_rtol) * J_ref), None)
+    T_hit = next((r.T for r in rows if r.phi_T <= problem.M), None)
+    return LQRSweep(problem.name, tuple(map(float, problem.x0)), tuple(rows), T_ref, ref_cold.total_cost, J_ref_warm,
+                    J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M)
+
+
+def _zero_terminal(x):
+    import jax.numpy as jnp
+
+    return jnp.zeros((), dtype=x.dtype)
+
+
+def ref_cold_problem(problem: Problem) -> Problem:
+    """``problem`` with phi = 0 (the reference's FH-OCP); the zero callable is shared (one compile)."""
+    return problem.replace(terminal_cost=_zero_terminal)
+
+
+def system_sweep(name: str, **kwargs) -> LQRSweep:
+    """:func:`lqr_sweep` on a registered LQR-terminal system: "pendulum", "pendulum-75deg", "cartpole"."""
+    from freehorizon import systems
+    from freehorizon.systems import cartpole, pendulum
+
+    if name not in ("pendulum", "pendulum-75deg", "cartpole"):
+        raise ValueError(f"`name` must be 'pendulum', 'pendulum-75deg' or 'cartpole'; got {name!r}")
+    problem = systems.make(name)
+    lqr = cartpole.cartpole_lqr(problem.beta) if name == "cartpole" else pendulum.pendulum_lqr(problem.beta)
+    return lqr_sweep(problem, lqr, **kwargs)
+
+
+def plot_lqr_sweep(sweeps: Sequence[LQRSweep], path) -> None:
+    """Total / transfer / tail cost against T, one panel per sweep, the reference dashed."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, axes = plt.subplots(1, len(sweeps), figsize=(4.5 * len(sweeps), 3.5), squeeze=False)
+    for ax, sw in zip(axes[0], sweeps):
+        T = [r.T for r in sw.rows]
+        ax.plot(T, [r.total for r in sw.rows], "o-", label="transfer + LQR tail")
+        ax.plot(T, [r.transfer for r in sw.rows], "s--", ms=3, label="transfer")
+        ax.axhline(sw.J_ref, color="k", ls=":", label=f"T={sw.T_ref}, phi=0 (best start)")
+        if np.isfinite(sw.J_ref_cold) and sw.J_ref_cold != sw.J_ref:
+            ax.axhline(sw.J_ref_cold, color="r", ls=":", label=f"T={sw.T_ref}, phi=0 (zero start)")
+        ax.set_yscale("log")
+        ax.set_xlabel("T (steps)")
+        ax.set_title(f"{sw.system}")
+        ax.legend(fontsize=7)
+    axes[0][0].set_ylabel("cost")
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- 2. M -> 0
+
+
+DEFAULT_MS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001, 0.0003)
+
+
+def m_convergence_experiment(cases: Sequence[int] = (1, 2), *, Ms: Sequence[float] = DEFAULT_MS, T_max: int = 150,
+                             T_ref: int = 500, warm: str = "cold", rtol: float = 1e-2, progress=None) -> dict:
+    """Theorem 1 on the car: {case: :class:`freehorizon.certify.MConvergenceReport`}."""
+    from freehorizon.certify import m_convergence
+    from freehorizon.systems.car import car
+
+    return {int(c): m_convergence(car(int(c)), Ms, T_max=T_max, T_ref=T_ref, warm=warm, rtol=rtol, progress=progress)
+            for c in cases}
+
+
+def plot_m_convergence(reports: dict, path) -> None:
+    """|J^M(x0) - J*| against M (log-log) per case, and T*(M)."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.5))
+    for case, rep in reports.items():
+        M = [m for m, g in zip(rep.M, rep.gap) if g is not None]
+        g = [abs(x) for x in rep.gap if x is not None]
+        ax1.loglog(M, g, "o-", label=f"case {case} (J* = {rep.J_ref:.5g})")
+        ax2.semilogx(M, [t for t in rep.T_star if t is not None], "o-", label=f"case {case}")
+    ax1.loglog(rep.M, rep.M, "k:", label="gap = M")
+    ax1.set_xlabel("M")
+    ax1.set_ylabel("|J^M(x0) - J*|")
+    ax1.invert_xaxis()
+    ax1.legend(fontsize=7)
+    ax2.set_xlabel("M")
+    ax2.set_ylabel("T*(M) (steps)")
+    ax2.invert_xaxis()
+    ax2.legend(fontsize=7)
+    fig.tight_layout()
+    fig.savefig(path, dpi=120)
+    plt.close(fig)
+
+
+# ----------------------------------------------------------------------------- 3. the discount
+
+
+DEFAULT_BETAS = (1.0, 0.999, 0.99, 0.97, 0.95)
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscountResult:
+    """Region of attraction of D-ACOCP on the car, per beta.
+
+    offsets [n_grid]: the grid of (dx, dy) offsets from the target (metres), the same on both
+    axes; starts are x0 = (10 + dx, 5 + dy, heading, speed). T_star[beta][i][j]: the grid
+    first-hitting time at (dx = offsets[j], dy = offsets[i]), None when Omega_M is not reached by
+    T_max. reached[beta]: how many starts reach.
+    """
+
+    betas: tuple[float, ...]
+    offsets: tuple[float, ...]
+    heading: float
+    speed: float
+    T_max: int
+    grid_step: int
+    T_star: dict
+    J_M: dict
+    reached: dict
+    n_starts: int
+
+    def as_dict(self) -> dict:
+        return _jsonable(self)
+
+
+def discount_experiment(
+    betas: Sequence[float] = DEFAULT_BETAS,
+    *,
+    n_grid: int = 5,
+    extent: float = 6.0,
+    heading: float = 0.0,
+    speed: float = 0.0,
+    T_max: int = 120,
+    grid_step: int = 10,
+    options: Options | None = None,
+    progress: Callable[[float, int], None] | None = None,
+) -> DiscountResult:
+    """For each beta, run D-ACOCP from every start of an ``n_grid`` x ``n_grid`` grid around the car target.
+
+    Args:
+      betas: discounts in (0, 1]. n_grid: points per axis (>= 2; cost grows as n_grid^2 len(betas)).
+      extent: the grid spans offsets in [-extent, extent] metres on both axes.
+      heading, speed: theta and v of every start (default: at rest, facing +x).
+      T_max, grid_step: the search is :func:`first_hitting_time` with ``mode="grid"`` (the paper's
+        10-step grid, each horizon warm-started from the previous grid solution), T <= T_max.
+    """
+    from freehorizon.systems.car import TARGET, car
+
+    if not isinstance(n_grid, (int, np.integer)) or n_grid < 2:
+        raise ValueError(f"`n_grid` must be an integer >= 2; got {n_grid!r}")
+    betas = tuple(float(b) for b in betas)
+    offsets = tuple(float(v) for v in np.linspace(-extent, extent, n_grid))
+    T_star, J_M, reached = {}, {}, {}
+    for beta in betas:
+        Tm, Jm = [], []
+        for dy in offsets:
+            row_T, row_J = [], []
+            for dx in offsets:
+                x0 = np.array([TARGET[0] + dx, TARGET[1] + dy, heading, speed])
+                p = car(x0=x0, beta=beta)
+                if p.in_terminal_set(x0):
+                    row_T.append(0), row_J.append(max(p.phi(x0), p.M))
+                    continue
+                r = first_hitting_time(p, T_max, mode="grid", grid_step=grid_step, options=options)
+                row_T.append(r.T_star), row_J.append(r.J_M)
+            Tm.append(row_T), Jm.append(row_J)
+            if progress is not None:
+                progress(beta, len(Tm))
+        T_star[beta], J_M[beta] = Tm, Jm
+        reached[beta] = int(sum(t is not None for row in Tm for t in row))
+    return DiscountResult(betas, offsets, float(heading), float(speed), int(T_max), int(grid_step), T_star, J_M,
+                          reached, n_grid * n_grid)
+
+
+def plot_discount(result: DiscountResult, path) -> None:
+    """One panel per beta: the grid T* of each start (colour), crosses where Omega_M is not reached."""
+    import matplotlib
+
+    matplotlib.use("Agg")
+    import matplotlib.pyplot as plt
+
+    nb = len(result.betas)
+    fig, axes = plt.subplots(1, nb, figsize=(3.2 * nb, 3.4), squeeze=False)
+    off = np.asarray(result.offsets)
+    vmax = result.T_max
+    im = None
+    for ax, beta in zip(axes[0], result.betas):
+        T = np.array([[np.nan if t is None else t for t in row] for row in result.T_star[beta]], dtype=float)
+        h = 0.5 * (off[1] - off[0])
+        im = ax.imshow(T, origin="lower", extent=(off[0] - h, off[-1] + h, off[0] - h, off[-1] + h), vmin=0, vmax=vmax,
+                       cmap="viridis", interpolation="nearest")
+        ii, jj = np.where(np.isnan(T))
+        ax.plot(off[jj], off[ii], "rx", ms=6)
+        ax.plot(0, 0, "w*", ms=8)
+        ax.set_title(f"beta={beta:g}: {result.reached[beta]}/{result.n_starts} reach")
+        ax.set_xlabel("dx (m)")
+    axes[0][0].set_ylabel("dy (m)")
+    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="T* (steps; x = not reached)")
+    fig.savefig(path, dpi=120, bbox_inches="tight")
+    plt.close(fig)
