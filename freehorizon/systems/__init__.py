@@ -49,4 +49,5 @@ def _load_builtin() -> None:
     register("pendulum", lambda **kw: pendulum.pendulum("down", **kw))
     register("pendulum-75deg", lambda **kw: pendulum.pendulum("75deg", **kw))
     register("cartpole", lambda **kw: cartpole.cartpole(**kw))
+    from freehorizon.systems import unicycle; register("unicycle", unicycle.unicycle)  # noqa: E702
     from freehorizon.systems import fish as _f, swimmer as _s; [register(f"fish-case{c}", lambda c=c, **kw: _f.fish(c, **kw)) for c in (1, 2)]; [register(f"swimmer{n}", lambda n=n, **kw: _s.swimmer(n, **kw)) for n in (3, 6)]  # noqa: E501,E702

@@ -1,0 +1,256 @@
+"""What every benchmark shares: timing, the machine description and appending to RESULTS.md.
+
+Timing rule: ``measure(fn, repeats=R, warmup=W)`` calls ``fn`` once and records that first
+call's time as ``first_s`` (for a JAX program this is tracing + compilation + one run, i.e.
+the compile time is ``first_s - median_s``), then runs ``W`` more unrecorded warm-up calls,
+then ``R`` recorded calls; ``median_s`` is their median. Peers with no compile step (crocoddyl)
+report the construction time of their problem as ``setup_s`` instead.
+
+The shared machine is often loaded by other jobs: the description records the load average
+before the run, and a benchmark's ratios are only meaningful within one run.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import datetime
+import os
+import platform
+import shlex
+import statistics
+import subprocess
+import sys
+import time
+from pathlib import Path
+from typing import Callable, Sequence
+
+RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
+ROOT = Path(__file__).resolve().parent.parent
+
+
+@dataclasses.dataclass(frozen=True)
+class Timing:
+    """Seconds: ``first_s`` (first call, incl. compilation), ``median_s``/``min_s``/``max_s`` of ``times_s``."""
+
+    first_s: float
+    median_s: float
+    min_s: float
+    max_s: float
+    times_s: tuple[float, ...]
+
+    @property
+    def compile_s(self) -> float:
+        """First call minus a steady call: the tracing and compile time of a JIT program."""
+        return max(self.first_s - self.median_s, 0.0)
+
+
+def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> tuple[Timing, object]:
+    """Time ``fn()``: first call apart, ``warmup`` unrecorded calls, then ``repeats`` recorded.
+
+    Returns the :class:`Timing` and the result of the last call.
+    """
+    if repeats < 1:
+        raise ValueError(f"`repeats` must be >= 1; got {repeats}")
+    if warmup < 0:
+        raise ValueError(f"`warmup` must be >= 0; got {warmup}")
+    t = time.perf_counter()
+    out = fn()
+    first = time.perf_counter() - t
+    for _ in range(warmup):
+        out = fn()
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        out = fn()
+        times.append(time.perf_counter() - t)
+    return Timing(first, statistics.median(times), min(times), max(times), tuple(times)), out
+
+
+def _version(module: str) -> str:
+    try:
+        from importlib.metadata import version
+
+        return version(module)
+    except Exception:  # noqa: BLE001 - not installed
+        return "not installed"
+
+
+def _cpu_model() -> str:
+    try:
+        for line in Path("/proc/cpuinfo").read_text().splitlines():
+            if line.startswith("model name"):
+                return line.split(":", 1)[1].strip()
+    except OSError:
+        pass
+    return platform.processor() or "unknown CPU"
+
+
+def _git() -> str:
+    try:
+        rev = subprocess.run(
+            ["git", "rev-parse", "--short", "HEAD"], cwd=ROOT, capture_output=True, text=True, check=True
+        ).stdout.strip()
+        dirty = subprocess.run(
+            ["git", "status", "--porcelain", "--untracked-files=no"], cwd=ROOT, capture_output=True, text=True
+        ).stdout.strip()
+        return rev + (" (uncommitted changes in tracked files)" if dirty else "")
+    except Exception:  # noqa: BLE001
+        return "unknown"
+
+
+def machine() -> dict:
+    """The machine and software of this run, as a flat dict of strings."""
+    try:
+        load = " ".join(Path("/proc/loadavg").read_text().split()[:3])
+    except OSError:
+        load = "unknown"
+    import jax
+
+    return {
+        "date (UTC)": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M"),
+        "cpu": f"{_cpu_model()}, {os.cpu_count()} logical cores",
+        "load average (1, 5, 15 min) before": load,
+        "os": f"{platform.system()} {platform.release()}",
+        "python": platform.python_version(),
+        "jax": f"{jax.__version__} (backend {jax.default_backend()}, float64)",
+        "numpy": _version("numpy"),
+        "crocoddyl": _version("crocoddyl"),
+        "casadi": _version("casadi"),
+        "freehorizon commit": _git(),
+    }
+
+
+def command() -> str:
+    """The command line of this process, as one would retype it from the repository root."""
+    argv = list(sys.argv)
+    main = sys.modules.get("__main__")
+    spec = getattr(main, "__spec__", None)
+    if spec is not None and spec.name:
+        head = ["python", "-m", spec.name]
+    else:
+        try:
+            script = str(Path(argv[0]).resolve().relative_to(ROOT))
+        except ValueError:
+            script = argv[0]
+        head = ["python", script]
+    return shlex.join(head + argv[1:])
+
+
+def markdown_table(header: Sequence[str], rows: Sequence[Sequence[object]]) -> str:
+    def cell(v) -> str:
+        if isinstance(v, float):
+            return f"{v:.6g}"
+        return str(v)
+
+    lines = ["| " + " | ".join(header) + " |", "|" + "|".join("---" for _ in header) + "|"]
+    lines += ["| " + " | ".join(cell(v) for v in row) + " |" for row in rows]
+    return "\n".join(lines)
+
+
+def report(
+    title: str,
+    table: str,
+    *,
+    notes: Sequence[str] = (),
+    append: bool = True,
+    results: Path = RESULTS,
+    machine_info: dict | None = None,
+) -> str:
+    """Print the section (title, table, notes, machine, command) and append it to ``results``."""
+    info = machine() if machine_info is None else machine_info
+    parts = [f"## {title}", "", table, ""]
+    parts += [f"- {n}" for n in notes]
+    if notes:
+        parts.append("")
+    parts.append("Machine: " + "; ".join(f"{k}: {v}" for k, v in info.items()) + ".")
+    parts += ["", "Command:", "", "```", command(), "```", ""]
+    text = "\n".join(parts)
+    print(text)
+    if append:
+        results = Path(results)
+        header = "" if results.exists() else "# Benchmark results\n\nAppended by the scripts in benchmarks/.\n\n"
+        with results.open("a") as fh:
+            fh.write(header + text + "\n")
+    return text
+
+
+def ms(seconds: float) -> float:
+    return 1e3 * seconds
+
+
+# ----------------------------------------------------------------------------- where our time goes
+
+
+@dataclasses.dataclass(frozen=True)
+class PieceProfile:
+    """Per-call median times (s) of the pieces of one freehorizon solve, and how often each ran.
+
+    ``pieces`` maps a piece name to (median seconds per call, calls in the solve); ``model_s``
+    is the sum of time x calls; ``measured_s`` is the median of the whole compiled solve, so
+    ``measured_s - model_s`` is what the loop itself (and the Python wrapper) costs.
+    """
+
+    pieces: dict
+    model_s: float
+    measured_s: float
+
+
+def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfile:
+    """Time rollout, derivatives, backward_pass and one line-search trial, each jitted alone.
+
+    The calls per solve come from the solution's trace: one backward pass per iteration plus
+    two after the loop (gains at mu = 0 and at the last mu), one derivative evaluation per
+    accepted step plus the initial one, two rollouts (initial and final), and per iteration
+    the line-search trials up to the accepted step size (all of ``options.alphas`` when none
+    was accepted, none at a final stationary iteration).
+    """
+    import jax
+    import jax.numpy as jnp
+    import numpy as np
+
+    from freehorizon import ilqr
+
+    sol = ilqr.solve(problem, T, options=options)
+    backend = ilqr.JaxBackend(
+        problem.dynamics, problem.running_cost, problem.terminal_cost, T, second_order=options.second_order
+    )
+    x0 = jnp.asarray(problem.x0)
+    us = jnp.asarray(sol.us)
+    Tj, beta = jnp.asarray(T), jnp.asarray(problem.beta)
+    rollout = jax.jit(backend.rollout)
+    derivatives = jax.jit(backend.derivatives)
+    r = rollout(x0, us, Tj, beta)
+    D = derivatives(r.xs, r.us, Tj)
+    bw = ilqr.backward_pass(D, 0.0, beta, Tj)
+    trial = jax.jit(lambda a: backend.line_search(x0, r.xs, r.us, bw.K, bw.k, a, Tj, beta))
+    one = jnp.ones(1)
+
+    def med(fn):
+        timing, _ = measure(lambda: jax.block_until_ready(fn()), repeats=repeats, warmup=2)
+        return timing.median_s
+
+    alphas = list(options.alphas)
+    trials = 0
+    for i, rec in enumerate(sol.trace):
+        if rec.accepted:
+            trials += alphas.index(min(alphas, key=lambda a: abs(a - rec.alpha))) + 1
+        elif not (i == len(sol.trace) - 1 and sol.converged):
+            trials += len(alphas)
+    accepted = sum(rec.accepted for rec in sol.trace)
+    pieces = {
+        "rollout": (med(lambda: rollout(x0, us, Tj, beta)), 2),
+        "derivatives": (med(lambda: derivatives(r.xs, r.us, Tj)), 1 + accepted),
+        "backward_pass": (med(lambda: ilqr.backward_pass(D, 0.0, beta, Tj)), sol.iterations + 2),
+        "line-search trial (1 step size)": (med(lambda: trial(one)), trials),
+    }
+    model = sum(t * n for t, n in pieces.values())
+    whole, _ = measure(lambda: ilqr.solve(problem, T, options=options), repeats=repeats, warmup=2)
+    return PieceProfile({k: (float(t), int(n)) for k, (t, n) in pieces.items()}, float(model), whole.median_s)
+
+
+def profile_table(p: PieceProfile) -> str:
+    rows = [[name, f"{ms(t):.3f}", n, f"{ms(t * n):.3f}"] for name, (t, n) in p.pieces.items()]
+    rows.append(["sum of pieces", "", "", f"{ms(p.model_s):.3f}"])
+    rows.append(["whole solve (measured)", "", "", f"{ms(p.measured_s):.3f}"])
+    rows.append(["loop + wrapper overhead", "", "", f"{ms(p.measured_s - p.model_s):.3f}"])
+    return markdown_table(["piece (each jitted alone)", "ms per call", "calls per solve", "ms per solve"], rows)

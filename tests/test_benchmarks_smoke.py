@@ -1,0 +1,101 @@
+"""The benchmarks run on tiny sizes, and their peers state the same problems as ours.
+
+No timing is asserted (timings live in benchmarks/RESULTS.md). The peers (crocoddyl, casadi)
+are optional: `pip install -e .[bench]`; without them these tests skip with that message.
+"""
+
+from __future__ import annotations
+
+import sys
+from pathlib import Path
+
+import numpy as np
+import pytest
+
+sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import jax.numpy as jnp  # noqa: E402
+
+import freehorizon as fh  # noqa: E402
+from freehorizon.systems import make  # noqa: E402
+from freehorizon.systems import car as carmod  # noqa: E402
+
+NEEDS = "not installed: `pip install -e .[bench]` (crocoddyl, casadi) to run the benchmarks"
+
+
+def test_unicycle_is_crocoddyls_action_model():
+    """f, c and phi equal crocoddyl's calc (running node and terminal node) at random points.
+
+    Both evaluate the same few float64 operations, so they agree to round-off (1e-12 relative).
+    """
+    crocoddyl = pytest.importorskip("crocoddyl", reason=f"crocoddyl {NEEDS}")
+    model = crocoddyl.ActionModelUnicycle()
+    data = model.createData()
+    problem = make("unicycle")
+    rng = np.random.default_rng(0)
+    for _ in range(5):
+        x, u = rng.normal(size=3), rng.normal(size=2)
+        model.calc(data, x, u)
+        np.testing.assert_allclose(np.asarray(problem.dynamics(jnp.asarray(x), jnp.asarray(u))), data.xnext, rtol=1e-12)
+        np.testing.assert_allclose(float(problem.running_cost(jnp.asarray(x), jnp.asarray(u))), data.cost, rtol=1e-12)
+        model.calc(data, x)
+        np.testing.assert_allclose(float(problem.terminal_cost(jnp.asarray(x))), data.cost, rtol=1e-12)
+
+
+def test_unicycle_validates_arguments():
+    with pytest.raises(ValueError, match="cost_weights"):
+        make("unicycle", cost_weights=(10.0, 0.0))
+    with pytest.raises(ValueError, match="dt"):
+        make("unicycle", dt=-0.1)
+
+
+def test_ipopt_model_rolls_out_freehorizons_car():
+    """CasADi's F (100 Euler substeps, unrolled) equals freehorizon's car step to round-off."""
+    pytest.importorskip("casadi", reason=f"casadi {NEEDS}")
+    from benchmarks.car_ipopt import IpoptCar
+
+    T = 3
+    nlp = IpoptCar(T, carmod.CASES[1])
+    us = np.array([[0.5, 0.1], [-0.2, -0.05], [0.0, 0.2]])
+    xs = [carmod.CASES[1]]
+    for u in us:
+        xs.append(np.asarray(carmod.car_dynamics(jnp.asarray(xs[-1]), jnp.asarray(u))))
+    np.testing.assert_allclose(nlp.rollout(us), np.array(xs), rtol=1e-12, atol=1e-12)
+
+
+def test_unicycle_benchmark_runs(tmp_path):
+    pytest.importorskip("crocoddyl", reason=f"crocoddyl {NEEDS}")
+    from benchmarks import unicycle
+
+    out = tmp_path / "RESULTS.md"
+    res = unicycle.run(5, repeats=1, warmup=0, profile=True, default_options_row=False, append=True, results=out)
+    assert res.crocoddyl_missing is None
+    # Same problem, same local optimum: the final costs agree (the benchmark's requirement).
+    assert max(r.rel_diff for r in res.rows) < 1e-6
+    text = out.read_text()
+    assert "Unicycle T = 5" in text and "Machine:" in text and "Command:" in text
+
+
+def test_car_ipopt_benchmark_runs(tmp_path):
+    pytest.importorskip("casadi", reason=f"casadi {NEEDS}")
+    from benchmarks import car_ipopt
+
+    out = tmp_path / "RESULTS.md"
+    res = car_ipopt.run(20, repeats=1, warmup=0, profile=False, append=True, results=out)
+    assert res.casadi_missing is None
+    # At T = 20 both reach the same optimum (cost 308.09...), and IPOPT started at freehorizon's
+    # solution stays there: both minimize the same function (IPOPT tol 1e-10 -> 1e-6 is loose).
+    assert max(r.rel_diff for r in res.rows) < 1e-6
+    assert "CasADi + IPOPT" in out.read_text()
+
+
+def test_acocp_benchmark_runs(tmp_path):
+    pytest.importorskip("casadi", reason=f"casadi {NEEDS}")
+    from benchmarks import acocp_vs_ipopt, car_ipopt
+
+    out = tmp_path / "RESULTS.md"
+    # TIGHT at capacity 20 is the program the car test above compiled: no second compile.
+    res = acocp_vs_ipopt.run(20, repeats=1, brute_repeats=1, options=car_ipopt.TIGHT, append=True, results=out)
+    assert len(res.rows) == 3
+    assert res.rows[1].horizons_solved == 20
+    assert "Free final time" in out.read_text()
