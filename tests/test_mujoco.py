@@ -157,9 +157,12 @@ def test_pendulum_same_ilqr_solution_as_jax():
 def test_fish_solve_is_deterministic_and_thread_independent():
     T = 15
     opts = fh.Options(max_iter=4)
-    one = fish(1, threads=1).solve_fh(T, options=opts)
-    two = fish(1, threads=2).solve_fh(T, options=opts)
-    again = fish(1, threads=2).solve_fh(T, options=opts)
+    one = fish(1, threads=1).solve_fh(T, options=opts, capacity=16)
+    two = fish(1, threads=2).solve_fh(T, options=opts, capacity=16)
+    fast = fish(1, threads=2)
+    fast_backend = fast.backend(16)
+    fast_backend.parallel_min_T = 1  # force the threaded paths at this small T
+    again = fast.solve_fh(T, options=opts, capacity=16)
     assert np.all(np.isfinite(one.xs)) and np.isfinite(one.total_cost)
     for s in (two, again):
         np.testing.assert_array_equal(one.us, s.us)
@@ -216,7 +219,30 @@ def test_registered_mujoco_systems(name):
     assert np.all(np.isfinite(x)) and np.isfinite(s.phi(x))
     A, B = s.linearize(x, us[0])
     assert A.shape == (s.tangent_dim, s.tangent_dim) and B.shape == (s.tangent_dim, s.control_dim)
-    a = s.solve_fh(T, options=fh.Options(max_iter=2))
-    b = s.solve_fh(T, options=fh.Options(max_iter=2))
+    a = s.solve_fh(T, options=fh.Options(max_iter=2), capacity=16)
+    b = s.solve_fh(T, options=fh.Options(max_iter=2), capacity=16)
     np.testing.assert_array_equal(a.us, b.us)
     assert isinstance(a, ilqr.Solution)
+
+
+def test_killed_sweep_resumes_to_the_identical_result(tmp_path):
+    """A sweep interrupted after a checkpoint and rerun gives the same T*, table and plan."""
+    mj, _ = _pendulums()
+    opts = fh.Options(max_iter=60)
+    args = dict(mode="exact", T_min=14, restart_every=0, options=opts)  # T* = 20 (measured)
+    full = fh.first_hitting_time(mj, 24, checkpoint_dir=tmp_path / "full", **args)
+    assert full.T_star is not None and 14 < full.T_star <= 24
+
+    class Killed(Exception):
+        pass
+
+    def kill_at(T, row):
+        if T == full.T_star - 3:
+            raise Killed
+
+    with pytest.raises(Killed):
+        fh.first_hitting_time(mj, 24, checkpoint_dir=tmp_path / "run", progress=kill_at, **args)
+    resumed = fh.first_hitting_time(mj, 24, checkpoint_dir=tmp_path / "run", **args)
+    assert resumed.T_star == full.T_star and resumed.J_M == full.J_M
+    assert resumed.table == full.table
+    np.testing.assert_array_equal(resumed.solution.us, full.solution.us)

@@ -50,7 +50,10 @@ from freehorizon import ilqr
 from freehorizon.costs import weight_matrix
 from freehorizon.problem import as_vector, check_scalar
 
-try:  # the import is cheap; keep the error message for a clear failure at construction
+# mujoco picks its OpenGL backend when imported; headless EGL unless the user chose (video.py)
+os.environ.setdefault("MUJOCO_GL", "egl")
+
+try:  # keep the error message for a clear failure at construction
     import mujoco
 except ImportError as _exc:  # pragma: no cover - mujoco is a dependency
     mujoco = None
@@ -262,8 +265,11 @@ class MujocoSystem:
       line_search_batch: step sizes tried at once per line-search trial (default: threads).
       squash: ctrl = sigma(u) (module docstring) on ctrl-limited actuators; False passes u to
         MuJoCo, which clamps it.
-      seed: ``seed(T) -> us [T, m]``, the initial guess used when ``us_init`` is None
-        (default zeros).
+      seed: ``seed(T) -> us [T, m]``, the initial guess used when ``us_init`` is None *or all
+        zeros* (default: zeros). The fish at u = 0 is a stationary point of iLQR (no gravity,
+        drag with zero derivative at rest: the gradient in u vanishes), so an all-zero guess,
+        which the horizon search passes for its first and its cold horizons, carries no
+        information and is replaced by the seed.
       name: a label.
     """
 
@@ -441,7 +447,11 @@ class MujocoSystem:
         capacity = T if capacity is None else capacity
         if not isinstance(capacity, (int, np.integer)) or capacity < T:
             raise ValueError(f"`capacity` must be an integer >= T = {T}; got {capacity!r}")
-        us_init = self.guess(T) if us_init is None else np.asarray(us_init, dtype=np.float64)
+        if us_init is not None:
+            us_init = np.asarray(us_init, dtype=np.float64)
+            if self.seed is not None and us_init.shape == (T, self.control_dim) and not us_init.any():
+                us_init = None  # all zeros: replaced by the seed (see the class docstring)
+        us_init = self.guess(T) if us_init is None else us_init
         if us_init.shape != (T, self.control_dim):
             raise ValueError(f"`us_init` must have shape (T, m) = ({T}, {self.control_dim}); got {us_init.shape}.")
         if not np.all(np.isfinite(us_init)):
@@ -518,10 +528,11 @@ class MujocoBackend:
     Stages ``k < T`` of the padded horizon ``capacity`` (Tp) are computed; stages ``k >= T``
     are no-ops (x frozen, zero cost, fx = I, fu = 0). Derivatives are split into ``threads``
     contiguous blocks, one MjData per thread; line searches try ``batch`` step sizes at once,
-    one per thread. Every result is independent of the thread count (f is pure).
+    one per thread (both sequential below ``parallel_min_T`` stages, where a hand-off costs more). Every result is independent of the thread count (f is pure).
     """
 
     traceable = False
+    parallel_min_T = 64  # below this many stages a thread hand-off costs more than it saves
 
     def __init__(self, system: MujocoSystem, capacity: int):
         self.system = system
@@ -616,7 +627,7 @@ class MujocoBackend:
         def one(j):
             return self._rollout(self._datas[j], x0, us, T, beta, xs, K, k, alphas[j])
 
-        if self._pool is None or len(alphas) == 1:
+        if self._pool is None or len(alphas) == 1 or T < self.parallel_min_T:
             outs = [one(j) for j in range(len(alphas))]
         else:
             outs = list(self._pool.map(one, range(len(alphas))))
@@ -656,7 +667,7 @@ class MujocoBackend:
         cxx, cuu, cux = np.zeros((Tp, n, n)), np.zeros((Tp, m, m)), np.zeros((Tp, m, n))
         out = (fx, fu, cx, cu, cxx, cuu)
         blocks = np.linspace(0, T, self.threads + 1).astype(int)
-        if self._pool is None or self.threads == 1:
+        if self._pool is None or self.threads == 1 or T < self.parallel_min_T:
             self._derivative_block(0, 0, T, xs, us, out)
         else:
             futures = [

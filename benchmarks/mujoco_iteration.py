@@ -1,0 +1,113 @@
+"""One iLQR iteration on the fish at T = 600 against its floor.
+
+    floor = the time of the iteration's derivative evaluations (mjd_transitionFD on every stage,
+            threads) + its rollouts (the line-search trials), measured inside the same run
+    ratio = (wall time of the iterations) / floor           goal: <= 1.3 using both cores
+
+The iteration is freehorizon.ilqr.solve_backend over a MujocoBackend; the overhead above the floor
+is the jitted backward pass, the Python-driven step logic and array conversions. Timings are
+wall-clock (time.perf_counter) over ``--iters`` iterations after a warm-up solve that compiles the
+backward pass for this capacity (the same solve, run twice: the second is timed). Also printed: process CPU seconds per wall second, which shows
+whether the machine gave the run both cores.
+
+    python benchmarks/mujoco_iteration.py [--T 600] [--iters 5] [--threads 2] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import json
+import time
+
+import numpy as np
+
+from freehorizon import Options
+from freehorizon.systems.fish import fish
+
+
+class Timed:
+    """Wraps a backend; accumulates wall time spent in rollout, line_search and derivatives."""
+
+    def __init__(self, backend):
+        self.b = backend
+        self.capacity, self.batch, self.traceable = backend.capacity, backend.batch, False
+        self.t = {"rollout": 0.0, "line_search": 0.0, "derivatives": 0.0}
+        self.calls = {k: 0 for k in self.t}
+
+    def _timed(self, name, *args):
+        t0 = time.perf_counter()
+        out = getattr(self.b, name)(*args)
+        self.t[name] += time.perf_counter() - t0
+        self.calls[name] += 1
+        return out
+
+    def rollout(self, *a):
+        return self._timed("rollout", *a)
+
+    def line_search(self, *a):
+        return self._timed("line_search", *a)
+
+    def derivatives(self, *a):
+        return self._timed("derivatives", *a)
+
+
+def main():
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--T", type=int, default=600)
+    ap.add_argument("--iters", type=int, default=5)
+    ap.add_argument("--threads", type=int, default=2)
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args()
+    from freehorizon import ilqr
+
+    s = fish(1, threads=args.threads)
+    T = args.T
+    backend = s.backend(T)
+    us0 = s.guess(T)
+    opts = Options(max_iter=args.iters, rtol=0.0, gtol=0.0, utol=0.0)
+    # Warm-up with the same options: compiles the backward pass for every argument signature
+    # the run meets (mu changes from a weak to a strong float after the first iteration).
+    ilqr.solve_backend(backend, s.x0, T, us0, options=opts)
+    timed = Timed(backend)
+    c0, w0 = time.process_time(), time.perf_counter()
+    sol = ilqr.solve_backend(timed, s.x0, T, us0, options=opts)
+    wall = time.perf_counter() - w0
+    cpu = time.process_time() - c0
+    floor = sum(timed.t.values())
+    k = sol.iterations
+    # the same floor measured on its own: one derivative evaluation and the trial rollouts
+    xs, us = np.zeros((T + 1, s.state_dim)), np.zeros((T, s.control_dim))
+    xs[:] = sol.xs[-1]
+    xs[: T + 1] = sol.xs
+    us[:T] = sol.us
+    t0 = time.perf_counter()
+    backend.derivatives(xs, us, T)
+    t_deriv = time.perf_counter() - t0
+    K, kk = np.zeros((T, s.control_dim, s.tangent_dim)), np.zeros((T, s.control_dim))
+    t0 = time.perf_counter()
+    backend.line_search(s.x0, xs, us, K, kk, np.ones(backend.batch), T, 1.0)
+    t_trial = time.perf_counter() - t0
+    trials = timed.calls["line_search"] / max(k, 1)
+    out = dict(
+        T=T, iterations=k, threads=args.threads, batch=backend.batch,
+        iteration_s=wall / k, floor_s=floor / k, ratio=wall / floor,
+        per_iteration_s={name: v / k for name, v in timed.t.items()},
+        line_search_trials_per_iteration=trials,
+        standalone_floor_s=t_deriv + trials * t_trial, standalone_derivatives_s=t_deriv, standalone_trial_s=t_trial,
+        cpu_per_wall=cpu / wall,
+    )
+    if args.json:
+        print(json.dumps(out))
+        return
+    print(f"fish T={T}, {k} iterations, threads={args.threads}, line-search batch={backend.batch}")
+    print(f"  one iteration        {1e3 * out['iteration_s']:8.1f} ms")
+    print(f"  floor (in the run)   {1e3 * out['floor_s']:8.1f} ms   "
+          + ", ".join(f"{n} {1e3 * v:.1f} ms" for n, v in out["per_iteration_s"].items()))
+    print(f"  floor (standalone)   {1e3 * out['standalone_floor_s']:8.1f} ms   derivatives {1e3 * t_deriv:.1f} ms, "
+          f"{trials:.1f} trials x {1e3 * t_trial:.1f} ms")
+    print(f"  ratio iteration / floor = {out['ratio']:.3f}   (goal <= 1.3)")
+    print(f"  CPU seconds per wall second = {out['cpu_per_wall']:.2f}  (2.0 = both cores busy)")
+
+
+if __name__ == "__main__":
+    main()
