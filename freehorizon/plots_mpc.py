@@ -70,6 +70,28 @@ def plot_table2_paths(result, path=None):
     return fig
 
 
+def plot_table2_phi(result, path=None):
+    """phi(x_k) at every step k of each closed-loop run (log axis), with M: the 1-step view of
+    entering, leaving and settling in Omega_M that the 10-step grid samples."""
+    plt = _pyplot()
+    fig, ax = plt.subplots(figsize=(7, 4.2))
+    for name, traj in result.trajectories.items():
+        ax.plot(range(traj.phi.shape[0]), traj.phi, label=name, lw=2.0 if name.startswith("ours") else 1.2)
+    ax.axhline(result.M, color="k", ls=":", lw=1, label=f"M = {result.M}")
+    for T in result.grid:
+        ax.axvline(T, color="0.85", lw=0.6, zorder=0)
+    ax.set_yscale("log")
+    ax.set_ylim(1e-6, None)
+    ax.set_xlabel("k (steps); grey lines: the 10-step grid")
+    ax.set_ylabel("phi(x_k)")
+    ax.set_title(f"Car case {result.case}: terminal cost along each run")
+    ax.legend(fontsize=8, ncol=2)
+    fig.tight_layout()
+    if path is not None:
+        fig.savefig(path, dpi=120)
+    return fig
+
+
 def plot_disturbance(result, path=None):
     """Per noise level: cost J(steps) per trial (box) and fraction of time in Omega_M after entry."""
     plt = _pyplot()

@@ -56,7 +56,7 @@ def mpc_command(
 ) -> None:
     """Paper Table II: ours vs MPC-N on the car; transfer times, costs vs T, solver time."""
     from freehorizon.experiments import mpc as exp
-    from freehorizon.plots_mpc import plot_table2, plot_table2_paths
+    from freehorizon.plots_mpc import plot_table2, plot_table2_paths, plot_table2_phi
 
     Ns = tuple(int(v) for v in horizons.split(",") if v.strip())
     with _progress(4 + len(Ns)) as note:
@@ -68,7 +68,7 @@ def mpc_command(
         _write(out, "table.md", exp.table2_markdown(result)),
         _write(out, "table.csv", exp.table2_csv(result)),
     ]
-    for name, fn in (("costs.png", plot_table2), ("paths.png", plot_table2_paths)):
+    for name, fn in (("costs.png", plot_table2), ("phi_steps.png", plot_table2_phi), ("paths.png", plot_table2_paths)):
         fn(result, out / name)
         payload["files"].append(str(out / name))
     payload["files"].append(str(out / "result.json"))
