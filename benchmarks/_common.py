@@ -198,30 +198,36 @@ class PieceProfile:
 def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfile:
     """Time rollout, derivatives, backward_pass and one line-search trial, each jitted alone.
 
-    The calls per solve come from the solution's trace: one backward pass per iteration plus
-    two after the loop (gains at mu = 0 and at the last mu), one derivative evaluation per
-    accepted step plus the initial one, two rollouts (initial and final), and per iteration
-    the line-search trials up to the accepted step size (all of ``options.alphas`` when none
-    was accepted, none at a final stationary iteration).
+    Calls per solve are *estimated* by replaying the solution's trace with the rules of
+    ``freehorizon.ilqr._iterate`` as of this writing: one backward pass per iteration plus two
+    after the loop; derivatives once at the start and after every accepted step, with the
+    dynamics' second derivatives (DDP phase, ``Options.second_order``) from the first full
+    step (alpha = 1) whose relative decrease is below ``Options.ddp_switch``; two rollouts;
+    line-search trials from one step size above the last accepted one up to the accepted one
+    (all remaining ones when none is accepted; none at a final stationary iteration).
     """
+    import inspect
+
     import jax
     import jax.numpy as jnp
-    import numpy as np
 
     from freehorizon import ilqr
 
     sol = ilqr.solve(problem, T, options=options)
+    second_order = bool(getattr(options, "second_order", False))
     backend = ilqr.JaxBackend(
-        problem.dynamics, problem.running_cost, problem.terminal_cost, T, second_order=options.second_order
+        problem.dynamics, problem.running_cost, problem.terminal_cost, T, second_order=second_order
     )
     x0 = jnp.asarray(problem.x0)
     us = jnp.asarray(sol.us)
     Tj, beta = jnp.asarray(T), jnp.asarray(problem.beta)
     rollout = jax.jit(backend.rollout)
-    derivatives = jax.jit(backend.derivatives)
+    has_second = "second" in inspect.signature(backend.derivatives).parameters
+    deriv1 = jax.jit(lambda xs, us: backend.derivatives(xs, us, Tj, False) if has_second else backend.derivatives(xs, us, Tj))
+    deriv2 = jax.jit(lambda xs, us: backend.derivatives(xs, us, Tj, True))
     r = rollout(x0, us, Tj, beta)
-    D = derivatives(r.xs, r.us, Tj)
-    bw = ilqr.backward_pass(D, 0.0, beta, Tj)
+    D1 = deriv1(r.xs, r.us)
+    bw = ilqr.backward_pass(D1, 0.0, beta, Tj)
     trial = jax.jit(lambda a: backend.line_search(x0, r.xs, r.us, bw.K, bw.k, a, Tj, beta))
     one = jnp.ones(1)
 
@@ -229,20 +235,36 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
         timing, _ = measure(lambda: jax.block_until_ready(fn()), repeats=repeats, warmup=2)
         return timing.median_s
 
+    # Replay the trace: which iterations ran in the DDP phase, and how many trials each took.
     alphas = list(options.alphas)
-    trials = 0
+    ddp_switch = getattr(options, "ddp_switch", 0.0)
+    near, first_trial, trials = False, 0, 0
+    n_bp = {False: 0, True: 0}
+    n_der = {False: 1, True: 0}
+    costs = [rec.cost for rec in sol.trace] + [sol.total_cost]
     for i, rec in enumerate(sol.trace):
+        n_bp[near] += 1
         if rec.accepted:
-            trials += alphas.index(min(alphas, key=lambda a: abs(a - rec.alpha))) + 1
+            idx = min(range(len(alphas)), key=lambda j: abs(alphas[j] - rec.alpha))
+            trials += max(idx - first_trial + 1, 1)
+            first_trial = max(idx - 1, 0)
+            rel = (costs[i] - costs[i + 1]) / max(abs(costs[i]), 1e-300)
+            near = second_order and (near or (rec.alpha == 1.0 and rel < ddp_switch))
+            n_der[near] += 1
         elif not (i == len(sol.trace) - 1 and sol.converged):
-            trials += len(alphas)
-    accepted = sum(rec.accepted for rec in sol.trace)
+            trials += len(alphas) - first_trial
+            first_trial, near = 0, False
+    n_bp[near] += 2
     pieces = {
         "rollout": (med(lambda: rollout(x0, us, Tj, beta)), 2),
-        "derivatives": (med(lambda: derivatives(r.xs, r.us, Tj)), 1 + accepted),
-        "backward_pass": (med(lambda: ilqr.backward_pass(D, 0.0, beta, Tj)), sol.iterations + 2),
+        "derivatives (Gauss-Newton: f', c'')": (med(lambda: deriv1(r.xs, r.us)), n_der[False]),
+        "backward_pass (Gauss-Newton)": (med(lambda: ilqr.backward_pass(D1, 0.0, beta, Tj)), n_bp[False]),
         "line-search trial (1 step size)": (med(lambda: trial(one)), trials),
     }
+    if second_order and has_second and (n_der[True] or n_bp[True]):
+        D2 = deriv2(r.xs, r.us)
+        pieces["derivatives (DDP phase: + f'')"] = (med(lambda: deriv2(r.xs, r.us)), n_der[True])
+        pieces["backward_pass (DDP phase)"] = (med(lambda: ilqr.backward_pass(D2, 0.0, beta, Tj, True)), n_bp[True])
     model = sum(t * n for t, n in pieces.values())
     whole, _ = measure(lambda: ilqr.solve(problem, T, options=options), repeats=repeats, warmup=2)
     return PieceProfile({k: (float(t), int(n)) for k, (t, n) in pieces.items()}, float(model), whole.median_s)
@@ -252,5 +274,5 @@ def profile_table(p: PieceProfile) -> str:
     rows = [[name, f"{ms(t):.3f}", n, f"{ms(t * n):.3f}"] for name, (t, n) in p.pieces.items()]
     rows.append(["sum of pieces", "", "", f"{ms(p.model_s):.3f}"])
     rows.append(["whole solve (measured)", "", "", f"{ms(p.measured_s):.3f}"])
-    rows.append(["loop + wrapper overhead", "", "", f"{ms(p.measured_s - p.model_s):.3f}"])
-    return markdown_table(["piece (each jitted alone)", "ms per call", "calls per solve", "ms per solve"], rows)
+    rows.append(["rest (loop, wrapper, estimate error)", "", "", f"{ms(p.measured_s - p.model_s):.3f}"])
+    return markdown_table(["piece (each jitted alone)", "ms per call", "calls per solve (est.)", "ms per solve"], rows)
