@@ -8,7 +8,8 @@ The iteration is freehorizon.ilqr.solve_backend over a MujocoBackend; the overhe
 is the jitted backward pass, the Python-driven step logic and array conversions. Timings are
 wall-clock (time.perf_counter) over ``--iters`` iterations after a warm-up solve that compiles the
 backward pass for this capacity (the same solve, run twice: the second is timed). Also printed: process CPU seconds per wall second, which shows
-whether the machine gave the run both cores.
+whether the machine gave the run both cores, and the same ratio in process CPU time (all threads),
+which measures the work above the floor independently of other load on the machine.
 
     python benchmarks/mujoco_iteration.py [--T 600] [--iters 5] [--threads 2] [--json]
 """
@@ -32,12 +33,14 @@ class Timed:
         self.b = backend
         self.capacity, self.batch, self.traceable = backend.capacity, backend.batch, False
         self.t = {"rollout": 0.0, "line_search": 0.0, "derivatives": 0.0}
+        self.cpu = dict(self.t)
         self.calls = {k: 0 for k in self.t}
 
     def _timed(self, name, *args):
-        t0 = time.perf_counter()
+        t0, c0 = time.perf_counter(), time.process_time()
         out = getattr(self.b, name)(*args)
         self.t[name] += time.perf_counter() - t0
+        self.cpu[name] += time.process_time() - c0
         self.calls[name] += 1
         return out
 
@@ -95,6 +98,7 @@ def main():
         line_search_trials_per_iteration=trials,
         standalone_floor_s=t_deriv + trials * t_trial, standalone_derivatives_s=t_deriv, standalone_trial_s=t_trial,
         cpu_per_wall=cpu / wall,
+        cpu_iteration_s=cpu / k, cpu_floor_s=sum(timed.cpu.values()) / k, cpu_ratio=cpu / sum(timed.cpu.values()),
     )
     if args.json:
         print(json.dumps(out))
@@ -107,6 +111,8 @@ def main():
           f"{trials:.1f} trials x {1e3 * t_trial:.1f} ms")
     print(f"  ratio iteration / floor = {out['ratio']:.3f}   (goal <= 1.3)")
     print(f"  CPU seconds per wall second = {out['cpu_per_wall']:.2f}  (2.0 = both cores busy)")
+    print(f"  CPU time: iteration {1e3 * out['cpu_iteration_s']:.1f} ms, floor {1e3 * out['cpu_floor_s']:.1f} ms, "
+          f"ratio {out['cpu_ratio']:.3f}  (the work above the floor, independent of machine load)")
 
 
 if __name__ == "__main__":

@@ -246,3 +246,20 @@ def test_killed_sweep_resumes_to_the_identical_result(tmp_path):
     assert resumed.T_star == full.T_star and resumed.J_M == full.J_M
     assert resumed.table == full.table
     np.testing.assert_array_equal(resumed.solution.us, full.solution.us)
+
+
+def test_video_writes_a_gif_or_says_why(tmp_path):
+    from freehorizon.video import NoGLError, gl_available, render_plan
+
+    mj, _ = _pendulums()
+    xs = np.array([[0.0, 0.0], [0.5, 1.0], [1.0, 0.0]])
+    ok, why = gl_available()
+    if ok:
+        path = render_plan(mj, xs, tmp_path / "p.gif", width=32, height=24)
+        from PIL import Image
+
+        assert Image.open(path).n_frames == 3
+    else:
+        assert "MUJOCO_GL" in why
+        with pytest.raises(NoGLError, match="MUJOCO_GL"):
+            render_plan(mj, xs, tmp_path / "p.gif")
