@@ -18,7 +18,7 @@ forward invariant (assumption A3); this module supplies two:
   Omega_M the position is within about 0.01 m of the target and the speed within 0.1 m/s, and
   heading is free, so the terminal policy stops the car: a = -v / tau, steering 0. With
   tau = dt the speed is exactly 0 after one step (Euler with the input held), the car travels
-  v dt / 2 <= 0.005 m while braking and then never moves again. This keeps x in Omega_M when
+  |v| dt (1 + 1/100) / 2 <= 0.0051 m while braking (100 Euler substeps) and then never moves again. This keeps x in Omega_M when
   the position error at T* is small (it is about 1e-4 m on the paper's two cases: checked over
   500 steps in tests/test_mpc_policy.py); it is *not* invariant on all of Omega_M (a state on
   the boundary moving outward can leave by the braking distance). Zero steering rather than the
@@ -274,7 +274,7 @@ class Policy:
         )
         seconds = time.perf_counter() - t0
         self.events.append(ResolveEvent(k, reason, result.T_star, result.status.value, seconds))
-        # Not reached within T_max: follow the longest plan tried anyway (it ends nearest Omega_M).
+        # Not reached within T_max: follow the last horizon tried anyway (logged as not reached).
         self._plan = result.solution
         self._k0 = k
 
