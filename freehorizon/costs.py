@@ -4,13 +4,16 @@
     terminal  phi(x)  = 0.5 (x - x_target)' S (x - x_target)
 
 The paper's heuristic terminal cost is ``quadratic_terminal_cost(S, x_target)``. The costs are
-small frozen callables, so their weights stay inspectable (``cost.Q``, ``cost.x_target``).
+small frozen callables, so their weights stay inspectable (``cost.Q``, ``cost.x_target``), and
+JAX pytrees: the solver passes their arrays as data, so changing a weight or the target does
+not recompile.
 """
 
 from __future__ import annotations
 
 import dataclasses
 
+import jax
 import jax.numpy as jnp
 import numpy as np
 
@@ -47,6 +50,7 @@ def weight_matrix(W, name: str, size: int | None = None, *, definite: bool = Fal
     return W
 
 
+@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
 class QuadraticRunningCost:
     Q: np.ndarray
@@ -60,6 +64,7 @@ class QuadraticRunningCost:
         return 0.5 * e @ (self.Q @ e) + 0.5 * w @ (self.R @ w)
 
 
+@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
 class QuadraticTerminalCost:
     S: np.ndarray

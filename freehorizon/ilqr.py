@@ -337,6 +337,8 @@ class _Carry(NamedTuple):
     xs: Any
     us: Any
     J: Any
+    running: Any
+    phi: Any
     D: Derivatives
     mu: Any
     it: Any
@@ -371,11 +373,13 @@ class _Trial(NamedTuple):
     xs: Any
     us: Any
     J: Any
+    running: Any
+    phi: Any
     alpha: Any
     expected: Any
 
 
-def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T, beta) -> _Trial:
+def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T, beta, wanted) -> _Trial:
     """Backtracking over ``options.alphas``, ``backend.batch`` step sizes per trial (tried at once).
 
     It starts one trial above the last accepted one (after a failure: at alpha = 1), so a
@@ -397,10 +401,10 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
         decrease = c.J - J_a
         good = jnp.isfinite(J_a) & (decrease > 0) & (expected > 0) & (decrease >= options.armijo * expected)
         j = jnp.argmax(good)
-        return _Trial(t.i + 1, jnp.any(good), ls.xs[j], ls.us[j], J_a[j], a[j], expected[j])
+        return _Trial(t.i + 1, jnp.any(good), ls.xs[j], ls.us[j], J_a[j], ls.running[j], ls.phi[j], a[j], expected[j])
 
-    init = _Trial(c.first_trial, jnp.asarray(False), c.xs, c.us, c.J, jnp.asarray(0.0), jnp.asarray(0.0))
-    return _while(backend.traceable, lambda t: ~t.found & (t.i < n_batches) & bw.ok, trial, init)
+    init = _Trial(c.first_trial, jnp.asarray(False), c.xs, c.us, c.J, c.running, c.phi, jnp.asarray(0.0), jnp.asarray(0.0))
+    return _while(backend.traceable, lambda t: wanted & ~t.found & (t.i < n_batches) & bw.ok, trial, init)
 
 
 def _iterate(backend, options: Options, x0, us0, T, beta):
@@ -414,6 +418,8 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         xs=first.xs,
         us=first.us,
         J=J0,
+        running=first.running,
+        phi=first.phi,
         D=backend.derivatives(first.xs, first.us, T),
         mu=jnp.asarray(0.0),
         it=jnp.asarray(0),
@@ -430,7 +436,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
     def step(c: _Carry) -> _Carry:
         bw = backward_pass(c.D, c.mu, beta, T, c.near)
         stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + jnp.abs(c.J)))
-        ls = _line_search(backend, options, x0, c, bw, T, beta)
+        ls = _line_search(backend, options, x0, c, bw, T, beta, ~stationary)
         accepted = ls.found & bw.ok & ~stationary
         xs_new = jnp.where(accepted, ls.xs, c.xs)
         us_new = jnp.where(accepted, ls.us, c.us)
@@ -462,6 +468,8 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             xs=xs_new,
             us=us_new,
             J=J_new,
+            running=jnp.where(accepted, ls.running, c.running),
+            phi=jnp.where(accepted, ls.phi, c.phi),
             D=D_new,
             mu=mu_new,
             it=it_new,
@@ -477,13 +485,10 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
 
     running = lambda c: c.status == Status.RUNNING.value  # noqa: E731
     carry = _while(traceable, running, step, carry)
-    # Gains about the returned plan: a final backward pass there (mu = 0, else the last mu).
-    bw0 = backward_pass(carry.D, 0.0, beta, T)
-    bw_mu = backward_pass(carry.D, jnp.maximum(carry.mu, options.mu_min), beta, T)
-    K = jnp.where(bw0.ok, bw0.K, bw_mu.K)
-    k = jnp.where(bw0.ok, bw0.k, bw_mu.k)
-    final = backend.rollout(x0, carry.us, T, beta)
-    return carry, K, k, final
+    # Gains about the returned plan: a backward pass there with the final regularization (0
+    # after a converged run unless a failure raised it) and DDP terms if it ended in that phase.
+    bw = backward_pass(carry.D, carry.mu, beta, T, carry.near)
+    return carry, bw.K, bw.k
 
 
 # ----------------------------------------------------------------------------- programs and solve
@@ -494,21 +499,40 @@ TRACE_COUNT = 0  # how many times a solver program was traced (compiled); read b
 _PROGRAMS: dict = {}
 
 
+def _split(functions):
+    """Split (f, c, phi) into a hashable static structure and their array leaves.
+
+    Functions that are JAX pytrees (the quadratic costs, :class:`LinearDynamics`) carry their
+    weights, targets and matrices as array leaves; those become *arguments* of the compiled
+    program, so problems that differ only in such data share one compilation. Anything else
+    (a plain Python function, a float) is part of the static key.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(functions)
+    is_array = tuple(isinstance(leaf, (jax.Array, np.ndarray)) for leaf in leaves)
+    static = tuple(None if a else leaf for leaf, a in zip(leaves, is_array))
+    dynamic = tuple(jnp.asarray(leaf) for leaf, a in zip(leaves, is_array) if a)
+    return (treedef, static, is_array), dynamic
+
+
 def _program(problem: Problem, capacity: int, options: Options):
-    key = (problem.dynamics, problem.running_cost, problem.terminal_cost, capacity, options)
+    """The compiled solver for these functions' structure, capacity and options; and its data."""
+    structure, dynamic = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
+    key = (structure, capacity, options)
     prog = _PROGRAMS.get(key)
     if prog is None:
-        backend = JaxBackend(
-            problem.dynamics, problem.running_cost, problem.terminal_cost, capacity, second_order=options.second_order
-        )
+        treedef, static, is_array = structure
 
-        def run(x0, us0, T, beta):
+        def run(dynamic, x0, us0, T, beta):
             global TRACE_COUNT
             TRACE_COUNT += 1
+            it = iter(dynamic)
+            leaves = [next(it) if a else leaf for leaf, a in zip(static, is_array)]
+            f, c, phi = jax.tree_util.tree_unflatten(treedef, leaves)
+            backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order)
             return _iterate(backend, options, x0, us0, T, beta)
 
         prog = _PROGRAMS[key] = jax.jit(run)
-    return prog
+    return prog, dynamic
 
 
 def solve(
@@ -551,9 +575,9 @@ def solve(
         raise ValueError("`us_init` contains NaN or inf; pass finite controls.")
     us_pad = np.zeros((int(capacity), m))
     us_pad[:T] = us_init
-    prog = _program(problem, int(capacity), options)
-    carry, K, k, final = prog(jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
-    return _to_solution(carry, K, k, final, T, problem.beta)
+    prog, data = _program(problem, int(capacity), options)
+    carry, K, k = prog(data, jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
+    return _to_solution(carry, K, k, T, problem.beta)
 
 
 def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None) -> Solution:
@@ -573,11 +597,11 @@ def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: O
         raise ValueError(f"`T` must lie in [1, backend.capacity = {backend.capacity}]; got {T}")
     us_pad = np.zeros((backend.capacity, us_init.shape[1]))
     us_pad[:T] = us_init
-    carry, K, k, final = _iterate(backend, options, np.asarray(x0, dtype=np.float64), us_pad, T, beta)
-    return _to_solution(carry, K, k, final, T, beta)
+    carry, K, k = _iterate(backend, options, np.asarray(x0, dtype=np.float64), us_pad, T, beta)
+    return _to_solution(carry, K, k, T, beta)
 
 
-def _to_solution(carry: _Carry, K, k, final: Rollout, T: int, beta: float) -> Solution:
+def _to_solution(carry: _Carry, K, k, T: int, beta: float) -> Solution:
     c = jax.device_get(carry)
     iterations = int(c.it)
     trace = tuple(
@@ -591,10 +615,10 @@ def _to_solution(carry: _Carry, K, k, final: Rollout, T: int, beta: float) -> So
         )
         for i in range(iterations)
     )
-    running, phi = float(final.running), float(final.phi)
+    running, phi = float(c.running), float(c.phi)
     return Solution(
-        xs=np.asarray(final.xs)[: T + 1],
-        us=np.asarray(final.us)[:T],
+        xs=np.asarray(c.xs)[: T + 1],
+        us=np.asarray(c.us)[:T],
         K=np.asarray(K)[:T],
         k=np.asarray(k)[:T],
         running_cost=running,

@@ -5,6 +5,7 @@ from __future__ import annotations
 import numpy as np
 
 import freehorizon as fh
+from freehorizon.systems.linear import linear_dynamics
 
 
 def random_lq(seed: int, n: int = 4, m: int = 2, *, unstable: bool, beta: float = 1.0, M: float = 1e-3):
@@ -21,7 +22,7 @@ def random_lq(seed: int, n: int = 4, m: int = 2, *, unstable: bool, beta: float 
     S = Ls @ Ls.T + np.eye(n)
     x0 = rng.normal(size=n) * 3
     problem = fh.Problem(
-        lambda x, u: A @ x + B @ u,
+        linear_dynamics(A, B),
         fh.quadratic_running_cost(Q, R, np.zeros(n)),
         fh.quadratic_terminal_cost(S, np.zeros(n)),
         x0,
