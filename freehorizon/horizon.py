@@ -333,6 +333,9 @@ def _zero_terminal_cost(x):
     return jnp.zeros((), dtype=x.dtype)
 
 
-def reference_solve(problem: Problem, T: int = 500, *, options: Options | None = None) -> Solution:
-    """The infinite-horizon reference of the paper: FH-OCP at a long horizon with phi = 0."""
-    return solve(problem.replace(terminal_cost=_zero_terminal_cost), T, options=options)
+def reference_solve(problem: Problem, T: int = 500, us_init=None, *, options: Options | None = None) -> Solution:
+    """The infinite-horizon reference of the paper: FH-OCP at a long horizon with phi = 0.
+
+    ``us_init`` [T, m] warm-starts it (zeros by default; a swing-up needs a better guess).
+    """
+    return solve(problem.replace(terminal_cost=_zero_terminal_cost), T, us_init, options=options)
