@@ -199,10 +199,11 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
     """Time rollout, derivatives, backward_pass and one line-search trial, each jitted alone.
 
     Calls per solve are *estimated* by replaying the solution's trace with the rules of
-    ``freehorizon.ilqr._iterate`` as of this writing: one backward pass per iteration plus two
-    after the loop; derivatives once at the start and after every accepted step, with the
+    ``freehorizon.ilqr._iterate`` as of this writing: one backward pass per iteration plus one
+    after the loop (the gains at the returned plan); derivatives once at the start and after every accepted step, with the
     dynamics' second derivatives (DDP phase, ``Options.second_order``) from the first full
-    step (alpha = 1) whose relative decrease is below ``Options.ddp_switch``; two rollouts;
+    step (alpha = 1) whose relative decrease is below ``Options.ddp_switch``; one rollout (of
+    the initial guess; accepted trials carry their costs);
     line-search trials from one step size above the last accepted one up to the accepted one
     (all remaining ones when none is accepted; none at a final stationary iteration).
     """
@@ -254,9 +255,9 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
         elif not (i == len(sol.trace) - 1 and sol.converged):
             trials += len(alphas) - first_trial
             first_trial, near = 0, False
-    n_bp[near] += 2
+    n_bp[near] += 1  # the gains at the returned plan
     pieces = {
-        "rollout": (med(lambda: rollout(x0, us, Tj, beta)), 2),
+        "rollout": (med(lambda: rollout(x0, us, Tj, beta)), 1),
         "derivatives (Gauss-Newton: f', c'')": (med(lambda: deriv1(r.xs, r.us)), n_der[False]),
         "backward_pass (Gauss-Newton)": (med(lambda: ilqr.backward_pass(D1, 0.0, beta, Tj)), n_bp[False]),
         "line-search trial (1 step size)": (med(lambda: trial(one)), trials),
