@@ -278,6 +278,35 @@ class BackwardPass(NamedTuple):
     ok: Any  # every Quu + mu I was positive definite
 
 
+def _spd_solve(A, B):
+    """X = A^-1 B for symmetric A [m, m], and whether A is positive definite.
+
+    For m <= 4 (every system here) an unrolled Cholesky in scalar operations: on a CPU, XLA's
+    per-op cost dominates at this size, and LAPACK's cholesky + two triangular solves per stage
+    were most of the backward pass. Larger m uses LAPACK.
+    """
+    m = A.shape[0]
+    if m > 4:
+        L = jnp.linalg.cholesky(A)
+        return jax.scipy.linalg.cho_solve((L, True), B), jnp.all(jnp.isfinite(L))
+    L = [[None] * m for _ in range(m)]
+    ok = jnp.asarray(True)
+    for j in range(m):
+        d2 = A[j, j] - sum(L[j][q] ** 2 for q in range(j))
+        ok = ok & (d2 > 0)
+        d = jnp.sqrt(jnp.where(d2 > 0, d2, 1.0))
+        L[j][j] = d
+        for i in range(j + 1, m):
+            L[i][j] = (A[i, j] - sum(L[i][q] * L[j][q] for q in range(j))) / d
+    Y = []
+    for i in range(m):
+        Y.append((B[i] - sum(L[i][q] * Y[q] for q in range(i))) / L[i][i])
+    X = [None] * m
+    for i in reversed(range(m)):
+        X[i] = (Y[i] - sum(L[q][i] * X[q] for q in range(i + 1, m))) / L[i][i]
+    return jnp.stack(X), ok
+
+
 @jax.jit
 def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
     """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through.
@@ -303,10 +332,8 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
             Qxx = Qxx + w * jnp.tensordot(Vx, fxx, 1)
             Quu = Quu + w * jnp.tensordot(Vx, fuu, 1)
             Qux = Qux + w * jnp.tensordot(Vx, fux, 1)
-        L = jnp.linalg.cholesky(0.5 * (Quu + Quu.T) + mu * eye)
-        ok = jnp.all(jnp.isfinite(L))
-        K = -jax.scipy.linalg.cho_solve((L, True), Qux)
-        k = -jax.scipy.linalg.cho_solve((L, True), Qu)
+        X, ok = _spd_solve(0.5 * (Quu + Quu.T) + mu * eye, jnp.concatenate([Qux, Qu[:, None]], axis=1))
+        K, k = -X[:, :-1], -X[:, -1]
         Vx_new = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
         Vxx_new = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T)
