@@ -89,8 +89,9 @@ PENDULUM_XML = f"""
   <worldbody>
     <body name="pole">
       <joint name="hinge" type="hinge" axis="0 1 0"/>
-      <inertial pos="0 0 -{LENGTH}" mass="{MASS}" diaginertia="1e-9 1e-9 1e-9"/>
+      <inertial pos="0 0 -{LENGTH}" mass="{MASS}" diaginertia="1e-9 1e-9 1e-9"/>  <!-- geoms add no mass -->
       <site name="tip" pos="0 0 -{LENGTH}"/>
+      <geom type="capsule" fromto="0 0 0 0 0 -{LENGTH}" size="0.02" contype="0" conaffinity="0"/>
     </body>
   </worldbody>
   <actuator><motor joint="hinge" gear="1"/></actuator>
@@ -255,7 +256,7 @@ def test_video_writes_a_gif_or_says_why(tmp_path):
     xs = np.array([[0.0, 0.0], [0.5, 1.0], [1.0, 0.0]])
     ok, why = gl_available()
     if ok:
-        path = render_plan(mj, xs, tmp_path / "p.gif", width=32, height=24)
+        path = render_plan(mj, xs, tmp_path / "p.gif", width=64, height=48)
         from PIL import Image
 
         assert Image.open(path).n_frames == 3
