@@ -49,6 +49,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import hashlib
 import json
 import os
 from pathlib import Path
@@ -218,6 +219,7 @@ def first_hitting_time(
     stop_at_hit: bool = True,
     warm: str = "previous",
     restart_every: int = 10,
+    us_init=None,
     options: Options | None = None,
     checkpoint_dir=None,
     progress: Callable[[int, HorizonRow], None] | None = None,
@@ -236,6 +238,8 @@ def first_hitting_time(
       warm: ``"previous"`` (the module's rule) or ``"cold"`` (every T from zero controls).
       restart_every: in exact mode with ``warm="previous"``, also solve cold at multiples of it
         and keep the lower J_T (0 turns restarts off).
+      us_init: initial controls [T', m] for the first horizon (padded with zeros or cut to it);
+        zeros by default. Later horizons follow the rule; ``warm="cold"`` ignores it.
       options: iLQR Options for every horizon.
       checkpoint_dir: folder for per-T checkpoints; a rerun with the same arguments resumes.
       progress: called as ``progress(T, row)`` after each horizon (a progress bar hooks here).
@@ -266,6 +270,7 @@ def first_hitting_time(
             mode=mode, T_max=T_max, T_min=T_min, grid_step=grid_step, warm=warm, restart_every=restart_every,
             stop_at_hit=stop_at_hit, M=problem.M, beta=problem.beta, options=repr(options),
             name=getattr(problem, "name", ""),
+            us_init=None if us_init is None else hashlib.sha256(np.ascontiguousarray(us_init, dtype=np.float64)).hexdigest(),
         )
         ckpt = _Checkpoint(checkpoint_dir, settings)
 
@@ -282,6 +287,10 @@ def first_hitting_time(
 
     rows: list[HorizonRow] = []
     us_prev = np.zeros((0, m))
+    if us_init is not None:
+        us_prev = np.asarray(us_init, dtype=np.float64)
+        if us_prev.ndim != 2 or us_prev.shape[1] != m or not np.all(np.isfinite(us_prev)):
+            raise ValueError(f"`us_init` must be a finite array of shape (T', {m}); got shape {us_prev.shape}.")
     hit_T: int | None = None
     hit: Solution | None = None
     last: Solution | None = None

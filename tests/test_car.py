@@ -106,3 +106,29 @@ def test_acocp_cost_uses_max_phi_M(car2_search):
     sol = car2_search.solution
     assert car2_search.J_M == pytest.approx(acocp_cost(sol, 0.1))
     assert car2_search.J_M == pytest.approx(sol.running_cost + 0.1)  # phi(x_T*) < M
+
+
+def test_checkpointed_sweep_resumes_to_the_identical_result(tmp_path):
+    """Kill after some horizons (simulated by a shorter first run), resume, compare bit for bit."""
+    p = car(2)
+    full = fh.first_hitting_time(p, 60)
+    with pytest.raises(_Killed):
+        fh.first_hitting_time(p, 60, checkpoint_dir=tmp_path, progress=_stop_after(20))
+    resumed = fh.first_hitting_time(p, 60, checkpoint_dir=tmp_path)
+    assert resumed.T_star == full.T_star
+    assert [r.as_dict() for r in resumed.table] == [r.as_dict() for r in full.table]
+    np.testing.assert_array_equal(resumed.solution.us, full.solution.us)
+    assert resumed.J_M == full.J_M
+    with pytest.raises(ValueError, match="checkpoint_dir"):
+        fh.first_hitting_time(p, 70, checkpoint_dir=tmp_path)
+
+
+class _Killed(Exception):
+    pass
+
+
+def _stop_after(n):
+    def progress(T, row):
+        if T >= n:
+            raise _Killed
+    return progress
