@@ -377,6 +377,9 @@ class _Carry(NamedTuple):
     trace_accepted: Any
     near: Any  # in the DDP phase (second-order terms on)
     first_trial: Any  # line-search batch to start from: one above the last accepted one
+    K: Any  # gains of the last backward pass
+    k: Any
+    gains_current: Any  # K, k are those of the backward pass at (xs, us) with mu, near
 
 
 def _cond(traceable: bool, pred, true_fn, false_fn):
@@ -458,6 +461,9 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         trace_accepted=jnp.zeros(n_iter, dtype=bool),
         near=jnp.asarray(False),
         first_trial=jnp.asarray(0),
+        K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if traceable else None,
+        k=jnp.zeros(us0.shape) if traceable else None,
+        gains_current=jnp.asarray(False),
     )
 
     def step(c: _Carry) -> _Carry:
@@ -508,14 +514,41 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             trace_accepted=c.trace_accepted.at[c.it].set(accepted),
             near=near_new,
             first_trial=jnp.where(accepted, jnp.maximum(ls.i - 2, 0), 0),
+            K=bw.K,
+            k=bw.k,
+            gains_current=stationary & (mu_new == c.mu) & (near_new == c.near),
         )
 
     running = lambda c: c.status == Status.RUNNING.value  # noqa: E731
     carry = _while(traceable, running, step, carry)
     # Gains about the returned plan: a backward pass there with the final regularization (0
     # after a converged run unless a failure raised it) and DDP terms if it ended in that phase.
-    bw = backward_pass(carry.D, carry.mu, beta, T, carry.near)
-    return carry, bw.K, bw.k
+    K, k = _cond(
+        traceable,
+        carry.gains_current,
+        lambda: (carry.K, carry.k),
+        lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.near)[:2]),
+    )
+    return _Output(carry.xs, carry.us, carry.running, carry.phi, carry.it, carry.status, carry.trace_J,
+                   carry.trace_mu, carry.trace_alpha, carry.trace_expected, carry.trace_accepted, K, k)
+
+
+class _Output(NamedTuple):
+    """What a solve hands back to Python (not the derivatives: they stay on the device)."""
+
+    xs: Any
+    us: Any
+    running: Any
+    phi: Any
+    it: Any
+    status: Any
+    trace_J: Any
+    trace_mu: Any
+    trace_alpha: Any
+    trace_expected: Any
+    trace_accepted: Any
+    K: Any
+    k: Any
 
 
 # ----------------------------------------------------------------------------- programs and solve
@@ -603,8 +636,8 @@ def solve(
     us_pad = np.zeros((int(capacity), m))
     us_pad[:T] = us_init
     prog, data = _program(problem, int(capacity), options)
-    carry, K, k = prog(data, jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
-    return _to_solution(carry, K, k, T, problem.beta)
+    out = prog(data, jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
+    return _to_solution(out, T, problem.beta)
 
 
 def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None) -> Solution:
@@ -624,12 +657,12 @@ def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: O
         raise ValueError(f"`T` must lie in [1, backend.capacity = {backend.capacity}]; got {T}")
     us_pad = np.zeros((backend.capacity, us_init.shape[1]))
     us_pad[:T] = us_init
-    carry, K, k = _iterate(backend, options, np.asarray(x0, dtype=np.float64), us_pad, T, beta)
-    return _to_solution(carry, K, k, T, beta)
+    out = _iterate(backend, options, np.asarray(x0, dtype=np.float64), us_pad, T, beta)
+    return _to_solution(out, T, beta)
 
 
-def _to_solution(carry: _Carry, K, k, T: int, beta: float) -> Solution:
-    c = jax.device_get(carry)
+def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
+    c = jax.device_get(out)
     iterations = int(c.it)
     trace = tuple(
         IterationRecord(
@@ -646,8 +679,8 @@ def _to_solution(carry: _Carry, K, k, T: int, beta: float) -> Solution:
     return Solution(
         xs=np.asarray(c.xs)[: T + 1],
         us=np.asarray(c.us)[:T],
-        K=np.asarray(K)[:T],
-        k=np.asarray(k)[:T],
+        K=np.asarray(c.K)[:T],
+        k=np.asarray(c.k)[:T],
         running_cost=running,
         terminal_cost=phi,
         total_cost=running + beta**T * phi,
