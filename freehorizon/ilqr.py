@@ -595,6 +595,17 @@ def _program(problem: Problem, capacity: int, options: Options):
     return prog, dynamic
 
 
+def check_horizon(T, capacity=None) -> tuple[int, int]:
+    """(T, capacity) as ints, validated: T >= 1, capacity >= T (default T)."""
+    if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
+        raise ValueError(f"`T` must be an integer >= 1; got {T!r}")
+    T = int(T)
+    capacity = T if capacity is None else capacity
+    if isinstance(capacity, bool) or not isinstance(capacity, (int, np.integer)) or capacity < T:
+        raise ValueError(f"`capacity` must be an integer >= T = {T}; got {capacity!r}")
+    return T, int(capacity)
+
+
 def solve(
     problem: Problem,
     T: int,
@@ -618,12 +629,7 @@ def solve(
     options = Options() if options is None else options
     if not isinstance(options, Options):
         raise TypeError(f"`options` must be a freehorizon.Options; got {type(options).__name__}")
-    if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
-        raise ValueError(f"`T` must be an integer >= 1; got {T!r}")
-    T = int(T)
-    capacity = T if capacity is None else capacity
-    if not isinstance(capacity, (int, np.integer)) or capacity < T:
-        raise ValueError(f"`capacity` must be an integer >= T = {T}; got {capacity!r}")
+    T, capacity = check_horizon(T, capacity)
     n, m = problem.state_dim, problem.control_dim
     x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=n)
     if us_init is None:
@@ -633,9 +639,9 @@ def solve(
         raise ValueError(f"`us_init` must have shape (T, m) = ({T}, {m}); got {us_init.shape}.")
     if not np.all(np.isfinite(us_init)):
         raise ValueError("`us_init` contains NaN or inf; pass finite controls.")
-    us_pad = np.zeros((int(capacity), m))
+    us_pad = np.zeros((capacity, m))
     us_pad[:T] = us_init
-    prog, data = _program(problem, int(capacity), options)
+    prog, data = _program(problem, capacity, options)
     out = prog(data, jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
     return _to_solution(out, T, problem.beta)
 
