@@ -276,11 +276,14 @@ def first_hitting_time(
 
     def solve_T(T, us_prev) -> tuple[Solution, str]:
         capacity = next(b for b in buckets if b >= T)
+        # A cold start passes us_init=None: zeros for a JAX Problem, the system's own seed for a
+        # system that cannot leave u = 0 (the MuJoCo fish).
         if warm == "cold":
-            return solve_fh(T, np.zeros((T, m)), options=options, capacity=capacity), "cold"
-        sol = solve_fh(T, extend_controls(us_prev, T), options=options, capacity=capacity)
+            return solve_fh(T, None, options=options, capacity=capacity), "cold"
+        warm_init = extend_controls(us_prev, T) if us_prev.shape[0] > 0 else None
+        sol = solve_fh(T, warm_init, options=options, capacity=capacity)
         if restart_every and (T == horizons[0] or T % restart_every == 0) and us_prev.shape[0] > 0:
-            cold = solve_fh(T, np.zeros((T, m)), options=options, capacity=capacity)
+            cold = solve_fh(T, None, options=options, capacity=capacity)
             if cold.status is not Status.NON_FINITE and not (cold.total_cost >= sol.total_cost):
                 return cold, "cold"
         return sol, "warm"
@@ -323,7 +326,12 @@ def first_hitting_time(
     if hit_T is not None and hit is None:  # resumed past the hit: re-solve it from its stored start
         i = horizons.index(hit_T)
         row = rows[i]
-        us0 = np.zeros((hit_T, m)) if row.start == "cold" or i == 0 else extend_controls(ckpt.us(horizons[i - 1]), hit_T)
+        if row.start == "cold":
+            us0 = None
+        elif i == 0:
+            us0 = None if us_init is None else extend_controls(us_init, hit_T)
+        else:
+            us0 = extend_controls(ckpt.us(horizons[i - 1]), hit_T)
         hit = solve_fh(hit_T, us0, options=options, capacity=next(b for b in buckets if b >= hit_T))
     if last is None:
         T_last = rows[-1].T

@@ -451,7 +451,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         running=first.running,
         phi=first.phi,
         D=backend.derivatives(first.xs, first.us, T),
-        mu=jnp.asarray(0.0),
+        mu=jnp.asarray(0.0, dtype=jnp.float64),  # strong-typed: no recompile of backward_pass
         it=jnp.asarray(0),
         status=jnp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
         trace_J=jnp.full(n_iter + 1, jnp.nan).at[0].set(J0),
