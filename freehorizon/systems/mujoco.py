@@ -441,12 +441,7 @@ class MujocoSystem:
         ``x0`` overrides the system's start state. Solution.xs are full states (qpos, qvel, act);
         K acts on tangent differences ``x (-) xs[k]``.
         """
-        if isinstance(T, bool) or not isinstance(T, (int, np.integer)) or T < 1:
-            raise ValueError(f"`T` must be an integer >= 1; got {T!r}")
-        T = int(T)
-        capacity = T if capacity is None else capacity
-        if not isinstance(capacity, (int, np.integer)) or capacity < T:
-            raise ValueError(f"`capacity` must be an integer >= T = {T}; got {capacity!r}")
+        T, capacity = ilqr.check_horizon(T, capacity)
         if us_init is not None:
             us_init = np.asarray(us_init, dtype=np.float64)
             if self.seed is not None and us_init.shape == (T, self.control_dim) and not us_init.any():
