@@ -137,9 +137,11 @@ class Options:
     sufficient-decrease fraction in (0, 1). mu_min, mu_max, mu_factor: the regularization
     schedule (mu = 0 until the first failure; a failure sets mu = max(mu_min, mu * mu_factor);
     a success divides by mu_factor and drops below mu_min to 0). second_order: once a full
-    Gauss-Newton step lowers J by less than ``ddp_switch`` (relative), add the dynamics' second
-    derivatives to Qxx, Quu, Qux (DDP: quadratic convergence near the optimum); a failed DDP step
-    falls back to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
+    Gauss-Newton step lowers J by less than ``ddp_switch`` (relative), or once a step is accepted
+    only at alpha < ``ddp_alpha``, add the dynamics' second derivatives to Qxx, Quu, Qux (DDP:
+    quadratic convergence near the optimum, and far better steps where the Gauss-Newton model
+    crawls, e.g. the car at horizons too short to reach the goal); a failed DDP step falls back
+    to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
     """
 
     max_iter: int = 200
@@ -153,6 +155,7 @@ class Options:
     mu_factor: float = 10.0
     second_order: bool = True
     ddp_switch: float = 1e-3
+    ddp_alpha: float = 0.1
 
     def __post_init__(self):
         if not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
@@ -475,9 +478,13 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         us_new = jnp.where(accepted, ls.us, c.us)
         J_new = jnp.where(accepted, ls.J, c.J)
         rel = (c.J - J_new) / jnp.maximum(jnp.abs(c.J), 1e-300)
-        # DDP phase: switch on after a full Gauss-Newton step with a small relative decrease;
-        # a failed DDP step falls back to Gauss-Newton without raising mu.
-        near_new = options.second_order & accepted & (c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)))
+        # DDP phase: switch on after a full Gauss-Newton step with a small relative decrease (near
+        # the optimum), or after a step accepted only at alpha < ddp_alpha (the Gauss-Newton
+        # model is poor: the dynamics' curvature matters); a failed DDP step falls back to
+        # Gauss-Newton without raising mu.
+        near_new = options.second_order & accepted & (
+            c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)) | (ls.alpha < options.ddp_alpha)
+        )
         ddp_failed = c.near & ~accepted & ~stationary
         D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, near_new), lambda: c.D)
         du = jnp.max(jnp.abs(us_new - c.us))
