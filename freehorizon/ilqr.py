@@ -14,9 +14,10 @@ Backward pass (:func:`backward_pass`), in current-value form V_T = phi, V_k = c 
     Vx  = Qx  + K' Quu k + K' Qu + Qux' k
     Vxx = Qxx + K' Quu K + K' Qux + Qux' K
 
-Forward pass / line search: ``u = us[k] + alpha k[k] + K[k] (x - xs[k])`` for every alpha of
-``Options.alphas`` in backtracking order (a backend may try several at once); a step is accepted when the true cost decreases by at least
-``armijo`` times the decrease the quadratic model predicts,
+Forward pass / line search: ``u = us[k] + alpha k[k] + K[k] (x - xs[k])`` for the alphas of
+``Options.alphas`` in backtracking order (a backend may try several at once); a step is
+accepted when the true cost decreases by at least ``armijo`` times the decrease the quadratic
+model predicts,
 ``-(alpha sum beta^k k'Qu + alpha^2/2 sum beta^k k'Quu k)``. No accepted step ever raises J.
 ``mu`` (Levenberg-Marquardt) starts at 0, grows on a failed backward pass or line search and
 shrinks after success.
@@ -482,8 +483,12 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         # the optimum), or after a step accepted only at alpha < ddp_alpha (the Gauss-Newton
         # model is poor: the dynamics' curvature matters); a failed DDP step falls back to
         # Gauss-Newton without raising mu.
-        near_new = options.second_order & accepted & (
-            c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)) | (ls.alpha < options.ddp_alpha)
+        near_new = jnp.where(
+            stationary,
+            c.near,  # nothing changed: keep the phase (and the gains of this backward pass)
+            options.second_order
+            & accepted
+            & (c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)) | (ls.alpha < options.ddp_alpha)),
         )
         ddp_failed = c.near & ~accepted & ~stationary
         D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, near_new), lambda: c.D)
@@ -523,7 +528,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             first_trial=jnp.where(accepted, jnp.maximum(ls.i - 2, 0), 0),
             K=bw.K,
             k=bw.k,
-            gains_current=stationary & (mu_new == c.mu) & (near_new == c.near),
+            gains_current=stationary,  # then xs, us, mu and the phase are those of bw
         )
 
     running = lambda c: c.status == Status.RUNNING.value  # noqa: E731
