@@ -19,6 +19,8 @@ from freehorizon.horizon import (  # noqa: E402
     first_hitting_time,
     reference_solve,
 )
+from freehorizon.mpc import MPC, run_mpc  # noqa: E402
+from freehorizon.policy import Policy, simulate  # noqa: E402
 
 __all__ = [
     "Problem",
@@ -32,6 +34,10 @@ __all__ = [
     "HorizonStatus",
     "first_hitting_time",
     "reference_solve",
+    "MPC",
+    "run_mpc",
+    "Policy",
+    "simulate",
 ]
 
 __version__ = "0.1.0"
