@@ -317,45 +317,54 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
 
     With ``second`` true and second derivatives in ``D``, the DDP terms Vx . fxx etc. are added.
     """
-    Tp, _, m = D.fu.shape
+    Tp, n, m = D.fu.shape
     eye = jnp.eye(m)
-
+    # Stack z = (x, u) outside the sweep (vectorized over stages) so that each stage does one
+    # product for Qz and two for Qzz instead of two and six: on a CPU the sweep's cost is its
+    # number of operations per stage, not their size.
+    F = jnp.concatenate([D.fx, D.fu], axis=2)  # [Tp, n, n+m]
+    cz = jnp.concatenate([D.cx, D.cu], axis=1)  # [Tp, n+m]
+    cux_T = jnp.swapaxes(D.cux, 1, 2)
+    czz = jnp.concatenate(
+        [jnp.concatenate([D.cxx, cux_T], axis=2), jnp.concatenate([D.cux, D.cuu], axis=2)], axis=1
+    )  # [Tp, n+m, n+m]
+    steps = jnp.arange(Tp)
+    active = steps < T
+    weight = jnp.where(active, beta ** steps, 0.0)  # discount of each stage's predicted decrease
+    xs = (active, weight, F, cz, czz)
     second_order = D.fxx is not None
+    if second_order:  # DDP: the dynamics' curvature weighted by the costate, stacked the same way
+        fux_T = jnp.swapaxes(D.fux, 2, 3)
+        fzz = jnp.concatenate(
+            [jnp.concatenate([D.fxx, fux_T], axis=3), jnp.concatenate([D.fux, D.fuu], axis=3)], axis=2
+        )  # [Tp, n, n+m, n+m]
+        xs = xs + (fzz,)
+    w2 = jnp.where(second, beta, 0.0)
 
     def stage(carry, inp):
         Vx, Vxx = carry
-        i, fx, fu, cx, cu, cxx, cuu, cux = inp[:8]
-        Qx = cx + beta * fx.T @ Vx
-        Qu = cu + beta * fu.T @ Vx
-        Qxx = cxx + beta * fx.T @ Vxx @ fx
-        Quu = cuu + beta * fu.T @ Vxx @ fu
-        Qux = cux + beta * fu.T @ Vxx @ fx
-        if second_order:  # DDP: the dynamics' curvature weighted by the costate
-            fxx, fuu, fux = inp[8:]
-            w = jnp.where(second, beta, 0.0)
-            Qxx = Qxx + w * jnp.tensordot(Vx, fxx, 1)
-            Quu = Quu + w * jnp.tensordot(Vx, fuu, 1)
-            Qux = Qux + w * jnp.tensordot(Vx, fux, 1)
+        act, wt, F, cz, czz = inp[:5]
+        Qz = cz + beta * F.T @ Vx
+        Qzz = czz + beta * F.T @ (Vxx @ F)
+        if second_order:
+            Qzz = Qzz + w2 * jnp.tensordot(Vx, inp[5], 1)
+        Qx, Qu = Qz[:n], Qz[n:]
+        Qxx, Quu, Qux = Qzz[:n, :n], Qzz[n:, n:], Qzz[n:, :n]
         X, ok = _spd_solve(0.5 * (Quu + Quu.T) + mu * eye, jnp.concatenate([Qux, Qu[:, None]], axis=1))
         K, k = -X[:, :-1], -X[:, -1]
-        Vx_new = Qx + K.T @ Quu @ k + K.T @ Qu + Qux.T @ k
-        Vxx_new = Qxx + K.T @ Quu @ K + K.T @ Qux + Qux.T @ K
+        Quu_k = Quu @ k
+        Vx_new = Qx + K.T @ (Quu_k + Qu) + Qux.T @ k
+        Vxx_new = Qxx + K.T @ (Quu @ K + Qux) + Qux.T @ K
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T)
-        active = i < T
-        weight = jnp.where(active, beta**i, 0.0)
         out = (
-            jnp.where(active, K, 0.0),
-            jnp.where(active, k, 0.0),
-            weight * (k @ Qu),
-            weight * (k @ Quu @ k),
-            ok | ~active,
+            jnp.where(act, K, 0.0),
+            jnp.where(act, k, 0.0),
+            wt * (k @ Qu),
+            wt * (k @ Quu_k),
+            ok | ~act,
         )
-        return (jnp.where(active, Vx_new, Vx), jnp.where(active, Vxx_new, Vxx)), out
+        return (jnp.where(act, Vx_new, Vx), jnp.where(act, Vxx_new, Vxx)), out
 
-    steps = jnp.arange(Tp)
-    xs = (steps, D.fx, D.fu, D.cx, D.cu, D.cxx, D.cuu, D.cux)
-    if second_order:
-        xs = xs + (D.fxx, D.fuu, D.fux)
     _, (K, k, d1, d2, ok) = jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)
     d1, d2, ok = jnp.sum(d1), jnp.sum(d2), jnp.all(ok)
     return BackwardPass(jnp.where(ok, K, 0.0), jnp.where(ok, k, 0.0), jnp.where(ok, d1, 0.0), jnp.where(ok, d2, 0.0), ok)
