@@ -332,22 +332,14 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
     active = steps < T
     weight = jnp.where(active, beta ** steps, 0.0)  # discount of each stage's predicted decrease
     xs = (active, weight, F, cz, czz)
-    second_order = D.fxx is not None
-    if second_order:  # DDP: the dynamics' curvature weighted by the costate, stacked the same way
-        fux_T = jnp.swapaxes(D.fux, 2, 3)
-        fzz = jnp.concatenate(
-            [jnp.concatenate([D.fxx, fux_T], axis=3), jnp.concatenate([D.fux, D.fuu], axis=3)], axis=2
-        )  # [Tp, n, n+m, n+m]
-        xs = xs + (fzz,)
-    w2 = jnp.where(second, beta, 0.0)
 
     def stage(carry, inp):
         Vx, Vxx = carry
         act, wt, F, cz, czz = inp[:5]
         Qz = cz + beta * F.T @ Vx
         Qzz = czz + beta * F.T @ (Vxx @ F)
-        if second_order:
-            Qzz = Qzz + w2 * jnp.tensordot(Vx, inp[5], 1)
+        if len(inp) > 5:  # DDP: the dynamics' curvature weighted by the costate
+            Qzz = Qzz + beta * jnp.tensordot(Vx, inp[5], 1)
         Qx, Qu = Qz[:n], Qz[n:]
         Qxx, Quu, Qux = Qzz[:n, :n], Qzz[n:, n:], Qzz[n:, :n]
         X, ok = _spd_solve(0.5 * (Quu + Quu.T) + mu * eye, jnp.concatenate([Qux, Qu[:, None]], axis=1))
@@ -365,7 +357,21 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
         )
         return (jnp.where(act, Vx_new, Vx), jnp.where(act, Vxx_new, Vxx)), out
 
-    _, (K, k, d1, d2, ok) = jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)
+    def sweep(xs):
+        return jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)[1]
+
+    if D.fxx is None:
+        K, k, d1, d2, ok = sweep(xs)
+    else:  # the DDP sweep only in the DDP phase: the Gauss-Newton one has fewer ops per stage
+
+        def ddp():
+            fux_T = jnp.swapaxes(D.fux, 2, 3)
+            fzz = jnp.concatenate(
+                [jnp.concatenate([D.fxx, fux_T], axis=3), jnp.concatenate([D.fux, D.fuu], axis=3)], axis=2
+            )  # [Tp, n, n+m, n+m], stacked like czz
+            return sweep(xs + (fzz,))
+
+        K, k, d1, d2, ok = jax.lax.cond(second, ddp, lambda: sweep(xs))
     d1, d2, ok = jnp.sum(d1), jnp.sum(d2), jnp.all(ok)
     return BackwardPass(jnp.where(ok, K, 0.0), jnp.where(ok, k, 0.0), jnp.where(ok, d1, 0.0), jnp.where(ok, d2, 0.0), ok)
 
