@@ -62,13 +62,6 @@ class AcocpBenchmark:
         return dataclasses.asdict(self)
 
 
-def _first_hit(result: fh.HorizonResult, M: float):
-    for row in result.table:
-        if row.phi_T <= M and row.status != "NON_FINITE":
-            return row
-    return None
-
-
 def run(
     T_max: int = 150,
     *,
@@ -99,10 +92,8 @@ def run(
         bf = fh.first_hitting_time(problem, T_max, warm="cold", stop_at_hit=False, options=options)
         bf_times.append(time.perf_counter() - t0)
     t_bf = Timing(bf_times[0], statistics.median(bf_times), min(bf_times), max(bf_times), tuple(bf_times))
-    hit = _first_hit(bf, M)
     rows.append(
-        Row("freehorizon: brute force (every T cold, first hit)", None if hit is None else hit.T,
-            None if hit is None else hit.running + max(hit.phi_T, M), None if hit is None else hit.phi_T,
+        Row("freehorizon: brute force (every T cold, first hit)", bf.T_star, bf.J_M, bf.phi_T_star,
             len(bf.table), sum(r.iterations for r in bf.table), t_bf.median_s, 0.0)
     )
     T_fixed = T_star if T_star is not None else T_max
@@ -137,7 +128,7 @@ def run(
         f"gtol {options.gtol:g}, utol {options.utol:g}. AC-OCP: {repeats} timed runs after the first (compiling) one; "
         f"brute force: {max(1, brute_repeats)} timed run(s), no compile (it reuses the search's program); IPOPT: {repeats} timed solves after 1 warm-up.",
         f"AC-OCP status: {res.status.name}; brute force's first cold hit agrees with the search's T*: "
-        f"{hit is not None and hit.T == T_star}.",
+        f"{bf.T_star is not None and bf.T_star == T_star}.",
         f"Brute force / AC-OCP time: {brute_ratio:.1f}x.",
     ]
     if missing:

@@ -75,6 +75,14 @@ class QuadraticTerminalCost:
         return 0.5 * e @ (self.S @ e)
 
 
+def zero_terminal_cost(x):
+    """phi(x) = 0: the paper's long-horizon reference has no terminal cost.
+
+    One module-level function, so every problem that uses it shares one compiled program.
+    """
+    return jnp.zeros((), dtype=x.dtype)
+
+
 def quadratic_running_cost(Q, R, x_target, u_target=None) -> QuadraticRunningCost:
     """c(x, u) = 0.5 e'Qe + 0.5 w'Rw with e = x - x_target, w = u - u_target.
 

@@ -55,9 +55,9 @@ import os
 from pathlib import Path
 from typing import Callable
 
-import jax.numpy as jnp
 import numpy as np
 
+from freehorizon.costs import zero_terminal_cost
 from freehorizon.ilqr import Options, Solution, Status, solve
 from freehorizon.problem import Problem
 
@@ -346,13 +346,9 @@ def first_hitting_time(
     )
 
 
-def _zero_terminal_cost(x):
-    return jnp.zeros((), dtype=x.dtype)
-
-
 def reference_solve(problem: Problem, T: int = 500, us_init=None, *, options: Options | None = None) -> Solution:
     """The infinite-horizon reference of the paper: FH-OCP at a long horizon with phi = 0.
 
     ``us_init`` [T, m] warm-starts it (zeros by default; a swing-up needs a better guess).
     """
-    return solve(problem.replace(terminal_cost=_zero_terminal_cost), T, us_init, options=options)
+    return solve(problem.replace(terminal_cost=zero_terminal_cost), T, us_init, options=options)

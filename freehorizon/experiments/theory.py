@@ -26,6 +26,7 @@ from typing import Callable, Sequence
 
 import numpy as np
 
+from freehorizon.costs import zero_terminal_cost
 from freehorizon.horizon import first_hitting_time, reference_solve
 from freehorizon.ilqr import Options, solve
 from freehorizon.problem import Problem
@@ -154,15 +155,9 @@ def lqr_sweep(
                     J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M)
 
 
-def _zero_terminal(x):
-    import jax.numpy as jnp
-
-    return jnp.zeros((), dtype=x.dtype)
-
-
 def ref_cold_problem(problem: Problem) -> Problem:
     """``problem`` with phi = 0 (the reference's FH-OCP); the zero callable is shared (one compile)."""
-    return problem.replace(terminal_cost=_zero_terminal)
+    return problem.replace(terminal_cost=zero_terminal_cost)
 
 
 def system_sweep(name: str, **kwargs) -> LQRSweep:

@@ -20,7 +20,7 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
-from freehorizon.costs import quadratic_running_cost
+from freehorizon.costs import quadratic_running_cost, zero_terminal_cost
 from freehorizon.integrators import rk4
 from freehorizon.problem import Problem
 
@@ -45,16 +45,12 @@ pendulum_dynamics = rk4(pendulum_ode, DT)
 pendulum_running_cost = quadratic_running_cost(Q, R, GOAL)
 
 
-def _zero(x):
-    return jnp.zeros((), dtype=x.dtype)
-
-
 @functools.lru_cache(maxsize=None)
 def pendulum_lqr(beta: float = 1.0):
     """The LQR terminal ingredients at the upright goal, computed once per beta (one compile)."""
     from freehorizon.lqr import lqr_terminal
 
-    base = Problem(pendulum_dynamics, pendulum_running_cost, _zero, GOAL, control_dim=1, M=M, beta=beta,
+    base = Problem(pendulum_dynamics, pendulum_running_cost, zero_terminal_cost, GOAL, control_dim=1, M=M, beta=beta,
                    name="pendulum")
     return lqr_terminal(base, GOAL, np.zeros(1))
 
