@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import weakref
 from typing import Any, Callable, NamedTuple
 
 import jax
@@ -226,7 +227,7 @@ class JaxBackend:
         def stage(x, inp):
             i, x_ref, u_ref, K_i, k_i = inp
             active = i < T
-            u = jnp.where(active, u_ref + alpha * k_i + K_i @ (x - x_ref), u_ref)
+            u = jnp.where(active, u_ref + alpha * k_i + jnp.sum(K_i * (x - x_ref), axis=1), u_ref)
             x_next = jnp.where(active, self.f(x, u), x)
             cost = jnp.where(active, beta**i * self.c(x, u), 0.0)
             return x_next, (x_next, u, cost)
@@ -311,6 +312,16 @@ def _spd_solve(A, B):
     return jnp.stack(X), ok
 
 
+def _mv(A, x):
+    """A @ x as a broadcast product and a sum: XLA fuses it with its neighbours, a dot it cannot."""
+    return jnp.sum(A * x[None, :], axis=1)
+
+
+def _mm(A, B):
+    """A @ B for small matrices, written so that XLA's CPU backend fuses it (see :func:`_mv`)."""
+    return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
+
+
 @jax.jit
 def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
     """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through.
@@ -336,29 +347,29 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
     def stage(carry, inp):
         Vx, Vxx = carry
         act, wt, F, cz, czz = inp[:5]
-        Qz = cz + beta * F.T @ Vx
-        Qzz = czz + beta * F.T @ (Vxx @ F)
+        Qz = cz + beta * _mv(F.T, Vx)
+        Qzz = czz + beta * _mm(F.T, _mm(Vxx, F))
         if len(inp) > 5:  # DDP: the dynamics' curvature weighted by the costate
-            Qzz = Qzz + beta * jnp.tensordot(Vx, inp[5], 1)
+            Qzz = Qzz + beta * jnp.sum(Vx[:, None, None] * inp[5], axis=0)
         Qx, Qu = Qz[:n], Qz[n:]
         Qxx, Quu, Qux = Qzz[:n, :n], Qzz[n:, n:], Qzz[n:, :n]
         X, ok = _spd_solve(0.5 * (Quu + Quu.T) + mu * eye, jnp.concatenate([Qux, Qu[:, None]], axis=1))
         K, k = -X[:, :-1], -X[:, -1]
-        Quu_k = Quu @ k
-        Vx_new = Qx + K.T @ (Quu_k + Qu) + Qux.T @ k
-        Vxx_new = Qxx + K.T @ (Quu @ K + Qux) + Qux.T @ K
+        Quu_k = _mv(Quu, k)
+        Vx_new = Qx + _mv(K.T, Quu_k + Qu) + _mv(Qux.T, k)
+        Vxx_new = Qxx + _mm(K.T, _mm(Quu, K) + Qux) + _mm(Qux.T, K)
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T)
-        out = (
-            jnp.where(act, K, 0.0),
-            jnp.where(act, k, 0.0),
-            wt * (k @ Qu),
-            wt * (k @ Quu_k),
-            ok | ~act,
-        )
+        # One output row per stage, [K (m n), k (m), k'Qu, k'Quu k, ok]: one write, not five.
+        out = jnp.concatenate([
+            jnp.where(act, X, 0.0).T.ravel(),
+            jnp.stack([wt * jnp.sum(k * Qu), wt * jnp.sum(k * Quu_k), (ok | ~act).astype(Qu.dtype)]),
+        ])
         return (jnp.where(act, Vx_new, Vx), jnp.where(act, Vxx_new, Vxx)), out
 
     def sweep(xs):
-        return jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)[1]
+        rows = jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)[1]  # [Tp, (n+1) m + 3]
+        X = -jnp.swapaxes(rows[:, : (n + 1) * m].reshape(Tp, n + 1, m), 1, 2)  # [K | k]
+        return X[:, :, :n], X[:, :, n], rows[:, -3], rows[:, -2], rows[:, -1] > 0.5
 
     if D.fxx is None:
         K, k, d1, d2, ok = sweep(xs)
@@ -556,26 +567,29 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         lambda: (carry.K, carry.k),
         lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.near)[:2]),
     )
-    return _Output(carry.xs, carry.us, carry.running, carry.phi, carry.it, carry.status, carry.trace_J,
-                   carry.trace_mu, carry.trace_alpha, carry.trace_expected, carry.trace_accepted, K, k)
+    # Scalars and the trace in one buffer: a solve hands back 5 arrays, not 13 (each transfer
+    # costs tens of microseconds, a noticeable share of a millisecond solve).
+    pad = lambda a: jnp.concatenate([jnp.asarray(a, jnp.float64), jnp.zeros(1)])  # noqa: E731
+    meta = jnp.concatenate([
+        jnp.stack([carry.running, carry.phi, carry.it, carry.status]).astype(jnp.float64),
+        carry.trace_J, pad(carry.trace_mu), pad(carry.trace_alpha), pad(carry.trace_expected),
+        pad(carry.trace_accepted),
+    ])
+    return _Output(carry.xs, carry.us, K, k, meta)
 
 
 class _Output(NamedTuple):
-    """What a solve hands back to Python (not the derivatives: they stay on the device)."""
+    """What a solve hands back to Python (not the derivatives: they stay on the device).
+
+    meta = [running, phi, iterations, status, trace_J [N+1], trace_mu, trace_alpha,
+    trace_expected, trace_accepted (each padded to N+1)], N = Options.max_iter.
+    """
 
     xs: Any
     us: Any
-    running: Any
-    phi: Any
-    it: Any
-    status: Any
-    trace_J: Any
-    trace_mu: Any
-    trace_alpha: Any
-    trace_expected: Any
-    trace_accepted: Any
     K: Any
     k: Any
+    meta: Any
 
 
 # ----------------------------------------------------------------------------- programs and solve
@@ -601,9 +615,15 @@ def _split(functions):
     return (treedef, static, is_array), dynamic
 
 
+_SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary()
+
+
 def _program(problem: Problem, capacity: int, options: Options):
     """The compiled solver for these functions' structure, capacity and options; and its data."""
-    structure, dynamic = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
+    split = _SPLITS.get(problem)  # a Problem is frozen: split (and upload its data) once
+    if split is None:
+        split = _SPLITS[problem] = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
+    structure, dynamic = split
     key = (structure, capacity, options)
     prog = _PROGRAMS.get(key)
     if prog is None:
@@ -669,7 +689,8 @@ def solve(
     us_pad = np.zeros((capacity, m))
     us_pad[:T] = us_init
     prog, data = _program(problem, capacity, options)
-    out = prog(data, jnp.asarray(x0), jnp.asarray(us_pad), jnp.asarray(T), jnp.asarray(problem.beta))
+    # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
+    out = prog(data, np.asarray(x0, np.float64), us_pad, np.int64(T), np.float64(problem.beta))
     return _to_solution(out, T, problem.beta)
 
 
@@ -696,19 +717,20 @@ def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: O
 
 def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
     c = jax.device_get(out)
-    iterations = int(c.it)
+    meta = np.asarray(c.meta)
+    running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
+    trace_J, trace_mu, trace_alpha, trace_expected, trace_accepted = meta[4:].reshape(5, -1)
     trace = tuple(
         IterationRecord(
             iteration=i,
-            cost=float(c.trace_J[i]),
-            mu=float(c.trace_mu[i]),
-            alpha=float(c.trace_alpha[i]),
-            expected_decrease=float(c.trace_expected[i]),
-            accepted=bool(c.trace_accepted[i]),
+            cost=float(trace_J[i]),
+            mu=float(trace_mu[i]),
+            alpha=float(trace_alpha[i]),
+            expected_decrease=float(trace_expected[i]),
+            accepted=bool(trace_accepted[i]),
         )
         for i in range(iterations)
     )
-    running, phi = float(c.running), float(c.phi)
     return Solution(
         xs=np.asarray(c.xs)[: T + 1],
         us=np.asarray(c.us)[:T],
@@ -720,6 +742,6 @@ def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
         T=T,
         beta=float(beta),
         iterations=iterations,
-        status=Status(int(c.status)),
+        status=Status(status),
         trace=trace,
     )
