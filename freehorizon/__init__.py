@@ -4,11 +4,42 @@ Importing this package turns on 64-bit floats in JAX (``jax_enable_x64``). That 
 process-wide JAX setting: after ``import freehorizon`` your own ``jnp.array(1.0)`` is float64
 too. Every solver here assumes float64 (tolerances of 1e-8 and below are not reachable in
 float32). Set ``JAX_ENABLE_X64=1`` yourself if you import JAX code before freehorizon.
+
+Compilation: each solver program (one per system structure, padded horizon and Options) is
+compiled by XLA on first use, a few seconds each. :func:`enable_compilation_cache` keeps the
+compiled programs on disk so that the next process skips that; the command line turns it on
+(``~/.cache/freehorizon/jax``; ``FREEHORIZON_CACHE_DIR`` moves it, an empty value turns it off).
+The library itself never writes to disk unless asked.
 """
+
+import os
 
 import jax
 
 jax.config.update("jax_enable_x64", True)
+
+
+def enable_compilation_cache(path=None) -> str | None:
+    """Keep XLA's compiled solver programs in ``path`` across processes (JAX's persistent cache).
+
+    ``path`` defaults to ``$FREEHORIZON_CACHE_DIR``, else ``$XDG_CACHE_HOME/freehorizon/jax``
+    (``~/.cache/freehorizon/jax``). An empty ``FREEHORIZON_CACHE_DIR`` disables it. Returns the
+    folder used, or None when disabled. JAX keys entries on the program, its version and flags,
+    so a stale entry is never used; deleting the folder is always safe.
+    """
+    if path is None:
+        path = os.environ.get("FREEHORIZON_CACHE_DIR")
+        if path is None:
+            base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
+            path = os.path.join(base, "freehorizon", "jax")
+    if not path:
+        return None
+    path = os.fspath(path)
+    os.makedirs(path, exist_ok=True)
+    jax.config.update("jax_compilation_cache_dir", path)
+    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
+    return path
+
 
 from freehorizon.problem import Problem  # noqa: E402
 from freehorizon.costs import quadratic_running_cost, quadratic_terminal_cost  # noqa: E402
@@ -23,6 +54,7 @@ from freehorizon.mpc import MPC, run_mpc  # noqa: E402
 from freehorizon.policy import Policy, simulate  # noqa: E402
 
 __all__ = [
+    "enable_compilation_cache",
     "Problem",
     "quadratic_running_cost",
     "quadratic_terminal_cost",

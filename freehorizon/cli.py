@@ -18,6 +18,23 @@ app = typer.Typer(add_completion=False, no_args_is_help=True, help="Free-final-t
 solve_app = typer.Typer(no_args_is_help=True, help="Solve AC-OCP for a system and write a results folder.")
 experiment_app = typer.Typer(no_args_is_help=True, help="Run one of the paper's experiments.")
 certify_app = typer.Typer(no_args_is_help=True, help="Check the paper's theory on a computed solution.")
+
+
+@app.callback()
+def main(
+    cache: bool = typer.Option(
+        True, "--cache/--no-cache",
+        help="Keep compiled solver programs on disk (~/.cache/freehorizon/jax or $FREEHORIZON_CACHE_DIR) "
+        "so later runs skip XLA compilation.",
+    ),
+) -> None:
+    """Free-final-time optimal control (AC-OCP)."""
+    if cache:
+        import freehorizon
+
+        freehorizon.enable_compilation_cache()
+
+
 app.add_typer(solve_app, name="solve")
 app.add_typer(experiment_app, name="experiment")
 app.add_typer(certify_app, name="certify")

@@ -1,6 +1,10 @@
+import os
+
 import jax
 
 jax.config.update("jax_enable_x64", True)
+# The CLI keeps compiled programs on disk by default; tests must not write to the user's home.
+os.environ.setdefault("FREEHORIZON_CACHE_DIR", "")
 
 import pytest  # noqa: E402
 
