@@ -1,68 +1,149 @@
 """Exact first-hitting-time search vs brute force (a cold solve of every T in 1..T_max).
 
-    python benchmarks/horizon_search.py [--case 1|2] [--t-max 150] [--no-append]
+    python -m benchmarks.horizon_search [--case 1 2] [--t-max 150] [--no-append]
 
 Both sides use the same solver and the same compiled programs (capacity buckets), which are
 compiled before timing (compile time reported apart). Brute force solves every T from zero
 controls and takes the smallest T with phi(x_T) <= M; the exact search is
 ``first_hitting_time`` with its default rule (warm start from T-1 plus cold restarts every
 10 steps), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
+
+Where the exact search's time goes (second table): its solves split into the warm chain and the
+cold restarts (wall time and iterations of each), and a *bound*: any exact scan must solve each
+of the T* horizons 1..T* at least once, and no solve is cheaper than one iteration (rollout,
+derivatives, backward pass, line search, gains), so sum over T <= T* of the measured time of a
+one-iteration solve at that T's capacity bounds every exact scan with this solver from below;
+brute / bound is the largest ratio any such scan could show.
 """
 
 from __future__ import annotations
 
 import argparse
+import dataclasses
+import statistics
 import sys
 import time
 from pathlib import Path
 
-sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import freehorizon as fh  # noqa: E402
-from benchmarks._common import markdown_table, report  # noqa: E402
+from benchmarks._common import RESULTS, markdown_table, report  # noqa: E402
 from freehorizon.horizon import capacities  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
 
+GOAL_RATIO = 20.0
 
-def main(argv=None) -> dict:
+
+class TimedProblem:
+    """A duck-typed system for ``first_hitting_time`` that times each FH-OCP solve of ``problem``."""
+
+    def __init__(self, problem: fh.Problem):
+        self.problem = problem
+        self.M, self.beta, self.control_dim, self.name = problem.M, problem.beta, problem.control_dim, problem.name
+        self.calls: list[tuple[int, str, float, int]] = []  # (T, "warm" | "cold", seconds, iterations)
+
+    def solve_fh(self, T, us_init, *, options, capacity):
+        t = time.perf_counter()
+        sol = fh.solve(self.problem, T, us_init, options=options, capacity=capacity)
+        self.calls.append((T, "cold" if us_init is None else "warm", time.perf_counter() - t, sol.iterations))
+        return sol
+
+
+@dataclasses.dataclass(frozen=True)
+class CaseResult:
+    case: int
+    T_exact: int | None
+    T_brute: int | None
+    exact_s: float
+    brute_s: float
+    ratio: float
+    warm_s: float
+    warm_solves: int
+    warm_iterations: int
+    cold_s: float
+    cold_solves: int
+    cold_iterations: int
+    bound_s: float  # sum over T <= T* of a one-iteration solve at T's capacity
+    compile_s: float
+
+    @property
+    def max_ratio(self) -> float:
+        return self.brute_s / self.bound_s
+
+
+def one_iteration_seconds(problem: fh.Problem, T: int, capacity: int, repeats: int = 5) -> float:
+    """Median wall time of a solve stopped after one iteration (from zero controls)."""
+    options = fh.Options(max_iter=1)
+    fh.solve(problem, T, options=options, capacity=capacity)  # compile
+    times = []
+    for _ in range(repeats):
+        t = time.perf_counter()
+        fh.solve(problem, T, options=options, capacity=capacity)
+        times.append(time.perf_counter() - t)
+    return statistics.median(times)
+
+
+def run_case(case: int, t_max: int) -> CaseResult:
+    problem = car(case)
+    buckets = capacities(t_max)
+    t = time.perf_counter()
+    for cap in buckets:
+        fh.solve(problem, min(cap, 5), capacity=cap)
+    compile_s = time.perf_counter() - t
+    timed = TimedProblem(problem)
+    t = time.perf_counter()
+    exact = fh.first_hitting_time(timed, t_max)
+    exact_s = time.perf_counter() - t
+    t = time.perf_counter()
+    brute = fh.first_hitting_time(problem, t_max, warm="cold", stop_at_hit=False)
+    brute_s = time.perf_counter() - t
+    warm = [c for c in timed.calls if c[1] == "warm"]
+    cold = [c for c in timed.calls if c[1] == "cold"]
+    T_star = exact.T_star if exact.T_star is not None else t_max
+    per_cap = {cap: one_iteration_seconds(problem, min(cap, T_star), cap) for cap in buckets}
+    bound_s = sum(per_cap[next(b for b in buckets if b >= T)] for T in range(1, T_star + 1))
+    return CaseResult(
+        case, exact.T_star, brute.T_star, exact_s, brute_s, brute_s / exact_s,
+        sum(c[2] for c in warm), len(warm), sum(c[3] for c in warm),
+        sum(c[2] for c in cold), len(cold), sum(c[3] for c in cold),
+        bound_s, compile_s,
+    )
+
+
+def main(argv=None, *, results: Path = RESULTS) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--t-max", type=int, default=150)
     ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args(argv)
-    rows, out = [], {}
-    for case in args.case:
-        problem = car(case)
-        t = time.perf_counter()
-        for cap in capacities(args.t_max):
-            fh.solve(problem, min(cap, 5), capacity=cap)
-        compile_s = time.perf_counter() - t
-        t = time.perf_counter()
-        exact = fh.first_hitting_time(problem, args.t_max)
-        exact_s = time.perf_counter() - t
-        t = time.perf_counter()
-        brute = fh.first_hitting_time(problem, args.t_max, warm="cold", stop_at_hit=False)
-        brute_s = time.perf_counter() - t
-        brute_T = brute.T_star
-        it_exact = sum(r.iterations for r in exact.table)
-        it_brute = sum(r.iterations for r in brute.table)
-        ratio = brute_s / exact_s
-        out[case] = dict(exact_s=exact_s, brute_s=brute_s, ratio=ratio, T_exact=exact.T_star, T_brute=brute_T)
-        rows.append([
-            f"car case {case}", exact.T_star, brute_T, "yes" if exact.T_star == brute_T else "NO",
-            f"{exact_s:.2f}", len(exact.table), it_exact, f"{brute_s:.2f}", len(brute.table), it_brute,
-            f"{ratio:.1f}x", f"{compile_s:.1f}",
-        ])
+    out = {case: run_case(case, args.t_max) for case in args.case}
     table = markdown_table(
-        ["problem", "T* exact", "T* brute", "same", "exact s", "horizons", "iters", "brute s", "horizons",
-         "iters", "brute/exact", "compile s (apart)"],
-        rows,
+        ["problem", "T* exact", "T* brute", "same", "exact s", "brute s", "brute/exact", "compile s (apart)"],
+        [[f"car case {r.case}", r.T_exact, r.T_brute, "yes" if r.T_exact == r.T_brute else "NO",
+          f"{r.exact_s:.2f}", f"{r.brute_s:.2f}", f"{r.ratio:.1f}x", f"{r.compile_s:.1f}"] for r in out.values()],
     )
+    where = markdown_table(
+        ["problem", "warm solves (s / n / iters)", "cold restarts (s / n / iters)",
+         "bound: T* one-iteration solves (s)", "brute / bound (largest possible ratio)"],
+        [[f"car case {r.case}", f"{r.warm_s:.2f} / {r.warm_solves} / {r.warm_iterations}",
+          f"{r.cold_s:.2f} / {r.cold_solves} / {r.cold_iterations}", f"{r.bound_s:.3f}",
+          f"{r.max_ratio:.1f}x"] for r in out.values()],
+    )
+    met = all(r.ratio >= GOAL_RATIO and r.T_exact == r.T_brute for r in out.values())
     report(
         f"Horizon search: exact first hitting time vs brute force (T = 1..{args.t_max}, cold)",
-        table,
-        notes=["Goal: brute/exact >= 20x with the same T*. Times exclude compilation (programs compiled first)."],
+        table + "\n\nWhere the exact search's time goes:\n\n" + where,
+        notes=[
+            f"Goal: brute/exact >= {GOAL_RATIO:.0f}x with the same T*: {'met' if met else 'MISSED'}. "
+            "Times exclude compilation (programs compiled first).",
+            "Bound: every exact scan solves T = 1..T* (phi(x_T) is not monotone in T, so none may be "
+            "skipped), each at least one iteration; the bound sums the measured one-iteration solve "
+            "time at each T's capacity.",
+        ],
         append=not args.no_append,
+        results=results,
     )
     return out
 

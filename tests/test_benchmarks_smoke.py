@@ -99,3 +99,16 @@ def test_acocp_benchmark_runs(tmp_path):
     assert len(res.rows) == 3
     assert res.rows[1].horizons_solved == 20
     assert "Free final time" in out.read_text()
+
+
+def test_horizon_search_benchmark_runs(tmp_path):
+    """Tiny size: the exact scan and cold brute force agree on T* and the time split adds up."""
+    from benchmarks import horizon_search
+
+    out = horizon_search.main(["--case", "2", "--t-max", "41", "--no-append"], results=tmp_path / "R.md")
+    r = out[2]
+    assert r.T_exact == r.T_brute == 39
+    assert r.warm_solves + r.cold_solves >= 39  # every horizon 1..T* solved at least once
+    assert 0 < r.warm_s + r.cold_s <= r.exact_s
+    assert 0 < r.bound_s and r.max_ratio > 0
+    assert not (tmp_path / "R.md").exists()
