@@ -173,6 +173,47 @@ def test_fish_solve_is_deterministic_and_thread_independent():
     np.testing.assert_allclose(np.linalg.norm(one.xs[:, 3:7], axis=1), 1.0, atol=1e-12)  # unit quaternions
 
 
+def test_ilqr_model_slope_is_the_true_slope_along_the_step():
+    """d/dalpha J(rollout of u = us + alpha k + K (x (-) xs)) at alpha = 0 equals the backward
+    pass's d1 = sum k'Qu (mu = 0): the whole chain (squash, substeps, tangent space, closed-loop
+    rollout, costs) is first-order consistent. Measured: 8e-8 relative (the O(h^2 J''') error of
+    the centered difference of J, h = 1e-5; J is strongly curved along the step), 4e-6 with forward
+    FD derivatives; 1e-6 separates the two, and a wrong sign or frame anywhere gives O(1)."""
+    T = 20
+    s = fish(1, substeps=5, centered=True, threads=1)
+    b = s.backend(T)
+    r = b.rollout(s.x0, s.guess(T), T, 1.0)
+    D = b.derivatives(r.xs, r.us, T)
+    bw = ilqr.backward_pass(D, 0.0, 1.0, T)
+    assert bool(bw.ok) and float(bw.d1) < 0
+    h = 1e-5
+    J = [(lambda ls: float(ls.running[0] + ls.phi[0]))(b.line_search(s.x0, r.xs, r.us, bw.K, bw.k, np.array([a]), T, 1.0))
+         for a in (h, -h)]
+    slope = (J[0] - J[1]) / (2 * h)
+    assert slope == pytest.approx(float(bw.d1), rel=1e-6)
+
+
+def test_warm_start_padding_continues_the_seed():
+    """Trailing exact-zero rows (extend_controls' padding) become the seed's rows for those stages;
+    zero rows inside the guess and guesses without padding are left alone."""
+    from freehorizon.horizon import extend_controls
+
+    s = fish(1, threads=1)
+    rng = np.random.default_rng(3)
+    us = rng.standard_normal((6, 5))
+    us[2] = 0.0  # a zero row inside: not padding
+    padded = extend_controls(us, 10)
+    out = s.fill_padding(padded)
+    np.testing.assert_array_equal(out[:6], us)
+    np.testing.assert_array_equal(out[6:], s.guess(10)[6:])
+    np.testing.assert_array_equal(s.fill_padding(us), us)
+    a = s.solve_fh(10, padded, options=fh.Options(max_iter=1))
+    b = s.solve_fh(10, out, options=fh.Options(max_iter=1))
+    np.testing.assert_array_equal(a.us, b.us)  # solve_fh applies the padding rule itself
+    off = s.replace(seed_padding=False).solve_fh(10, padded, options=fh.Options(max_iter=1))
+    assert off.trace[0].cost != a.trace[0].cost  # without the rule the zero tail is used as given
+
+
 def test_solution_costs_match_the_plan():
     s = fish(1, threads=1)
     sol = s.solve_fh(10, options=fh.Options(max_iter=2), capacity=16)

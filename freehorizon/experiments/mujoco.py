@@ -148,6 +148,94 @@ def no_terminal_cost(system, T: int, *, max_iter: int = 100) -> dict:
     )
 
 
+def diagnose_step(system, T: int, *, iterations: int = 8, alphas=(1.0, 0.5, 0.25, 0.125, 1 / 16, 1 / 32, 1 / 64, 1 / 128),
+                  mu: float = 0.0, h: float = 1e-3) -> dict:
+    """Why iLQR's line search takes short steps: measurements at a mid-solve plan (beta = 1).
+
+    Solves FH-OCP at T for ``iterations`` iLQR iterations from the system's seed; at that plan
+    (xs, us) runs one backward pass (regularization ``mu``) and measures, for each alpha:
+
+        decrease      J - J(alpha), the closed-loop trial u = us + alpha k + K (x (-) xs)
+        predicted     -(alpha d1 + alpha^2 d2 / 2), the model's decrease (the Armijo reference)
+        lin_error     max_k |dx_k - dx_k^lin| / max_k |dx_k|: the trial's state deviations against
+                      the linear model's prediction of them (same policy, dx^lin_{k+1} = A dx^lin + B du^lin)
+        one_step      max_k |dx_{k+1} - (A dx_k + B du_k)| / |dx_{k+1}| along the true trial
+        max_du        the largest control change of the trial
+
+    and the curvature of J along the full step's (alpha = 1) linear-model control change du:
+    ``true`` by a second difference of J(us + t du) with step h, ``gauss_newton`` = the model's
+    sum dx'cxx dx + du'cuu du + dx_T'pxx dx_T (the dynamics' curvature is what it leaves out),
+    ``linear_ctrl`` = the true curvature along the path that is linear in ctrl = sigma(u) (the
+    squash's own curvature removed; the control cost still on u). ``alpha_star`` = -d1 / true is
+    the best step along the Gauss-Newton direction if J were quadratic with the true curvature.
+    """
+    from freehorizon import ilqr
+
+    sol = system.solve_fh(T, options=Options(max_iter=iterations))
+    xs, us = np.asarray(sol.xs), np.asarray(sol.us)
+    b = system.backend(T)
+    D = b.derivatives(xs, us, T)
+    bw = ilqr.backward_pass(D, float(mu), 1.0, T)
+    K, k, d1, d2 = np.asarray(bw.K), np.asarray(bw.k), float(bw.d1), float(bw.d2)
+    fx, fu = np.asarray(D.fx), np.asarray(D.fu)
+    n = system.tangent_dim
+
+    def J_of(roll):
+        return float(np.asarray(roll.running).reshape(-1)[0] + np.asarray(roll.phi).reshape(-1)[0])
+
+    J0 = J_of(b.rollout(system.x0, us, T, 1.0))
+    rows = []
+    for a in alphas:
+        ls = b.line_search(system.x0, xs, us, K, k, np.array([a]), T, 1.0)
+        xa, ua = np.asarray(ls.xs[0]), np.asarray(ls.us[0])
+        dx = np.stack([system.difference(xs[i], xa[i]) for i in range(T + 1)])
+        du = ua[:T] - us
+        dxl = np.zeros((T + 1, n))
+        one = 0.0
+        for i in range(T):
+            dxl[i + 1] = fx[i] @ dxl[i] + fu[i] @ (a * k[i] + K[i] @ dxl[i])
+            nxt = np.linalg.norm(dx[i + 1])
+            if nxt > 0:
+                one = max(one, float(np.linalg.norm(dx[i + 1] - fx[i] @ dx[i] - fu[i] @ du[i]) / nxt))
+        scale = max(float(np.linalg.norm(dx, axis=1).max()), 1e-300)
+        Ja = J_of(ls)
+        rows.append(dict(alpha=float(a), decrease=J0 - Ja, predicted=-(a * d1 + 0.5 * a * a * d2),
+                         lin_error=float(np.linalg.norm(dx - dxl, axis=1).max() / scale), one_step=one,
+                         max_du=float(np.abs(du).max())))
+    # curvature along the full step's linear-model control change
+    dx, du = np.zeros((T + 1, n)), np.zeros_like(us)
+    for i in range(T):
+        du[i] = k[i] + K[i] @ dx[i]
+        dx[i + 1] = fx[i] @ dx[i] + fu[i] @ du[i]
+    cxx, cuu, pxx = np.asarray(D.cxx)[:T], np.asarray(D.cuu)[:T], np.asarray(D.pxx)
+    gn = float(np.einsum("ti,tij,tj->", dx[:T], cxx, dx[:T]) + np.einsum("ti,tij,tj->", du, cuu, du) + dx[T] @ pxx @ dx[T])
+
+    def J_u(t):
+        return J_of(b.rollout(system.x0, us + t * du, T, 1.0))
+
+    true = (J_u(h) - 2 * J0 + J_u(-h)) / h**2
+    flat = system.replace(squash=False)
+    fb = flat.backend(T)
+    c0, dc = system.ctrl(us), system.ctrl_slope(us) * du
+    R = system._c.R if system._c.R is not None else np.zeros((system.control_dim,) * 2)
+    ut = system._c.u_target
+
+    def J_c(t):  # physics and state costs with ctrl = c0 + t dc; the control cost on u = us + t du
+        w_c, w_u = c0 + t * dc - ut, us + t * du - ut
+        ctrl_cost = 0.5 * (np.einsum("ti,ij,tj->", w_u, R, w_u) - np.einsum("ti,ij,tj->", w_c, R, w_c))
+        return J_of(fb.rollout(flat.x0, c0 + t * dc, T, 1.0)) + ctrl_cost
+
+    linear_ctrl = (J_c(h) - 2 * J_c(0.0) + J_c(-h)) / h**2
+    slope = system.ctrl_slope(us)
+    return dict(
+        name=getattr(system, "name", "system"), T=T, iterations=iterations, mu=float(mu), J=J0, d1=d1, d2=d2,
+        rows=rows, curvature=dict(true=true, gauss_newton=gn, linear_ctrl=linear_ctrl, alpha_star=-d1 / true),
+        max_abs_k=float(np.abs(k).max()), max_abs_K=float(np.abs(K).max()),
+        controls=dict(max_abs_u=float(np.abs(us).max()), frac_slope_below_half=float((slope < 0.5).mean()),
+                      median_slope=float(np.median(slope))),
+    )
+
+
 def plot_sweep(result: dict, path: str | Path) -> None:
     """Total cost J_T and terminal cost phi(x_T) against T (both passes), M marked."""
     import matplotlib

@@ -270,6 +270,13 @@ class MujocoSystem:
         drag with zero derivative at rest: the gradient in u vanishes), so an all-zero guess,
         which the horizon search passes for its first and its cold horizons, carries no
         information and is replaced by the seed.
+      seed_padding: also replace the *trailing* all-zero rows of a guess (the zero padding of
+        the horizon search's warm start ``extend_controls(us_prev, T)``) by the seed's rows for
+        those stages (the seed is a function of absolute time, so the gait continues in phase).
+        For the same reason as above the zero tail is a trap: with the swimmer's controls at 0
+        from stage T_prev on, the linearization sees almost no way to move there, and the
+        6-link swimmer's plans at T = 600..1500 kept controls ~0 after stage 500 (rms 0.01),
+        coasting (docs/mujoco.md). A row is padding only if it is exactly zero.
       name: a label.
     """
 
@@ -287,6 +294,7 @@ class MujocoSystem:
     line_search_batch: int | None = None
     squash: bool = True
     seed: Callable[[int], np.ndarray] | None = None
+    seed_padding: bool = True
     name: str = "mujoco"
 
     def __post_init__(self):
@@ -373,6 +381,17 @@ class MujocoSystem:
             raise ValueError(f"`seed({T})` must return shape ({T}, {self.control_dim}); got {us.shape}")
         return us
 
+    def fill_padding(self, us) -> np.ndarray:
+        """us [T, m] with its trailing exactly-zero rows replaced by ``guess(T)``'s rows (a copy)."""
+        us = np.asarray(us, dtype=np.float64)
+        nonzero = np.flatnonzero(np.any(us != 0.0, axis=1))
+        start = 0 if nonzero.size == 0 else int(nonzero[-1]) + 1
+        if start == us.shape[0] or self.seed is None:
+            return us
+        out = us.copy()
+        out[start:] = self.guess(us.shape[0])[start:]
+        return out
+
     def ctrl(self, u) -> np.ndarray:
         """sigma(u): the ctrl MuJoCo receives for control u [..., m]."""
         on, limited, mid, half = self._squash
@@ -437,15 +456,19 @@ class MujocoSystem:
     def solve_fh(self, T: int, us_init=None, *, options: ilqr.Options | None = None, capacity: int | None = None, x0=None) -> ilqr.Solution:
         """FH-OCP at horizon T by the one iLQR (:func:`freehorizon.ilqr.solve_backend`).
 
-        ``us_init`` [T, m] (None: :meth:`guess`); ``capacity`` >= T picks the cached backend;
+        ``us_init`` [T, m] (None, or all zeros: :meth:`guess`; trailing zero rows: the seed's rows,
+        see ``seed_padding``); ``capacity`` >= T picks the cached backend;
         ``x0`` overrides the system's start state. Solution.xs are full states (qpos, qvel, act);
         K acts on tangent differences ``x (-) xs[k]``.
         """
         T, capacity = ilqr.check_horizon(T, capacity)
         if us_init is not None:
             us_init = np.asarray(us_init, dtype=np.float64)
-            if self.seed is not None and us_init.shape == (T, self.control_dim) and not us_init.any():
-                us_init = None  # all zeros: replaced by the seed (see the class docstring)
+            if self.seed is not None and us_init.shape == (T, self.control_dim):
+                if not us_init.any():
+                    us_init = None  # all zeros: replaced by the seed (see the class docstring)
+                elif self.seed_padding:
+                    us_init = self.fill_padding(us_init)
         us_init = self.guess(T) if us_init is None else us_init
         if us_init.shape != (T, self.control_dim):
             raise ValueError(f"`us_init` must have shape (T, m) = ({T}, {self.control_dim}); got {us_init.shape}.")
