@@ -1,6 +1,6 @@
 """Exact first-hitting-time search vs brute force (a cold solve of every T in 1..T_max).
 
-    python -m benchmarks.horizon_search [--case 1 2] [--t-max 150] [--no-append]
+    python -m benchmarks.horizon_search [--case 1 2] [--t-max 150] [--repeats 3] [--no-append]
 
 Both sides use the same solver and the same compiled programs (capacity buckets), which are
 compiled before timing (compile time reported apart). Brute force solves every T from zero
@@ -85,20 +85,24 @@ def one_iteration_seconds(problem: fh.Problem, T: int, capacity: int, repeats: i
     return statistics.median(times)
 
 
-def run_case(case: int, t_max: int) -> CaseResult:
+def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     problem = car(case)
     buckets = capacities(t_max)
     t = time.perf_counter()
     for cap in buckets:
         fh.solve(problem, min(cap, 5), capacity=cap)
     compile_s = time.perf_counter() - t
-    timed = TimedProblem(problem)
-    t = time.perf_counter()
-    exact = fh.first_hitting_time(timed, t_max)
-    exact_s = time.perf_counter() - t
-    t = time.perf_counter()
-    brute = fh.first_hitting_time(problem, t_max, warm="cold", stop_at_hit=False)
-    brute_s = time.perf_counter() - t
+    exact_times, brute_times = [], []
+    for _ in range(repeats):  # the split below is that of the last exact run
+        timed = TimedProblem(problem)
+        t = time.perf_counter()
+        exact = fh.first_hitting_time(timed, t_max)
+        exact_times.append(time.perf_counter() - t)
+    for _ in range(repeats):
+        t = time.perf_counter()
+        brute = fh.first_hitting_time(problem, t_max, warm="cold", stop_at_hit=False)
+        brute_times.append(time.perf_counter() - t)
+    exact_s, brute_s = statistics.median(exact_times), statistics.median(brute_times)
     warm = [c for c in timed.calls if c[1] == "warm"]
     cold = [c for c in timed.calls if c[1] == "cold"]
     T_star = exact.T_star if exact.T_star is not None else t_max
@@ -116,9 +120,10 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--case", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--t-max", type=int, default=150)
+    ap.add_argument("--repeats", type=int, default=3, help="timed runs of each side; medians are reported")
     ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args(argv)
-    out = {case: run_case(case, args.t_max) for case in args.case}
+    out = {case: run_case(case, args.t_max, args.repeats) for case in args.case}
     table = markdown_table(
         ["problem", "T* exact", "T* brute", "same", "exact s", "brute s", "brute/exact", "compile s (apart)"],
         [[f"car case {r.case}", r.T_exact, r.T_brute, "yes" if r.T_exact == r.T_brute else "NO",
@@ -137,7 +142,7 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
         table + "\n\nWhere the exact search's time goes:\n\n" + where,
         notes=[
             f"Goal: brute/exact >= {GOAL_RATIO:.0f}x with the same T*: {'met' if met else 'MISSED'}. "
-            "Times exclude compilation (programs compiled first).",
+            f"Times are medians of {args.repeats} runs of each side and exclude compilation (programs compiled first).",
             "Bound: every exact scan solves T = 1..T* (phi(x_T) is not monotone in T, so none may be "
             "skipped), each at least one iteration; the bound sums the measured one-iteration solve "
             "time at each T's capacity.",

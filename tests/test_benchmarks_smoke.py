@@ -105,7 +105,7 @@ def test_horizon_search_benchmark_runs(tmp_path):
     """Tiny size: the exact scan and cold brute force agree on T* and the time split adds up."""
     from benchmarks import horizon_search
 
-    out = horizon_search.main(["--case", "2", "--t-max", "41", "--no-append"], results=tmp_path / "R.md")
+    out = horizon_search.main(["--case", "2", "--t-max", "41", "--repeats", "1", "--no-append"], results=tmp_path / "R.md")
     r = out[2]
     assert r.T_exact == r.T_brute == 39
     assert r.warm_solves + r.cold_solves >= 39  # every horizon 1..T* solved at least once
