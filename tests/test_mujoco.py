@@ -160,12 +160,14 @@ def test_fish_solve_is_deterministic_and_thread_independent():
     opts = fh.Options(max_iter=4)
     one = fish(1, threads=1).solve_fh(T, options=opts, capacity=16)
     two = fish(1, threads=2).solve_fh(T, options=opts, capacity=16)
-    fast = fish(1, threads=2)
-    fast_backend = fast.backend(16)
-    fast_backend.parallel_min_T = 1  # force the threaded paths at this small T
-    again = fast.solve_fh(T, options=opts, capacity=16)
+    runs = []
+    for parallel in ("process", "thread"):  # forked worker processes (the default) and threads
+        fast = fish(1, threads=2).replace(parallel=parallel)
+        fast.backend(16).parallel_min_T = 1  # force the parallel paths at this small T
+        runs.append(fast.solve_fh(T, options=opts, capacity=16))
+        fast.backend(16).close()
     assert np.all(np.isfinite(one.xs)) and np.isfinite(one.total_cost)
-    for s in (two, again):
+    for s in (two, *runs):
         np.testing.assert_array_equal(one.us, s.us)
         np.testing.assert_array_equal(one.xs, s.xs)
         assert one.total_cost == s.total_cost
@@ -198,7 +200,7 @@ def test_warm_start_padding_continues_the_seed():
     zero rows inside the guess and guesses without padding are left alone."""
     from freehorizon.horizon import extend_controls
 
-    s = fish(1, threads=1)
+    s = fish(1, threads=1).replace(seed_padding=True)
     rng = np.random.default_rng(3)
     us = rng.standard_normal((6, 5))
     us[2] = 0.0  # a zero row inside: not padding

@@ -77,7 +77,8 @@ def solve_fish(
     t_max: int = typer.Option(400, "--t-max", help="Largest horizon searched (control steps)."),
     max_iter: int = typer.Option(30, "--max-iter", help="iLQR iterations per horizon."),
     exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
-    threads: int = typer.Option(None, "--threads", help="Threads for derivatives and line searches (default: CPUs)."),
+    threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
+    seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
     video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
@@ -85,7 +86,7 @@ def solve_fish(
     """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
     from freehorizon.systems.fish import fish
 
-    system = fish(case, substeps=substeps, threads=threads)
+    system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding)
     _run(system, _config(grid_step, t_max, max_iter, exact), Path(out or f"results/fish-case{case}"), video, as_json,
          "tracking_x")
 
@@ -98,7 +99,8 @@ def solve_swimmer(
     t_max: int = typer.Option(500, "--t-max", help="Largest horizon searched (control steps)."),
     max_iter: int = typer.Option(30, "--max-iter", help="iLQR iterations per horizon."),
     exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
-    threads: int = typer.Option(None, "--threads", help="Threads for derivatives and line searches (default: CPUs)."),
+    threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
+    seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
     video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
@@ -106,6 +108,6 @@ def solve_swimmer(
     """AC-OCP on dm_control's swimmer: the nose to the target; write a results folder."""
     from freehorizon.systems.swimmer import swimmer
 
-    system = swimmer(links, substeps=substeps, threads=threads)
+    system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding)
     _run(system, _config(grid_step, t_max, max_iter, exact), Path(out or f"results/swimmer{links}"), video, as_json,
          "tracking1")

@@ -59,7 +59,8 @@ def gait(T: int, dt: float = 0.004) -> np.ndarray:
 
 
 def fish(case: int = 1, *, x0=None, M: float = M, S: float = S_TORSO, beta: float = 1.0, substeps: int = 1,
-         centered: bool = False, threads: int | None = None, terminal: bool = True) -> MujocoSystem:
+         centered: bool = False, threads: int | None = None, terminal: bool = True,
+         seed_padding: bool = False) -> MujocoSystem:
     """The fish problem; ``terminal=False`` drops phi (the paper's no-terminal-cost variant)."""
     model = suite_model("fish")
     model.geom_pos[model.geom("target").id] = TARGET  # show the target where the cost puts it
@@ -76,6 +77,7 @@ def fish(case: int = 1, *, x0=None, M: float = M, S: float = S_TORSO, beta: floa
         substeps=substeps,
         centered=centered,
         threads=threads,
+        seed_padding=seed_padding,
         seed=lambda T: gait(T, dt),
         name=f"fish-case{case}",
     )

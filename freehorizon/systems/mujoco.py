@@ -41,7 +41,11 @@ from __future__ import annotations
 
 import concurrent.futures
 import dataclasses
+import mmap
+import multiprocessing
 import os
+import warnings
+import weakref
 from typing import Callable
 
 import numpy as np
@@ -261,7 +265,11 @@ class MujocoSystem:
         ``substeps * model.opt.timestep`` seconds.
       centered: centered finite differences in ``mjd_transitionFD`` (2x the cost, error
         O(eps^2) instead of O(eps)). fd_eps: the difference step.
-      threads: threads for derivatives and line searches (default: the CPU count).
+      threads: parallel workers for derivatives and line searches (default: the CPU count).
+      parallel: "process" (default where the OS can fork) runs workers 1..threads-1 as forked
+        processes; "thread" as threads. mujoco's Python bindings (4.0.1) hold the GIL inside
+        mj_step and mjd_transitionFD (measured: two threads give 1.0 CPU second per wall
+        second), so only processes use a second core.
       line_search_batch: step sizes tried at once per line-search trial (default: threads).
       squash: ctrl = sigma(u) (module docstring) on ctrl-limited actuators; False passes u to
         MuJoCo, which clamps it.
@@ -273,10 +281,11 @@ class MujocoSystem:
       seed_padding: also replace the *trailing* all-zero rows of a guess (the zero padding of
         the horizon search's warm start ``extend_controls(us_prev, T)``) by the seed's rows for
         those stages (the seed is a function of absolute time, so the gait continues in phase).
-        For the same reason as above the zero tail is a trap: with the swimmer's controls at 0
-        from stage T_prev on, the linearization sees almost no way to move there, and the
-        6-link swimmer's plans at T = 600..1500 kept controls ~0 after stage 500 (rms 0.01),
-        coasting (docs/mujoco.md). A row is padding only if it is exactly zero.
+        Off by default (the authors' rule pads with zeros). Why one might want it: at u = 0 the
+        linearization sees little way to move, and the 6-link swimmer's zero-padded grid chain
+        kept controls ~0 after stage 500 (rms 0.01) at T = 600..1500, coasting. It is not a
+        uniform improvement (docs/mujoco.md: the seed-padded chain ended farther from the target
+        at T >= 400). A row is padding only if it is exactly zero.
       name: a label.
     """
 
@@ -291,10 +300,11 @@ class MujocoSystem:
     centered: bool = False
     fd_eps: float = 1e-6
     threads: int | None = None
+    parallel: str | None = None
     line_search_batch: int | None = None
     squash: bool = True
     seed: Callable[[int], np.ndarray] | None = None
-    seed_padding: bool = True
+    seed_padding: bool = False
     name: str = "mujoco"
 
     def __post_init__(self):
@@ -322,6 +332,13 @@ class MujocoSystem:
         if not isinstance(threads, (int, np.integer)) or threads < 1:
             raise ValueError(f"`threads` must be an integer >= 1; got {self.threads!r}")
         object.__setattr__(self, "threads", int(threads))
+        can_fork = "fork" in multiprocessing.get_all_start_methods()
+        parallel = ("process" if can_fork else "thread") if self.parallel is None else self.parallel
+        if parallel not in ("process", "thread"):
+            raise ValueError(f"`parallel` must be 'process' or 'thread'; got {self.parallel!r}")
+        if parallel == "process" and not can_fork:
+            raise ValueError("`parallel`='process' needs the fork start method, which this OS lacks; use 'thread'")
+        object.__setattr__(self, "parallel", parallel)
         batch = self.threads if self.line_search_batch is None else self.line_search_batch
         if not isinstance(batch, (int, np.integer)) or batch < 1:
             raise ValueError(f"`line_search_batch` must be an integer >= 1; got {self.line_search_batch!r}")
@@ -560,9 +577,25 @@ class MujocoBackend:
         self.batch = system.line_search_batch
         n_data = max(self.threads, self.batch)
         self._datas = [mujoco.MjData(self.model) for _ in range(n_data)]
-        self._pool = concurrent.futures.ThreadPoolExecutor(n_data) if n_data > 1 else None
+        self._forked = system.parallel == "process" and self.threads > 1
+        self._pool = concurrent.futures.ThreadPoolExecutor(n_data) if n_data > 1 and not self._forked else None
+        self._workers = None  # the forked workers, started at the first parallel call
         self.n, self.m = system.tangent_dim, system.control_dim
         self.stats = {"rollouts": 0, "derivative_stages": 0}
+
+    def _parallel(self, T) -> bool:
+        return (self._forked or self._pool is not None) and T >= self.parallel_min_T
+
+    def _get_workers(self) -> "_ForkedWorkers":
+        if self._workers is None:
+            self._workers = _ForkedWorkers(self, self.threads)
+        return self._workers
+
+    def close(self) -> None:
+        """Stop the forked workers (also done when the backend is collected or at exit)."""
+        if self._workers is not None:
+            self._workers.close()
+            self._workers = None
 
     # -- rollouts
     def _rollout(self, d, x0, us_ref, T, beta, xs_ref=None, K=None, kff=None, alpha=0.0):
@@ -645,8 +678,11 @@ class MujocoBackend:
         def one(j):
             return self._rollout(self._datas[j], x0, us, T, beta, xs, K, k, alphas[j])
 
-        if self._pool is None or len(alphas) == 1 or T < self.parallel_min_T:
+        if len(alphas) == 1 or not self._parallel(T):
             outs = [one(j) for j in range(len(alphas))]
+        elif self._forked:
+            outs = self._get_workers().line_search(
+                x0, xs, us, K, k, alphas, T, beta, lambda a: self._rollout(self._datas[0], x0, us, T, beta, xs, K, k, a))
         else:
             outs = list(self._pool.map(one, range(len(alphas))))
         return ilqr.Rollout(
@@ -685,8 +721,10 @@ class MujocoBackend:
         cxx, cuu, cux = np.zeros((Tp, n, n)), np.zeros((Tp, m, m)), np.zeros((Tp, m, n))
         out = (fx, fu, cx, cu, cxx, cuu)
         blocks = np.linspace(0, T, self.threads + 1).astype(int)
-        if self._pool is None or self.threads == 1 or T < self.parallel_min_T:
+        if self.threads == 1 or not self._parallel(T):
             self._derivative_block(0, 0, T, xs, us, out)
+        elif self._forked:
+            self._get_workers().derivatives(xs, us, blocks, out, lambda lo, hi: self._derivative_block(0, lo, hi, xs, us, out))
         else:
             futures = [
                 self._pool.submit(self._derivative_block, j, blocks[j], blocks[j + 1], xs, us, out)
@@ -700,3 +738,141 @@ class MujocoBackend:
         mujoco.mj_comPos(self.model, d)
         px, pxx, _, _ = self.system._phi.quadratic(self.model, d, xs[T], np.zeros(m))
         return ilqr.Derivatives(fx, fu, cx, cu, cxx, cuu, cux, px, pxx)
+
+
+# ----------------------------------------------------------------------------- forked workers
+
+
+def _views(buffer, spec):
+    """Numpy views [name -> array] laid out one after another in ``buffer``."""
+    out, offset = {}, 0
+    for name, shape in spec.items():
+        a = np.ndarray(shape, dtype=np.float64, buffer=buffer, offset=offset)
+        out[name] = a
+        offset += a.nbytes
+    return out
+
+
+def _spec_bytes(spec):
+    return sum(8 * int(np.prod(shape)) for shape in spec.values())
+
+
+def _worker_main(backend, j, conn, buf):  # pragma: no cover - runs in the forked child
+    """Serve derivative blocks and line-search trials of worker j until told to stop."""
+    out = tuple(buf[name] for name in ("fx", "fu", "cx", "cu", "cxx", "cuu"))
+    while True:
+        try:
+            msg = conn.recv()
+        except EOFError:
+            return
+        if msg is None:
+            return
+        try:
+            if msg[0] == "D":
+                _, lo, hi = msg
+                backend._derivative_block(j, lo, hi, buf["xs"], buf["us"], out)
+                conn.send(("ok",))
+            else:
+                _, x0, T, beta, jobs = msg
+                costs = []
+                for slot, alpha in jobs:
+                    r = backend._rollout(backend._datas[j], x0, buf["us"], T, beta, buf["xs"], buf["K"], buf["k"], alpha)
+                    buf["ls_xs"][slot] = r.xs
+                    buf["ls_us"][slot] = r.us
+                    costs.append((r.running, r.phi))
+                conn.send(("ok", costs))
+        except BaseException as exc:  # report, keep serving
+            conn.send(("error", f"{type(exc).__name__}: {exc}"))
+
+
+class _ForkedWorkers:
+    """Workers 1..W-1 of a MujocoBackend as forked processes; worker 0 is the calling process.
+
+    mujoco's Python bindings hold the GIL in mj_step / mjd_transitionFD, so threads share one core;
+    processes do not. Inputs (xs, us, K, k) and outputs (the derivative blocks, the trial plans)
+    live in one anonymous shared mapping made before the fork; commands and the trial costs go
+    through pipes. A child computes exactly what the caller would (same code, same MjModel, f
+    pure), so results are bit-identical to the sequential path.
+    """
+
+    def __init__(self, backend, count):
+        Tp, n, m, nx = backend.capacity, backend.n, backend.m, backend.system.state_dim
+        B = max(backend.batch, 1)
+        spec = dict(xs=(Tp + 1, nx), us=(Tp, m), K=(Tp, m, n), k=(Tp, m), fx=(Tp, n, n), fu=(Tp, n, m),
+                    cx=(Tp, n), cu=(Tp, m), cxx=(Tp, n, n), cuu=(Tp, m, m), ls_xs=(B, Tp + 1, nx), ls_us=(B, Tp, m))
+        self._map = mmap.mmap(-1, max(_spec_bytes(spec), 8))
+        self.buf = _views(self._map, spec)
+        self.count = count
+        ctx = multiprocessing.get_context("fork")
+        self.conns, self.procs = [], []
+        with warnings.catch_warnings():  # JAX warns on any fork; the children never call JAX
+            warnings.simplefilter("ignore", RuntimeWarning)
+            for j in range(1, count):
+                parent, child = ctx.Pipe()
+                p = ctx.Process(target=_worker_main, args=(backend, j, child, self.buf), daemon=True)
+                p.start()
+                child.close()
+                self.conns.append(parent)
+                self.procs.append(p)
+        self._finalizer = weakref.finalize(self, _ForkedWorkers._stop, self.conns, self.procs)
+
+    @staticmethod
+    def _stop(conns, procs):
+        for c in conns:
+            try:
+                c.send(None)
+                c.close()
+            except (OSError, ValueError):
+                pass
+        for p in procs:
+            p.join(timeout=1.0)
+            if p.is_alive():
+                p.terminate()
+
+    def close(self):
+        self._finalizer()
+
+    def _reply(self, conn):
+        try:
+            msg = conn.recv()
+        except EOFError as exc:
+            raise RuntimeError("a MuJoCo worker process died; rerun with parallel='thread' to see why") from exc
+        if msg[0] != "ok":
+            raise RuntimeError(f"MuJoCo worker process failed: {msg[1]}")
+        return msg
+
+    def _inputs(self, xs, us, K=None, k=None):
+        b = self.buf
+        b["xs"][: xs.shape[0]] = xs
+        b["us"][: us.shape[0]] = us
+        if K is not None:
+            b["K"][: K.shape[0]] = K
+            b["k"][: k.shape[0]] = k
+
+    def derivatives(self, xs, us, blocks, out, own):
+        """Blocks 1.. in the children, block 0 by ``own(lo, hi)`` here meanwhile; results into ``out``."""
+        self._inputs(xs, us)
+        for j, conn in enumerate(self.conns, start=1):
+            conn.send(("D", int(blocks[j]), int(blocks[j + 1])))
+        own(int(blocks[0]), int(blocks[1]))
+        for j, conn in enumerate(self.conns, start=1):
+            self._reply(conn)
+            lo, hi = int(blocks[j]), int(blocks[j + 1])
+            for a, name in zip(out, ("fx", "fu", "cx", "cu", "cxx", "cuu")):
+                a[lo:hi] = self.buf[name][lo:hi]
+
+    def line_search(self, x0, xs, us, K, k, alphas, T, beta, own):
+        """Trial s on worker s mod W; the caller's trials by ``own(alpha)``; a list of Rollouts."""
+        self._inputs(xs, us, K, k)
+        W = self.count
+        jobs = [[(s, a) for s, a in enumerate(alphas) if s % W == j] for j in range(W)]
+        for j, conn in enumerate(self.conns, start=1):
+            conn.send(("L", x0, T, beta, jobs[j]))
+        outs = [None] * len(alphas)
+        for s, a in jobs[0]:
+            outs[s] = own(a)
+        for j, conn in enumerate(self.conns, start=1):
+            costs = self._reply(conn)[1]
+            for (s, _), (running, phi) in zip(jobs[j], costs):
+                outs[s] = ilqr.Rollout(self.buf["ls_xs"][s].copy(), self.buf["ls_us"][s].copy(), running, phi)
+        return outs

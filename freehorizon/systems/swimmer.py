@@ -36,7 +36,7 @@ def wave(T: int, m: int, dt: float) -> np.ndarray:
 
 
 def swimmer(links: int = 6, *, x0=None, M: float = M, S: float = S_NOSE, beta: float = 1.0,
-            substeps: int = SUBSTEPS, threads: int | None = None) -> MujocoSystem:
+            substeps: int = SUBSTEPS, threads: int | None = None, seed_padding: bool = False) -> MujocoSystem:
     if links not in (3, 6):
         raise ValueError(f"`links` must be 3 or 6 (the dm_control suite's swimmers); got {links!r}")
     model = suite_model("swimmer", links)
@@ -54,6 +54,7 @@ def swimmer(links: int = 6, *, x0=None, M: float = M, S: float = S_NOSE, beta: f
         beta=beta,
         substeps=substeps,
         threads=threads,
+        seed_padding=seed_padding,
         seed=lambda T: wave(T, model.nu, dt),
         name=f"swimmer{links}",
     )
