@@ -11,8 +11,9 @@ The problem is FH-OCP / AC-OCP of :mod:`freehorizon.ilqr` and :mod:`freehorizon.
     x (+) dx = (mj_integratePos(qpos, dq), qvel + dv, act + da)   tangent, n = 2 nv + na
 
 iLQR works in the tangent space: ``fx [n, n]``, ``fu [n, m]`` are ``mjd_transitionFD``'s A and B
-(composed over the substeps), the gains ``K [m, n]`` act on ``x (-) xs[k]``, so the free joint's
-unit quaternion (the fish) is never perturbed off the unit sphere.
+(composed over the substeps; the stages split over worker processes), the gains ``K [m, n]`` act
+on ``x (-) xs[k]``, so the free joint's unit quaternion (the fish) is never perturbed off the
+unit sphere.
 
 Costs (:class:`QuadraticCost`) are sums of
 
@@ -562,8 +563,10 @@ class MujocoBackend:
 
     Stages ``k < T`` of the padded horizon ``capacity`` (Tp) are computed; stages ``k >= T``
     are no-ops (x frozen, zero cost, fx = I, fu = 0). Derivatives are split into ``threads``
-    contiguous blocks, one MjData per thread; line searches try ``batch`` step sizes at once,
-    one per thread (both sequential below ``parallel_min_T`` stages, where a hand-off costs more). Every result is independent of the thread count (f is pure).
+    contiguous blocks, one MjData per worker; line searches try ``batch`` step sizes at once, one
+    per worker (both in the calling process below ``parallel_min_T`` stages, where a hand-off
+    costs more). Workers 1.. are forked processes (:class:`_ForkedWorkers`) or threads
+    (``system.parallel``). Every result is independent of the worker count and kind (f is pure).
     """
 
     traceable = False
