@@ -13,8 +13,8 @@ Also printed, as the evidence of core use: CPU seconds per wall second of the wh
 over the calling process (all its threads) and the backend's forked worker processes (read from
 /proc/<pid>/stat; 2.0 = both cores busy all the time), the CPU seconds of the workers alone, and
 the time of one backward pass alone (the largest part of what lies above the floor). With
-``--parallel thread`` the workers are threads; mujoco's bindings hold the GIL in mj_step and
-mjd_transitionFD, so that mode shows ~1.0 CPU s per wall s however many threads.
+``--parallel thread`` the workers are threads; calls of mj_step / mjd_transitionFD from two
+Python threads did not overlap (mujoco 4.0.1), so that mode shows ~1.0 CPU s per wall s.
 
     python benchmarks/mujoco_iteration.py [--T 600] [--iters 5] [--threads 2] [--parallel process|thread] [--json]
 """

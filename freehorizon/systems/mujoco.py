@@ -268,9 +268,10 @@ class MujocoSystem:
         O(eps^2) instead of O(eps)). fd_eps: the difference step.
       threads: parallel workers for derivatives and line searches (default: the CPU count).
       parallel: "process" (default where the OS can fork) runs workers 1..threads-1 as forked
-        processes; "thread" as threads. mujoco's Python bindings (4.0.1) hold the GIL inside
-        mj_step and mjd_transitionFD (measured: two threads give 1.0 CPU second per wall
-        second), so only processes use a second core.
+        processes; "thread" as threads. Calls of mj_step / mjd_transitionFD from two Python
+        threads (each with its own MjData) did not run in parallel with mujoco 4.0.1 here
+        (1.0 CPU second per wall second, while two processes, or mujoco.rollout's native
+        threads, used both cores), so only processes use a second core.
       line_search_batch: step sizes tried at once per line-search trial (default: threads).
       squash: ctrl = sigma(u) (module docstring) on ctrl-limited actuators; False passes u to
         MuJoCo, which clamps it.
@@ -791,8 +792,9 @@ def _worker_main(backend, j, conn, buf):  # pragma: no cover - runs in the forke
 class _ForkedWorkers:
     """Workers 1..W-1 of a MujocoBackend as forked processes; worker 0 is the calling process.
 
-    mujoco's Python bindings hold the GIL in mj_step / mjd_transitionFD, so threads share one core;
-    processes do not. Inputs (xs, us, K, k) and outputs (the derivative blocks, the trial plans)
+    Calls into mujoco's Python bindings from two threads did not overlap (measured: 1.0 CPU s
+    per wall s, although the GIL is released: a Python loop runs on while a thread is inside
+    mj_step), so threads share one core; processes do not. Inputs (xs, us, K, k) and outputs (the derivative blocks, the trial plans)
     live in one anonymous shared mapping made before the fork; commands and the trial costs go
     through pipes. A child computes exactly what the caller would (same code, same MjModel, f
     pure), so results are bit-identical to the sequential path.
