@@ -2,8 +2,8 @@
 
     python -m benchmarks.horizon_search [--case 1 2] [--t-max 150] [--repeats 3] [--no-append]
 
-Both sides use the same solver and the same compiled programs (capacity buckets), which are
-compiled before timing (compile time reported apart). Brute force solves every T from zero
+Both sides use the same solver and the same compiled program (padded to T_max; it skips the
+padded stages of a short horizon in blocks), compiled before timing (compile time reported apart). Brute force solves every T from zero
 controls and takes the smallest T with phi(x_T) <= M; the exact search is
 ``first_hitting_time`` with its default rule (warm start from T-1 plus cold restarts every
 10 steps), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
@@ -11,8 +11,8 @@ controls and takes the smallest T with phi(x_T) <= M; the exact search is
 Where the exact search's time goes (second table): its solves split into the warm chain and the
 cold restarts (wall time and iterations of each), and a *bound*: any exact scan must solve each
 of the T* horizons 1..T* at least once, and no solve is cheaper than one iteration (rollout,
-derivatives, backward pass, line search, gains), so sum over T <= T* of the measured time of a
-one-iteration solve at that T's capacity bounds every exact scan with this solver from below;
+derivatives, backward pass, line search, gains), so the sum over T <= T* of the measured time
+of a one-iteration solve at T bounds every exact scan with this solver from below;
 brute / bound is the largest ratio any such scan could show.
 """
 
@@ -30,23 +30,26 @@ if __package__ in (None, ""):
 
 import freehorizon as fh  # noqa: E402
 from benchmarks._common import RESULTS, markdown_table, report  # noqa: E402
-from freehorizon.horizon import capacities  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
 
 GOAL_RATIO = 20.0
 
 
 class TimedProblem:
-    """A duck-typed system for ``first_hitting_time`` that times each FH-OCP solve of ``problem``."""
+    """A duck-typed system for ``first_hitting_time`` that times each FH-OCP solve of ``problem``.
 
-    def __init__(self, problem: fh.Problem):
-        self.problem = problem
+    Every solve runs in the program padded to ``T_max``, as ``first_hitting_time`` does for a
+    Problem itself (a duck-typed system would otherwise get capacity buckets).
+    """
+
+    def __init__(self, problem: fh.Problem, T_max: int):
+        self.problem, self.T_max = problem, T_max
         self.M, self.beta, self.control_dim, self.name = problem.M, problem.beta, problem.control_dim, problem.name
         self.calls: list[tuple[int, str, float, int]] = []  # (T, "warm" | "cold", seconds, iterations)
 
     def solve_fh(self, T, us_init, *, options, capacity):
         t = time.perf_counter()
-        sol = fh.solve(self.problem, T, us_init, options=options, capacity=capacity)
+        sol = fh.solve(self.problem, T, us_init, options=options, capacity=self.T_max)
         self.calls.append((T, "cold" if us_init is None else "warm", time.perf_counter() - t, sol.iterations))
         return sol
 
@@ -65,7 +68,7 @@ class CaseResult:
     cold_s: float
     cold_solves: int
     cold_iterations: int
-    bound_s: float  # sum over T <= T* of a one-iteration solve at T's capacity
+    bound_s: float  # sum over T <= T* of a one-iteration solve at T
     compile_s: float
 
     @property
@@ -74,9 +77,8 @@ class CaseResult:
 
 
 def one_iteration_seconds(problem: fh.Problem, T: int, capacity: int, repeats: int = 5) -> float:
-    """Median wall time of a solve stopped after one iteration (from zero controls)."""
+    """Median wall time of a solve at horizon T stopped after one iteration (from zero controls)."""
     options = fh.Options(max_iter=1)
-    fh.solve(problem, T, options=options, capacity=capacity)  # compile
     times = []
     for _ in range(repeats):
         t = time.perf_counter()
@@ -87,14 +89,12 @@ def one_iteration_seconds(problem: fh.Problem, T: int, capacity: int, repeats: i
 
 def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     problem = car(case)
-    buckets = capacities(t_max)
     t = time.perf_counter()
-    for cap in buckets:
-        fh.solve(problem, min(cap, 5), capacity=cap)
+    fh.solve(problem, 5, capacity=t_max)  # the one program every horizon of the sweep runs in
     compile_s = time.perf_counter() - t
     exact_times, brute_times = [], []
     for _ in range(repeats):  # the split below is that of the last exact run
-        timed = TimedProblem(problem)
+        timed = TimedProblem(problem, t_max)
         t = time.perf_counter()
         exact = fh.first_hitting_time(timed, t_max)
         exact_times.append(time.perf_counter() - t)
@@ -106,8 +106,8 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     warm = [c for c in timed.calls if c[1] == "warm"]
     cold = [c for c in timed.calls if c[1] == "cold"]
     T_star = exact.T_star if exact.T_star is not None else t_max
-    per_cap = {cap: one_iteration_seconds(problem, min(cap, T_star), cap) for cap in buckets}
-    bound_s = sum(per_cap[next(b for b in buckets if b >= T)] for T in range(1, T_star + 1))
+    fh.solve(problem, 1, options=fh.Options(max_iter=1), capacity=t_max)  # compile
+    bound_s = sum(one_iteration_seconds(problem, T, t_max, repeats=3) for T in range(1, T_star + 1))
     return CaseResult(
         case, exact.T_star, brute.T_star, exact_s, brute_s, brute_s / exact_s,
         sum(c[2] for c in warm), len(warm), sum(c[3] for c in warm),
@@ -145,7 +145,7 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
             f"Times are medians of {args.repeats} runs of each side and exclude compilation (programs compiled first).",
             "Bound: every exact scan solves T = 1..T* (phi(x_T) is not monotone in T, so none may be "
             "skipped), each at least one iteration; the bound sums the measured one-iteration solve "
-            "time at each T's capacity.",
+            "time at each T.",
         ],
         append=not args.no_append,
         results=results,

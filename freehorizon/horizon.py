@@ -29,8 +29,10 @@ Because the rule makes x^T depend on x^(T-1), "brute force with the same warm st
 same scan continued to T_max, and it gives the same T* by construction; the tests also compare
 with *cold* solves (every T from zero controls). The speed comes from the warm start (the
 (T-1) optimum is close to the T optimum: a few iterations instead of dozens) and from stopping
-at T*, not from skipping horizons. Horizons share a few compiled programs (``capacities``:
-16, 64, 256, ... capped at T_max), never one per T.
+at T*, not from skipping horizons. For a JAX Problem every horizon of a sweep runs in one
+compiled program padded to T_max, which skips the padded stages in blocks of 16
+(``ilqr.BLOCK``); other systems share a few capacities (:func:`capacities`: 16, 64, 256, ...
+capped at T_max). Never one program per T.
 
 ``mode="grid"`` is the paper's procedure: T = step, 2 step, ... each warm-started from the
 previous grid solution padded with zeros, no restarts; T*_grid is the first grid T that hits.
@@ -154,10 +156,11 @@ def _check_horizons(T_max, T_min):
 
 
 def capacities(T_max: int, *, smallest: int = 16, factor: int = 4) -> list[int]:
-    """The padded horizons a sweep to T_max compiles for: 16, 64, 256, ... capped at T_max.
+    """The padded horizons a sweep of a duck-typed system uses: 16, 64, 256, ... capped at T_max.
 
     Each T runs on the smallest capacity >= T, so short horizons do not pay for T_max stages
-    (at most ``factor`` x wasted work) and a sweep compiles O(log T_max) programs, not T_max.
+    (at most ``factor`` x wasted work) and a sweep uses O(log T_max) backends, not T_max. (A JAX
+    Problem needs none of this: its one program skips padded stages itself.)
     """
     out, c = [], smallest
     while c < T_max:
@@ -262,7 +265,9 @@ def first_hitting_time(
         horizons = list(range(T_min, T_max + 1))
     options = Options() if options is None else options
     solve_fh = _solve_fn(problem)
-    buckets = capacities(horizons[-1])
+    # A JAX Problem: one program for the whole sweep (it skips padded stages in blocks, so a short
+    # T costs about what T costs); other systems get capacity buckets (:func:`capacities`).
+    buckets = [horizons[-1]] if isinstance(problem, Problem) else capacities(horizons[-1])
     m = problem.control_dim
     ckpt = None
     if checkpoint_dir is not None:

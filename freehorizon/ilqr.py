@@ -35,6 +35,7 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import functools
 import weakref
 from typing import Any, Callable, NamedTuple
 
@@ -215,11 +216,19 @@ class JaxBackend:
     batch = 1  # line-search step sizes per trial: sequential backtracking is cheapest on a CPU
 
     def __init__(
-        self, dynamics: Callable, running_cost: Callable, terminal_cost: Callable, capacity: int, *, second_order: bool
+        self,
+        dynamics: Callable,
+        running_cost: Callable,
+        terminal_cost: Callable,
+        capacity: int,
+        *,
+        second_order: bool,
+        blocked: bool = False,
     ):
         self.f, self.c, self.phi = dynamics, running_cost, terminal_cost
         self.capacity = capacity
         self.second_order = second_order
+        self.blocked = blocked  # skip blocks of padded stages (a program for many horizons)
 
     def rollout_policy(self, x0, xs_ref, us_ref, K, k, alpha, T, beta) -> Rollout:
         """Closed-loop rollout u = us_ref + alpha k + K (x - xs_ref); stages k >= T are no-ops."""
@@ -232,8 +241,14 @@ class JaxBackend:
             cost = jnp.where(active, beta**i * self.c(x, u), 0.0)
             return x_next, (x_next, u, cost)
 
+        def skipped(x, inp):  # a block of stages past T: x stays frozen, u = u_ref, no cost
+            u_ref = inp[2]
+            return jnp.broadcast_to(x, (u_ref.shape[0],) + x.shape), u_ref, jnp.zeros(u_ref.shape[0])
+
         steps = jnp.arange(self.capacity)
-        x_T, (xs_tail, us, costs) = jax.lax.scan(stage, x0, (steps, xs_ref[:-1], us_ref, K, k))
+        x_T, (xs_tail, us, costs) = scan_active(
+            stage, x0, (steps, xs_ref[:-1], us_ref, K, k), T, skipped=skipped, blocked=self.blocked
+        )
         xs = jnp.concatenate([x0[None], xs_tail])
         return Rollout(xs, us, jnp.sum(costs), self.phi(x_T))
 
@@ -250,26 +265,94 @@ class JaxBackend:
         )
 
     def derivatives(self, xs, us, T, second=False) -> Derivatives:
-        fx, fu = jax.vmap(jax.jacfwd(self.f, argnums=(0, 1)))(xs[:-1], us)
-        cx, cu = jax.vmap(jax.grad(self.c, argnums=(0, 1)))(xs[:-1], us)
-        (cxx, _), (cux, cuu) = jax.vmap(jax.hessian(self.c, argnums=(0, 1)))(xs[:-1], us)
+        def stage(x, u):  # f', c', c'' of one stage
+            fx, fu = jax.jacfwd(self.f, argnums=(0, 1))(x, u)
+            cx, cu = jax.grad(self.c, argnums=(0, 1))(x, u)
+            (cxx, _), (cux, cuu) = jax.hessian(self.c, argnums=(0, 1))(x, u)
+            return fx, fu, cx, cu, cxx, cuu, cux
+
+        fx, fu, cx, cu, cxx, cuu, cux = active_stages(stage, xs[:-1], us, T, blocked=self.blocked)
         x_T = xs[T]
         D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, jax.grad(self.phi)(x_T), jax.hessian(self.phi)(x_T))
         if self.second_order:  # computed only when the solver is in its DDP phase
             n, m = xs.shape[1], us.shape[1]
-            hess = jax.vmap(jax.jacfwd(jax.jacfwd(self.f, argnums=(0, 1)), argnums=(0, 1)))
             Tp = us.shape[0]
 
-            def curvature():
-                (fxx, _), (fux, fuu) = hess(xs[:-1], us)
+            def curvature_stage(x, u):
+                (fxx, _), (fux, fuu) = jax.jacfwd(jax.jacfwd(self.f, argnums=(0, 1)), argnums=(0, 1))(x, u)
                 return fxx, fuu, fux
 
             def none():
                 return jnp.zeros((Tp, n, n, n)), jnp.zeros((Tp, n, m, m)), jnp.zeros((Tp, n, m, n))
 
-            fxx, fuu, fux = jax.lax.cond(second, curvature, none)
+            fxx, fuu, fux = jax.lax.cond(
+                second, lambda: active_stages(curvature_stage, xs[:-1], us, T, blocked=self.blocked), none
+            )
             D = D._replace(fxx=fxx, fuu=fuu, fux=fux)
         return D
+
+
+BLOCK = 16  # a padded horizon's stages go in blocks of this many; blocks wholly past T are skipped
+
+
+def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True):
+    """``jax.vmap(fn)(xs, us)`` over stages [Tp]; with ``blocked``, stages in blocks wholly past T
+    are left at 0 instead of computed.
+
+    The padded stages k >= T are no-ops for the solver, but a vmap over all Tp stages pays for
+    them (for the car, the derivatives through 100 Euler substeps are most of an iteration). So
+    a program for many horizons (``blocked``) puts the stages in blocks of ``BLOCK``, each
+    vmapped, and skips a block with no stage below T: less than one block of wasted work
+    instead of Tp - T stages. On a CPU the cost of these derivatives is linear in the number
+    of stages from about 16 stages per block up, so the blocks lose no vectorization. A
+    program for one horizon (T = Tp) does one plain vmap: it compiles faster and runs ~15%
+    faster than the blocks.
+    """
+    Tp = us.shape[0]
+    full = jax.vmap(fn)
+    size = BLOCK
+    if not blocked or Tp <= size:
+        return full(xs, us)
+    C = -(-Tp // size)
+    pad = C * size - Tp
+    xb = jnp.pad(xs, ((0, pad), (0, 0))).reshape(C, size, xs.shape[1])
+    ub = jnp.pad(us, ((0, pad), (0, 0))).reshape(C, size, us.shape[1])
+    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(full, xb[0], ub[0]))
+
+    def block(inp):
+        i, x, u = inp
+        return jax.lax.cond(i * size < T, lambda: full(x, u), lambda: zeros)
+
+    out = jax.lax.map(block, (jnp.arange(C), xb, ub))
+    return jax.tree_util.tree_map(lambda a: a.reshape((C * size,) + a.shape[2:])[:Tp], out)
+
+
+def scan_active(stage: Callable, init, xs, T, *, skipped: Callable, reverse: bool = False, blocked: bool = True):
+    """``jax.lax.scan(stage, init, xs, reverse=reverse)`` over Tp stages whose first input is the
+    stage index and whose stages k >= T leave the carry unchanged; with ``blocked``, blocks of
+    stages wholly past T are not run, their outputs are ``skipped(carry, block_inputs)``.
+
+    As in :func:`active_stages` (for the car, a stage of a rollout is 100 Euler substeps, so a
+    short horizon in a long program no longer pays for the padding).
+    """
+    Tp = xs[0].shape[0]
+    size = BLOCK
+    if not blocked or Tp <= size:
+        return jax.lax.scan(stage, init, xs, reverse=reverse)
+    C = -(-Tp // size)
+    pad = C * size - Tp
+    steps = jnp.arange(C * size).reshape(C, size)  # padded stages get indices >= Tp >= T: inactive
+    rest = tuple(jnp.pad(a, ((0, pad),) + ((0, 0),) * (a.ndim - 1)).reshape((C, size) + a.shape[1:]) for a in xs[1:])
+
+    def block(carry, inp):
+        return jax.lax.cond(
+            inp[0][0] < T,
+            lambda: jax.lax.scan(stage, carry, inp, reverse=reverse),
+            lambda: (carry, skipped(carry, inp)),
+        )
+
+    carry, out = jax.lax.scan(block, init, (steps,) + rest, reverse=reverse)
+    return carry, jax.tree_util.tree_map(lambda a: a.reshape((C * size,) + a.shape[2:])[:Tp], out)
 
 
 # ----------------------------------------------------------------------------- backward pass
@@ -322,11 +405,12 @@ def _mm(A, B):
     return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
 
 
-@jax.jit
-def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
+@functools.partial(jax.jit, static_argnames=("blocked",))
+def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = False) -> BackwardPass:
     """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through.
 
     With ``second`` true and second derivatives in ``D``, the DDP terms Vx . fxx etc. are added.
+    With ``blocked``, blocks of stages wholly past T are skipped (:func:`scan_active`).
     """
     Tp, n, m = D.fu.shape
     eye = jnp.eye(m)
@@ -342,11 +426,12 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
     steps = jnp.arange(Tp)
     active = steps < T
     weight = jnp.where(active, beta ** steps, 0.0)  # discount of each stage's predicted decrease
-    xs = (active, weight, F, cz, czz)
+    xs = (weight, F, cz, czz)
 
     def stage(carry, inp):
         Vx, Vxx = carry
-        act, wt, F, cz, czz = inp[:5]
+        i, wt, F, cz, czz = inp[:5]
+        act = i < T
         Qz = cz + beta * _mv(F.T, Vx)
         Qzz = czz + beta * _mm(F.T, _mm(Vxx, F))
         if len(inp) > 5:  # DDP: the dynamics' curvature weighted by the costate
@@ -366,8 +451,12 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False) -> BackwardPass:
         ])
         return (jnp.where(act, Vx_new, Vx), jnp.where(act, Vxx_new, Vxx)), out
 
+    def skipped(carry, inp):  # a block of stages past T: V passes through, rows of a padded stage
+        rows = jnp.zeros((inp[0].shape[0], (n + 1) * m + 3))
+        return rows.at[:, -1].set(1.0)
+
     def sweep(xs):
-        rows = jax.lax.scan(stage, (D.px, D.pxx), xs, reverse=True)[1]  # [Tp, (n+1) m + 3]
+        rows = scan_active(stage, (D.px, D.pxx), (steps,) + xs, T, skipped=skipped, reverse=True, blocked=blocked)[1]
         X = -jnp.swapaxes(rows[:, : (n + 1) * m].reshape(Tp, n + 1, m), 1, 2)  # [K | k]
         return X[:, :, :n], X[:, :, n], rows[:, -3], rows[:, -2], rows[:, -1] > 0.5
 
@@ -470,6 +559,7 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
 def _iterate(backend, options: Options, x0, us0, T, beta):
     """Run iLQR from ``us0``; returns the final carry. Written once for every backend."""
     traceable = backend.traceable
+    blocked = getattr(backend, "blocked", False)
     n_iter = options.max_iter
     first = backend.rollout(x0, us0, T, beta)
     J0 = first.running + beta**T * first.phi
@@ -497,7 +587,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
     )
 
     def step(c: _Carry) -> _Carry:
-        bw = backward_pass(c.D, c.mu, beta, T, c.near)
+        bw = backward_pass(c.D, c.mu, beta, T, c.near, blocked=blocked)
         stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + jnp.abs(c.J)))
         ls = _line_search(backend, options, x0, c, bw, T, beta, ~stationary)
         accepted = ls.found & bw.ok & ~stationary
@@ -565,7 +655,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         traceable,
         carry.gains_current,
         lambda: (carry.K, carry.k),
-        lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.near)[:2]),
+        lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.near, blocked=blocked)[:2]),
     )
     # Scalars and the trace in one buffer: a solve hands back 5 arrays, not 13 (each transfer
     # costs tens of microseconds, a noticeable share of a millisecond solve).
@@ -618,13 +708,14 @@ def _split(functions):
 _SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary()
 
 
-def _program(problem: Problem, capacity: int, options: Options):
-    """The compiled solver for these functions' structure, capacity and options; and its data."""
+def _program(problem: Problem, capacity: int, options: Options, blocked: bool = False):
+    """The compiled solver for these functions' structure, capacity, options and ``blocked``
+    (skip blocks of padded stages: a program for many horizons); and its data."""
     split = _SPLITS.get(problem)  # a Problem is frozen: split (and upload its data) once
     if split is None:
         split = _SPLITS[problem] = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
     structure, dynamic = split
-    key = (structure, capacity, options)
+    key = (structure, capacity, options, blocked)
     prog = _PROGRAMS.get(key)
     if prog is None:
         treedef, static, is_array = structure
@@ -635,7 +726,7 @@ def _program(problem: Problem, capacity: int, options: Options):
             it = iter(dynamic)
             leaves = [next(it) if a else leaf for leaf, a in zip(static, is_array)]
             f, c, phi = jax.tree_util.tree_unflatten(treedef, leaves)
-            backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order)
+            backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order, blocked=blocked)
             return _iterate(backend, options, x0, us0, T, beta)
 
         prog = _PROGRAMS[key] = jax.jit(run)
@@ -669,13 +760,16 @@ def solve(
       T: the horizon, an integer >= 1.
       us_init: initial controls [T, m]; zeros when omitted.
       options: :class:`Options`.
-      capacity: the padded horizon the program is compiled for (>= T, default T). Solving many
-        horizons with one capacity compiles once.
+      capacity: the padded horizon the program is compiled for (>= T). Solving many horizons
+        with one capacity compiles once, and such a program skips the padded stages in blocks
+        of ``BLOCK`` (a short T in a long program costs about what T costs). Without it the
+        program is for T alone (compiles faster, ~15% faster at T).
       x0: start state overriding ``problem.x0`` (checked for shape and finiteness only).
     """
     options = Options() if options is None else options
     if not isinstance(options, Options):
         raise TypeError(f"`options` must be a freehorizon.Options; got {type(options).__name__}")
+    blocked = capacity is not None
     T, capacity = check_horizon(T, capacity)
     n, m = problem.state_dim, problem.control_dim
     x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=n)
@@ -688,7 +782,7 @@ def solve(
         raise ValueError("`us_init` contains NaN or inf; pass finite controls.")
     us_pad = np.zeros((capacity, m))
     us_pad[:T] = us_init
-    prog, data = _program(problem, capacity, options)
+    prog, data = _program(problem, capacity, options, blocked)
     # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
     out = prog(data, np.asarray(x0, np.float64), us_pad, np.int64(T), np.float64(problem.beta))
     return _to_solution(out, T, problem.beta)

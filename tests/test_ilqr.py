@@ -30,13 +30,29 @@ def test_lq_equals_riccati_in_two_iterations(seed, unstable, T):
     assert abs(sol.total_cost - V0) / abs(V0) < 1e-8
 
 
-def test_padding_gives_the_same_solution():
-    """A horizon solved inside a larger capacity equals the same horizon solved exactly."""
+@pytest.mark.parametrize("T", [12, 16, 17, 33, 50])
+def test_padding_gives_the_same_solution(T):
+    """A horizon solved inside a larger capacity (a program that skips blocks of padded stages)
+    equals the same horizon solved by a program for T alone: block edges, a partial last block
+    and T = capacity."""
     problem, (A, B, Q, R, S, x0) = random_lq(3, unstable=True)
-    a = fh.solve(problem, 12)
-    b = fh.solve(problem, 12, capacity=30)
-    assert rel(a.us, b.us) < 1e-12 and rel(a.K, b.K) < 1e-12
+    a = fh.solve(problem, T)
+    b = fh.solve(problem, T, capacity=50)
+    assert rel(a.us, b.us) < 1e-12 and rel(a.K, b.K) < 1e-12 and rel(a.xs, b.xs) < 1e-12
     assert abs(a.total_cost - b.total_cost) <= 1e-12 * abs(a.total_cost)
+    us, xs, K, J, V0 = riccati(A, B, Q, R, S, x0, T)
+    assert rel(b.us, us) < 1e-8 and rel(b.K, K) < 1e-8
+
+
+@pytest.mark.slow
+def test_padding_gives_the_same_car_solution():
+    """The same on the car (nonlinear, DDP phase): T = 23 alone and inside capacity 100."""
+    from freehorizon.systems.car import car
+
+    a = fh.solve(car(1), 23)
+    b = fh.solve(car(1), 23, capacity=100)
+    assert a.iterations == b.iterations
+    assert rel(a.us, b.us) < 1e-10 and abs(a.total_cost - b.total_cost) <= 1e-12 * a.total_cost
 
 
 def test_one_compilation_across_a_sweep():
@@ -50,13 +66,13 @@ def test_one_compilation_across_a_sweep():
     assert ilqr.TRACE_COUNT == before
 
 
-def test_sweep_compiles_once_per_capacity_bucket():
+def test_sweep_compiles_one_program():
     problem, _ = random_lq(5, unstable=True)
     before = ilqr.TRACE_COUNT
     res = fh.first_hitting_time(problem, 70, stop_at_hit=False)
     assert len(res.table) == 70
-    assert capacities(70) == [16, 64, 70]
-    assert ilqr.TRACE_COUNT - before <= 3  # 70 horizons, three programs
+    assert ilqr.TRACE_COUNT - before <= 1  # 70 horizons, one program (padded to T_max = 70)
+    assert capacities(70) == [16, 64, 70]  # the buckets of duck-typed systems (MuJoCo)
 
 
 def test_line_search_never_increases_the_cost(car1_solution):
