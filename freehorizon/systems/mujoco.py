@@ -761,11 +761,16 @@ def _spec_bytes(spec):
     return sum(8 * int(np.prod(shape)) for shape in spec.values())
 
 
-def _worker_main(backend, j, conn, buf):  # pragma: no cover - runs in the forked child
-    """Serve derivative blocks and line-search trials of worker j until told to stop."""
+def _worker_main(backend, j, conn, parent_end, parent_pid, buf):  # pragma: no cover - the forked child
+    """Serve derivative blocks and line-search trials of worker j until told to stop, or until the
+    parent process is gone (checked every second: a killed parent sends nothing)."""
+    parent_end.close()  # the fork copied the caller's end of the pipe; keep only ours
     out = tuple(buf[name] for name in ("fx", "fu", "cx", "cu", "cxx", "cuu"))
     while True:
         try:
+            while not conn.poll(1.0):
+                if os.getppid() != parent_pid:
+                    return
             msg = conn.recv()
         except EOFError:
             return
@@ -814,7 +819,7 @@ class _ForkedWorkers:
             warnings.simplefilter("ignore", RuntimeWarning)
             for j in range(1, count):
                 parent, child = ctx.Pipe()
-                p = ctx.Process(target=_worker_main, args=(backend, j, child, self.buf), daemon=True)
+                p = ctx.Process(target=_worker_main, args=(backend, j, child, parent, os.getpid(), self.buf), daemon=True)
                 p.start()
                 child.close()
                 self.conns.append(parent)
