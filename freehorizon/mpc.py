@@ -5,7 +5,7 @@ At every step k, from the measured state x_k, MPC-N solves FH-OCP with the fixed
     minimize over us [N, m]   sum_{i<N} c(xs[i], us[i]) + phi(xs[N])
     subject to                xs[i+1] = f(xs[i], us[i]),  xs[0] = x_k
 
-by ``freehorizon.ilqr.solve(problem, N, us_init, options=..., capacity=N, x0=x_k)`` (one compiled
+by ``freehorizon.ilqr.solve(problem, N, us_init, options=..., x0=x_k)`` (one compiled
 program for every step), applies u_k = us[0], and warm-starts step k+1 with the plan shifted by
 one and its last input repeated: ``us_init = [us[1], ..., us[N-1], us[N-1]]``. Step 0 starts
 from zero controls (the rule of the AC-OCP search, so both methods see the same start).
@@ -77,12 +77,12 @@ class MPC:
     def warmup(self, x) -> float:
         """Compile the solver program (one solve from x, discarded); returns its seconds."""
         t0 = time.perf_counter()
-        solve(self.problem, self.N, self._us_warm, options=self.options, capacity=self.N, x0=x)
+        solve(self.problem, self.N, self._us_warm, options=self.options, x0=x)
         return time.perf_counter() - t0
 
     def __call__(self, x, k: int) -> np.ndarray:
         t0 = time.perf_counter()
-        sol = solve(self.problem, self.N, self._us_warm, options=self.options, capacity=self.N, x0=x)
+        sol = solve(self.problem, self.N, self._us_warm, options=self.options, x0=x)
         seconds = time.perf_counter() - t0
         if sol.status is Status.NON_FINITE:
             # Nothing usable came back; keep the previous warm start and apply its first input.
