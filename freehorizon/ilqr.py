@@ -24,7 +24,9 @@ shrinks after success.
 
 The horizon is padded: a program is compiled for a *capacity* ``Tp >= T`` and T is a traced
 integer, stages ``k >= T`` being no-ops (x frozen, zero cost, zero gains). Solving many
-horizons below one capacity compiles once.
+horizons below one capacity compiles once; such a program skips blocks of ``BLOCK`` stages
+wholly past T (:func:`active_stages`, :func:`scan_active`), so a short T is not charged for
+the padding.
 
 Systems plug in through a *backend* (rollouts and linearizations); the iteration below is
 written once: JAX systems run it inside one compiled ``lax.while_loop``, backends that are not
