@@ -66,6 +66,33 @@ def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> tuple
     return Timing(first, statistics.median(times), min(times), max(times), tuple(times)), out
 
 
+def measure_interleaved(
+    fns: "dict[str, Callable[[], object]]", *, repeats: int, warmup: int = 1
+) -> "dict[str, tuple[Timing, object]]":
+    """:func:`measure` for several callables at once, their timed calls interleaved (a, b, c, a,
+    b, c, ...), so that a change in the machine's load during the run hits all of them alike and
+    their ratios stay meaningful. First calls and warm-up calls come before any timed call."""
+    if repeats < 1:
+        raise ValueError(f"`repeats` must be >= 1; got {repeats}")
+    first, out, times = {}, {}, {name: [] for name in fns}
+    for name, fn in fns.items():
+        t = time.perf_counter()
+        out[name] = fn()
+        first[name] = time.perf_counter() - t
+    for _ in range(warmup):
+        for name, fn in fns.items():
+            out[name] = fn()
+    for _ in range(repeats):
+        for name, fn in fns.items():
+            t = time.perf_counter()
+            out[name] = fn()
+            times[name].append(time.perf_counter() - t)
+    return {
+        name: (Timing(first[name], statistics.median(ts), min(ts), max(ts), tuple(ts)), out[name])
+        for name, ts in times.items()
+    }
+
+
 def _version(module: str) -> str:
     try:
         from importlib.metadata import version
@@ -200,7 +227,8 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
 
     Calls per solve are *estimated* by replaying the solution's trace with the rules of
     ``freehorizon.ilqr._iterate`` as of this writing: one backward pass per iteration plus one
-    after the loop (the gains at the returned plan); derivatives once at the start and after every accepted step, with the
+    after the loop (the gains at the returned plan) unless the last iteration found the plan
+    stationary (its gains are reused); derivatives once at the start and after every accepted step, with the
     dynamics' second derivatives (DDP phase, ``Options.second_order``) from the first full
     step (alpha = 1) whose relative decrease is below ``Options.ddp_switch``; one rollout (of
     the initial guess; accepted trials carry their costs);
@@ -255,7 +283,9 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
         elif not (i == len(sol.trace) - 1 and sol.converged):
             trials += len(alphas) - first_trial
             first_trial, near = 0, False
-    n_bp[near] += 1  # the gains at the returned plan
+    stationary_end = bool(sol.trace) and not sol.trace[-1].accepted and sol.converged
+    if not stationary_end:  # the gains at the returned plan (reused when it ended stationary)
+        n_bp[near] += 1
     pieces = {
         "rollout": (med(lambda: rollout(x0, us, Tj, beta)), 1),
         "derivatives (Gauss-Newton: f', c'')": (med(lambda: deriv1(r.xs, r.us)), n_der[False]),

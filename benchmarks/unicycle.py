@@ -21,13 +21,14 @@ import dataclasses
 import json
 import sys
 from pathlib import Path
+from typing import Callable
 
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import numpy as np
 
-from benchmarks._common import Timing, machine, markdown_table, measure, ms, profile_pieces, profile_table, report
+from benchmarks._common import machine, markdown_table, measure_interleaved, ms, profile_pieces, profile_table, report
 
 import freehorizon as fh
 from freehorizon.systems import make
@@ -65,14 +66,15 @@ class UnicycleBenchmark:
         return d
 
 
-def crocoddyl_rows(T: int, x0: np.ndarray, *, repeats: int, warmup: int) -> list[tuple[str, Timing, object]]:
+def crocoddyl_solvers(T: int, x0: np.ndarray) -> dict[str, Callable[[], tuple[bool, int, float]]]:
+    """crocoddyl DDP and FDDP, with 1 thread and with its default thread count: label -> solve()."""
     import crocoddyl
 
     model = crocoddyl.ActionModelUnicycle()
     assert abs(model.dt - 0.1) < 1e-15 and np.allclose(model.costWeights, [10.0, 1.0]), (
         "crocoddyl's unicycle defaults changed: the freehorizon twin assumes dt = 0.1, weights (10, 1)"
     )
-    out = []
+    out = {}
     for solver_cls in (crocoddyl.SolverDDP, crocoddyl.SolverFDDP):
         for threads in (1, None):
             problem = crocoddyl.ShootingProblem(x0, [model] * T, model)
@@ -84,13 +86,12 @@ def crocoddyl_rows(T: int, x0: np.ndarray, *, repeats: int, warmup: int) -> list
             xs = [x0.copy() for _ in range(T + 1)]
             us = [np.zeros(2) for _ in range(T)]
 
-            def run():
+            def run(solver=solver, xs=xs, us=us):
                 ok = solver.solve(xs, us, 1000, False)
-                return ok, solver.iter, solver.cost
+                return bool(ok), int(solver.iter), float(solver.cost)
 
-            timing, (ok, iters, cost) = measure(run, repeats=repeats, warmup=warmup)
-            label = f"crocoddyl {solver_cls.__name__[6:]} ({threads or default_threads} thread{'s' if (threads or default_threads) > 1 else ''})"
-            out.append((label, timing, (bool(ok), int(iters), float(cost))))
+            n = threads or default_threads
+            out[f"crocoddyl {solver_cls.__name__[6:]} ({n} thread{'s' if n > 1 else ''})"] = run
     return out
 
 
@@ -108,23 +109,33 @@ def run(
     info = machine()
     problem = make("unicycle")
     x0 = np.asarray(problem.x0)
-    fh_runs = []
     variants = [("freehorizon iLQR (tight)", TIGHT)]
     if default_options_row:
         variants.append(("freehorizon iLQR (default Options)", fh.Options()))
+    solvers = {}
     for label, options in variants:
-        timing, sol = measure(lambda o=options: fh.solve(problem, T, options=o), repeats=repeats, warmup=warmup)
-        fh_runs.append((label, timing, (sol.converged, sol.iterations, sol.total_cost)))
-    ref = fh_runs[0][2][2]
+
+        def fh_run(o=options):
+            sol = fh.solve(problem, T, options=o)
+            return sol.converged, sol.iterations, sol.total_cost
+
+        solvers[label] = fh_run
     missing = None
     try:
-        peer_runs = crocoddyl_rows(T, x0, repeats=repeats, warmup=warmup)
+        solvers.update(crocoddyl_solvers(T, x0))
     except ImportError as exc:
         missing = f"crocoddyl is not installed ({exc}); `pip install -e .[bench]`"
-        peer_runs = []
+    # Interleave the single-threaded solvers; crocoddyl's multi-threaded runs go after them, each
+    # alone: their OpenMP threads keep spinning after a solve and would slow whatever runs next.
+    single = {k: v for k, v in solvers.items() if "(1 thread)" in k or not k.startswith("crocoddyl")}
+    timed = measure_interleaved(single, repeats=repeats, warmup=warmup)
+    for k, v in solvers.items():
+        if k not in single:
+            timed.update(measure_interleaved({k: v}, repeats=repeats, warmup=warmup))
+    ref = timed[variants[0][0]][1][2]
     rows = tuple(
         Row(label, it, cost, abs(cost - ref) / abs(ref), ms(t.median_s), ms(t.min_s), t.first_s, ok)
-        for label, t, (ok, it, cost) in fh_runs + peer_runs
+        for label, (t, (ok, it, cost)) in timed.items()
     )
     fddp = [r for r in rows if "FDDP" in r.solver]
     ratio = rows[0].median_ms / min(r.median_ms for r in fddp) if fddp else None
@@ -136,7 +147,9 @@ def run(
         [[r.solver, r.iterations, f"{r.cost:.15g}", f"{r.rel_diff:.1e}", f"{r.median_ms:.3f}", f"{r.min_ms:.3f}", f"{r.first_s:.3f}", r.converged] for r in rows],
     )
     notes = [
-        f"T = {T}, x0 = (1, 0, 0), us_init = 0, {repeats} timed solves after {warmup} warm-up solves; "
+        f"T = {T}, x0 = (1, 0, 0), us_init = 0, {repeats} timed solves per solver after {warmup} warm-up solves, "
+        "the single-threaded solvers' timed calls interleaved (a change of load hits all alike), "
+        "crocoddyl's multi-threaded runs after them; "
         "freehorizon's first call includes tracing + XLA compilation.",
         f"Tolerances: freehorizon tight = rtol {TIGHT.rtol:g}, gtol {TIGHT.gtol:g}, utol {TIGHT.utol:g}; "
         f"crocoddyl th_stop = {CROCODDYL_TH_STOP:g}.",
