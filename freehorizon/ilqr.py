@@ -397,13 +397,22 @@ def _spd_solve(A, B):
     return jnp.stack(X), ok
 
 
+FUSE_LIMIT = 4096  # largest broadcast temporary of a small product written for fusion (below)
+
+
 def _mv(A, x):
-    """A @ x as a broadcast product and a sum: XLA fuses it with its neighbours, a dot it cannot."""
+    """A @ x; for small A as a broadcast product and a sum, which XLA's CPU backend fuses with
+    its neighbours where a dot is a kernel of its own (for the fish's 26 x 31 stage matrices the
+    dot is faster again: ``FUSE_LIMIT``)."""
+    if A.size > FUSE_LIMIT:
+        return A @ x
     return jnp.sum(A * x[None, :], axis=1)
 
 
 def _mm(A, B):
-    """A @ B for small matrices, written so that XLA's CPU backend fuses it (see :func:`_mv`)."""
+    """A @ B, written for fusion when small (see :func:`_mv`)."""
+    if A.shape[0] * A.shape[1] * B.shape[1] > FUSE_LIMIT:
+        return A @ B
     return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
 
 
