@@ -16,7 +16,7 @@ the time of one backward pass alone (the largest part of what lies above the flo
 ``--parallel thread`` the workers are threads; calls of mj_step / mjd_transitionFD from two
 Python threads did not overlap (mujoco 4.0.1), so that mode shows ~1.0 CPU s per wall s.
 
-    python benchmarks/mujoco_iteration.py [--T 600] [--iters 5] [--threads 2] [--parallel process|thread] [--json]
+    python benchmarks/mujoco_iteration.py [--T 600] [--iters 5] [--threads 2] [--parallel process|thread] [--json] [--no-append]
 """
 
 from __future__ import annotations
@@ -24,9 +24,16 @@ from __future__ import annotations
 import argparse
 import json
 import os
+import sys
 import time
+from pathlib import Path
 
 import numpy as np
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+from benchmarks._common import markdown_table, report  # noqa: E402
 
 from freehorizon import Options
 from freehorizon.systems.fish import fish
@@ -81,6 +88,7 @@ def main():
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--parallel", choices=("process", "thread"), default=None)
     ap.add_argument("--json", action="store_true")
+    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args()
     from freehorizon import ilqr
 
@@ -149,6 +157,23 @@ def main():
     print(f"  one backward pass alone {1e3 * t_backward:8.1f} ms   (the largest part above the floor)")
     print(f"  CPU time: iteration {1e3 * out['cpu_iteration_s']:.1f} ms, floor {1e3 * out['cpu_floor_s']:.1f} ms "
           f"(all processes), ratio {out['cpu_ratio']:.3f}")
+    table = markdown_table(
+        ["fish T", "iterations", "one iteration ms", "floor ms (in the run)", "ratio", "CPU s per wall s",
+         "backward pass alone ms", "goal <= 1.3x"],
+        [[T, k, f"{1e3 * out['iteration_s']:.1f}", f"{1e3 * out['floor_s']:.1f}", f"{out['ratio']:.3f}",
+          f"{out['cpu_per_wall']:.2f}", f"{1e3 * t_backward:.1f}", "met" if out["ratio"] <= 1.3 else "MISSED"]],
+    )
+    report(
+        f"Fish T = {T}: one iLQR iteration vs its floor",
+        table,
+        notes=[
+            f"{k} iterations after a warm-up solve; workers = {args.threads} ({s.parallel}), line-search batch "
+            f"{backend.batch}; floor = derivatives (mjd_transitionFD) + line-search rollouts inside the same run "
+            f"(standalone: {1e3 * out['standalone_floor_s']:.1f} ms). CPU seconds per wall second summed over the "
+            "calling process and its worker processes (2.0 = both cores busy).",
+        ],
+        append=not args.no_append,
+    )
 
 
 if __name__ == "__main__":
