@@ -512,6 +512,22 @@ class _Carry(NamedTuple):
     gains_current: Any  # K, k are those of the backward pass at (xs, us) with mu, near
 
 
+def _numpy(traceable: bool):
+    """The array module of the iteration's bookkeeping: jax.numpy inside a compiled loop, NumPy
+    for a backend driven from Python (MuJoCo), where every eager jax.numpy call is a dispatch
+    and a copy (about 1 ms each on the fish's arrays)."""
+    return jnp if traceable else np
+
+
+def _set(a, i, v):
+    """``a.at[i].set(v)`` for a JAX array; a changed copy for a NumPy one."""
+    if isinstance(a, np.ndarray):
+        a = a.copy()
+        a[int(i)] = v
+        return a
+    return a.at[i].set(v)
+
+
 def _cond(traceable: bool, pred, true_fn, false_fn):
     if traceable:
         return jax.lax.cond(pred, true_fn, false_fn)
@@ -548,10 +564,11 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
     Accepts the largest alpha whose true decrease is positive and at least ``armijo`` times the
     model's prediction ``-(alpha d1 + alpha^2 d2 / 2)``; ``found`` is False when none is.
     """
+    xp = _numpy(backend.traceable)
     B = backend.batch
     n_batches = -(-len(options.alphas) // B)
     padded = list(options.alphas) + [options.alphas[-1]] * (n_batches * B - len(options.alphas))
-    alphas = jnp.asarray(padded).reshape(n_batches, B)
+    alphas = xp.asarray(padded).reshape(n_batches, B)
 
     def trial(t: _Trial) -> _Trial:
         a = alphas[t.i]
@@ -559,22 +576,23 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
         J_a = ls.running + beta**T * ls.phi
         expected = -(a * bw.d1 + 0.5 * a**2 * bw.d2)
         decrease = c.J - J_a
-        good = jnp.isfinite(J_a) & (decrease > 0) & (expected > 0) & (decrease >= options.armijo * expected)
-        j = jnp.argmax(good)
-        return _Trial(t.i + 1, jnp.any(good), ls.xs[j], ls.us[j], J_a[j], ls.running[j], ls.phi[j], a[j], expected[j])
+        good = xp.isfinite(J_a) & (decrease > 0) & (expected > 0) & (decrease >= options.armijo * expected)
+        j = xp.argmax(good)
+        return _Trial(t.i + 1, xp.any(good), ls.xs[j], ls.us[j], J_a[j], ls.running[j], ls.phi[j], a[j], expected[j])
 
-    init = _Trial(c.first_trial, jnp.asarray(False), c.xs, c.us, c.J, c.running, c.phi, jnp.asarray(0.0), jnp.asarray(0.0))
+    init = _Trial(c.first_trial, xp.asarray(False), c.xs, c.us, c.J, c.running, c.phi, xp.asarray(0.0), xp.asarray(0.0))
     return _while(backend.traceable, lambda t: wanted & ~t.found & (t.i < n_batches) & bw.ok, trial, init)
 
 
 def _iterate(backend, options: Options, x0, us0, T, beta):
     """Run iLQR from ``us0``; returns the final carry. Written once for every backend."""
     traceable = backend.traceable
+    xp = _numpy(traceable)
     blocked = getattr(backend, "blocked", False)
     n_iter = options.max_iter
     first = backend.rollout(x0, us0, T, beta)
     J0 = first.running + beta**T * first.phi
-    finite0 = jnp.isfinite(J0) & jnp.all(jnp.isfinite(first.xs))
+    finite0 = xp.isfinite(J0) & xp.all(xp.isfinite(first.xs))
     carry = _Carry(
         xs=first.xs,
         us=first.us,
@@ -582,35 +600,37 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         running=first.running,
         phi=first.phi,
         D=backend.derivatives(first.xs, first.us, T),
-        mu=jnp.asarray(0.0, dtype=jnp.float64),  # strong-typed: no recompile of backward_pass
-        it=jnp.asarray(0),
-        status=jnp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
-        trace_J=jnp.full(n_iter + 1, jnp.nan).at[0].set(J0),
-        trace_mu=jnp.zeros(n_iter),
-        trace_alpha=jnp.zeros(n_iter),
-        trace_expected=jnp.zeros(n_iter),
-        trace_accepted=jnp.zeros(n_iter, dtype=bool),
-        near=jnp.asarray(False),
-        first_trial=jnp.asarray(0),
+        mu=xp.asarray(0.0, dtype=xp.float64),  # strong-typed: no recompile of backward_pass
+        it=xp.asarray(0),
+        status=xp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
+        trace_J=_set(xp.full(n_iter + 1, xp.nan), 0, J0),
+        trace_mu=xp.zeros(n_iter),
+        trace_alpha=xp.zeros(n_iter),
+        trace_expected=xp.zeros(n_iter),
+        trace_accepted=xp.zeros(n_iter, dtype=bool),
+        near=xp.asarray(False),
+        first_trial=xp.asarray(0),
         K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if traceable else None,
         k=jnp.zeros(us0.shape) if traceable else None,
-        gains_current=jnp.asarray(False),
+        gains_current=xp.asarray(False),
     )
 
     def step(c: _Carry) -> _Carry:
         bw = backward_pass(c.D, c.mu, beta, T, c.near, blocked=blocked)
-        stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + jnp.abs(c.J)))
+        if not traceable:
+            bw = BackwardPass(*jax.device_get(tuple(bw)))  # NumPy from here on (see _numpy)
+        stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + xp.abs(c.J)))
         ls = _line_search(backend, options, x0, c, bw, T, beta, ~stationary)
         accepted = ls.found & bw.ok & ~stationary
-        xs_new = jnp.where(accepted, ls.xs, c.xs)
-        us_new = jnp.where(accepted, ls.us, c.us)
-        J_new = jnp.where(accepted, ls.J, c.J)
-        rel = (c.J - J_new) / jnp.maximum(jnp.abs(c.J), 1e-300)
+        xs_new = xp.where(accepted, ls.xs, c.xs)
+        us_new = xp.where(accepted, ls.us, c.us)
+        J_new = xp.where(accepted, ls.J, c.J)
+        rel = (c.J - J_new) / xp.maximum(xp.abs(c.J), 1e-300)
         # DDP phase: switch on after a full Gauss-Newton step with a small relative decrease (near
         # the optimum), or after a step accepted only at alpha < ddp_alpha (the Gauss-Newton
         # model is poor: the dynamics' curvature matters); a failed DDP step falls back to
         # Gauss-Newton without raising mu.
-        near_new = jnp.where(
+        near_new = xp.where(
             stationary,
             c.near,  # nothing changed: keep the phase (and the gains of this backward pass)
             options.second_order
@@ -619,40 +639,40 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         )
         ddp_failed = c.near & ~accepted & ~stationary
         D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, near_new), lambda: c.D)
-        du = jnp.max(jnp.abs(us_new - c.us))
-        small_step = du <= options.utol * (1.0 + jnp.max(jnp.abs(c.us)))
+        du = xp.max(xp.abs(us_new - c.us))
+        small_step = du <= options.utol * (1.0 + xp.max(xp.abs(c.us)))
         converged = stationary | (accepted & ((rel < options.rtol) | small_step))
-        mu_up = jnp.maximum(options.mu_min, c.mu * options.mu_factor)
-        mu_down = jnp.where(c.mu / options.mu_factor < options.mu_min, 0.0, c.mu / options.mu_factor)
-        mu_new = jnp.where(accepted, mu_down, jnp.where(stationary | ddp_failed, c.mu, mu_up))
+        mu_up = xp.maximum(options.mu_min, c.mu * options.mu_factor)
+        mu_down = xp.where(c.mu / options.mu_factor < options.mu_min, 0.0, c.mu / options.mu_factor)
+        mu_new = xp.where(accepted, mu_down, xp.where(stationary | ddp_failed, c.mu, mu_up))
         failed = ~accepted & ~stationary & (mu_new > options.mu_max)
         it_new = c.it + 1
-        status = jnp.where(
+        status = xp.where(
             converged,
             Status.CONVERGED.value,
-            jnp.where(
+            xp.where(
                 failed,
                 Status.NO_DESCENT.value,
-                jnp.where(it_new >= n_iter, Status.MAX_ITERATIONS.value, Status.RUNNING.value),
+                xp.where(it_new >= n_iter, Status.MAX_ITERATIONS.value, Status.RUNNING.value),
             ),
         )
         return _Carry(
             xs=xs_new,
             us=us_new,
             J=J_new,
-            running=jnp.where(accepted, ls.running, c.running),
-            phi=jnp.where(accepted, ls.phi, c.phi),
+            running=xp.where(accepted, ls.running, c.running),
+            phi=xp.where(accepted, ls.phi, c.phi),
             D=D_new,
             mu=mu_new,
             it=it_new,
             status=status,
-            trace_J=c.trace_J.at[it_new].set(J_new),
-            trace_mu=c.trace_mu.at[c.it].set(c.mu),
-            trace_alpha=c.trace_alpha.at[c.it].set(jnp.where(accepted, ls.alpha, 0.0)),
-            trace_expected=c.trace_expected.at[c.it].set(jnp.where(accepted, ls.expected, 0.0)),
-            trace_accepted=c.trace_accepted.at[c.it].set(accepted),
+            trace_J=_set(c.trace_J, it_new, J_new),
+            trace_mu=_set(c.trace_mu, c.it, c.mu),
+            trace_alpha=_set(c.trace_alpha, c.it, xp.where(accepted, ls.alpha, 0.0)),
+            trace_expected=_set(c.trace_expected, c.it, xp.where(accepted, ls.expected, 0.0)),
+            trace_accepted=_set(c.trace_accepted, c.it, accepted),
             near=near_new,
-            first_trial=jnp.where(accepted, jnp.maximum(ls.i - 2, 0), 0),
+            first_trial=xp.where(accepted, xp.maximum(ls.i - 2, 0), 0),
             K=bw.K,
             k=bw.k,
             gains_current=stationary,  # then xs, us, mu and the phase are those of bw
