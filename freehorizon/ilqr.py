@@ -589,6 +589,9 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
     traceable = backend.traceable
     xp = _numpy(traceable)
     blocked = getattr(backend, "blocked", False)
+    # The DDP phase only where the backend has second derivatives: for one without (MuJoCo) the
+    # phase would change nothing but turn a failed step into an identical retry before mu grows.
+    ddp = bool(options.second_order and getattr(backend, "second_order", False))
     n_iter = options.max_iter
     first = backend.rollout(x0, us0, T, beta)
     J0 = first.running + beta**T * first.phi
@@ -633,7 +636,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         near_new = xp.where(
             stationary,
             c.near,  # nothing changed: keep the phase (and the gains of this backward pass)
-            options.second_order
+            ddp
             & accepted
             & (c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)) | (ls.alpha < options.ddp_alpha)),
         )
