@@ -745,7 +745,9 @@ _SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary
 def _program(problem: Problem, capacity: int, options: Options, blocked: bool = False):
     """The compiled solver for these functions' structure, capacity, options and ``blocked``
     (skip blocks of padded stages: a program for many horizons); and its data."""
-    split = _SPLITS.get(problem)  # a Problem is frozen: split (and upload its data) once
+    # A Problem is frozen: split it (and upload its arrays) once. A NumPy array inside a user's
+    # pytree changed in place afterwards is not seen: build a new Problem (or use jnp arrays).
+    split = _SPLITS.get(problem)
     if split is None:
         split = _SPLITS[problem] = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
     structure, dynamic = split
