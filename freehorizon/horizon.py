@@ -45,6 +45,8 @@ previous grid solution padded with zeros, no restarts; T*_grid is the first grid
 (``sweep.json`` with the table and settings, ``us_<T>.npy`` with its controls); a killed sweep
 called again with the same arguments resumes after the last finished horizon and returns the
 identical result (the solver is deterministic; the hit is re-solved from its stored start).
+A rerun may change ``T_max`` alone: a sweep that did not reach Omega_M is extended by calling
+it again with a larger T_max (the stored horizons are replayed, not re-solved).
 """
 
 from __future__ import annotations
@@ -175,6 +177,10 @@ def _solve_fn(problem):
     return lambda T, us_init, *, options, capacity: solve(problem, T, us_init, options=options, capacity=capacity)
 
 
+def _without_T_max(settings: dict) -> dict:
+    return {k: v for k, v in settings.items() if k != "T_max"}
+
+
 def _atomic_write(path: Path, write) -> None:
     tmp = path.with_name(path.name + ".tmp")
     with open(tmp, "wb") as fh:
@@ -185,7 +191,12 @@ def _atomic_write(path: Path, write) -> None:
 
 
 class _Checkpoint:
-    """Per-T records of a sweep in ``folder``; settings must match to resume."""
+    """Per-T records of a sweep in ``folder``; settings must match to resume, except ``T_max``.
+
+    A horizon's solution does not depend on T_max (the padded program gives bit-identical plans
+    at any capacity, and a duck-typed system's buckets only pad), so a sweep rerun with a larger
+    T_max continues where the stored one ended, and with a smaller one replays its first rows.
+    """
 
     def __init__(self, folder, settings: dict):
         self.folder = Path(folder)
@@ -195,19 +206,20 @@ class _Checkpoint:
         path = self.folder / "sweep.json"
         if path.exists():
             saved = json.loads(path.read_text())
-            if saved["settings"] != settings:
+            if _without_T_max(saved["settings"]) != _without_T_max(settings):
                 raise ValueError(
                     f"`checkpoint_dir` {self.folder} holds a sweep with other settings "
-                    f"({saved['settings']}); pass an empty folder or the same arguments."
+                    f"({saved['settings']}); pass an empty folder or the same arguments (T_max may differ)."
                 )
             self.rows = saved["rows"]
+            self.settings = dict(settings, T_max=max(settings["T_max"], saved["settings"]["T_max"]))
 
     def us(self, T: int) -> np.ndarray:
         return np.load(self.folder / f"us_{T}.npy")
 
     def save(self, row: "HorizonRow", us: np.ndarray) -> None:
         _atomic_write(self.folder / f"us_{row.T}.npy", lambda fh: np.save(fh, us))
-        self.rows.append(row.as_dict())
+        self.rows = [r for r in self.rows if r["T"] != row.T] + [row.as_dict()]
         blob = json.dumps({"settings": self.settings, "rows": self.rows}, indent=1).encode()
         _atomic_write(self.folder / "sweep.json", lambda fh: fh.write(blob))
 

@@ -119,8 +119,21 @@ def test_checkpointed_sweep_resumes_to_the_identical_result(tmp_path):
     assert [r.as_dict() for r in resumed.table] == [r.as_dict() for r in full.table]
     np.testing.assert_array_equal(resumed.solution.us, full.solution.us)
     assert resumed.J_M == full.J_M
-    with pytest.raises(ValueError, match="checkpoint_dir"):
-        fh.first_hitting_time(p, 70, checkpoint_dir=tmp_path)
+    with pytest.raises(ValueError, match="checkpoint_dir"):  # other settings: refused
+        fh.first_hitting_time(p, 60, restart_every=5, checkpoint_dir=tmp_path)
+
+
+def test_checkpointed_sweep_extends_to_a_larger_T_max(tmp_path):
+    """A sweep that did not reach Omega_M by T_max = 30, rerun with T_max = 60, equals the sweep
+    run to 60 at once, bit for bit (a horizon's plan does not depend on T_max)."""
+    p = car(2)
+    full = fh.first_hitting_time(p, 60)
+    short = fh.first_hitting_time(p, 30, checkpoint_dir=tmp_path)
+    assert short.T_star is None and full.T_star == 39
+    extended = fh.first_hitting_time(p, 60, checkpoint_dir=tmp_path)
+    assert [r.as_dict() for r in extended.table] == [r.as_dict() for r in full.table]
+    np.testing.assert_array_equal(extended.solution.us, full.solution.us)
+    assert extended.T_star == full.T_star and extended.J_M == full.J_M
 
 
 class _Killed(Exception):
