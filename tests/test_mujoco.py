@@ -292,6 +292,19 @@ def test_killed_sweep_resumes_to_the_identical_result(tmp_path):
     np.testing.assert_array_equal(resumed.solution.us, full.solution.us)
 
 
+def test_sweep_extends_to_a_larger_T_max(tmp_path):
+    """A MuJoCo sweep stopped short of T* (T_max = 17) and rerun with T_max = 24 equals the sweep
+    to 24 at once: the capacity buckets differ (17 vs 24) and the plans do not."""
+    mj, _ = _pendulums()
+    args = dict(mode="exact", T_min=14, restart_every=0, options=fh.Options(max_iter=60))
+    full = fh.first_hitting_time(mj, 24, **args)
+    short = fh.first_hitting_time(mj, 17, checkpoint_dir=tmp_path, **args)
+    assert short.T_star is None and full.T_star > 17
+    extended = fh.first_hitting_time(mj, 24, checkpoint_dir=tmp_path, **args)
+    assert extended.table == full.table and extended.J_M == full.J_M
+    np.testing.assert_array_equal(extended.solution.us, full.solution.us)
+
+
 def test_video_writes_a_gif_or_says_why(tmp_path):
     from freehorizon.video import NoGLError, gl_available, render_plan
 
