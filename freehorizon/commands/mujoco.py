@@ -6,7 +6,8 @@
 Each command is one call of :func:`freehorizon.experiments.mujoco.sweep` on the registered
 system, then writes the results folder: ``result.json`` (tables, the plan), ``sweep.png`` (J_T
 and phi(x_T) against T), ``plan.gif`` with ``--video``, and per-T checkpoints (``grid/``,
-``exact/``: a killed run, rerun with the same flags, resumes). Progress (rich, with ETA) goes to
+``exact/``: a killed run, rerun with the same flags, resumes; rerun with only a larger
+``--t-max``, it extends the sweep). Progress (rich, with ETA) goes to
 stderr, so ``--json`` prints exactly one JSON object on stdout. Without OpenGL, ``--video``
 prints why and the rest of the run is unaffected.
 """
