@@ -312,21 +312,30 @@ def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True):
     """
     Tp = us.shape[0]
     full = jax.vmap(fn)
-    size = BLOCK
-    if not blocked or Tp <= size:
+    if not blocked or Tp <= BLOCK:
         return full(xs, us)
-    C = -(-Tp // size)
-    pad = C * size - Tp
-    xb = jnp.pad(xs, ((0, pad), (0, 0))).reshape(C, size, xs.shape[1])
-    ub = jnp.pad(us, ((0, pad), (0, 0))).reshape(C, size, us.shape[1])
+    xb, ub = _to_blocks((xs, us))
     zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(full, xb[0], ub[0]))
 
     def block(inp):
         i, x, u = inp
-        return jax.lax.cond(i * size < T, lambda: full(x, u), lambda: zeros)
+        return jax.lax.cond(i * BLOCK < T, lambda: full(x, u), lambda: zeros)
 
-    out = jax.lax.map(block, (jnp.arange(C), xb, ub))
-    return jax.tree_util.tree_map(lambda a: a.reshape((C * size,) + a.shape[2:])[:Tp], out)
+    return _from_blocks(jax.lax.map(block, (jnp.arange(xb.shape[0]), xb, ub)), Tp)
+
+
+def _to_blocks(arrays):
+    """Arrays [Tp, ...] -> [C, BLOCK, ...], zero-padded to C * BLOCK stages."""
+    Tp = arrays[0].shape[0]
+    C = -(-Tp // BLOCK)
+    return tuple(
+        jnp.pad(a, ((0, C * BLOCK - Tp),) + ((0, 0),) * (a.ndim - 1)).reshape((C, BLOCK) + a.shape[1:]) for a in arrays
+    )
+
+
+def _from_blocks(tree, Tp: int):
+    """The inverse of :func:`_to_blocks` on every leaf of ``tree``: [C, BLOCK, ...] -> [Tp, ...]."""
+    return jax.tree_util.tree_map(lambda a: a.reshape((-1,) + a.shape[2:])[:Tp], tree)
 
 
 def scan_active(stage: Callable, init, xs, T, *, skipped: Callable, reverse: bool = False, blocked: bool = True):
@@ -338,13 +347,10 @@ def scan_active(stage: Callable, init, xs, T, *, skipped: Callable, reverse: boo
     short horizon in a long program no longer pays for the padding).
     """
     Tp = xs[0].shape[0]
-    size = BLOCK
-    if not blocked or Tp <= size:
+    if not blocked or Tp <= BLOCK:
         return jax.lax.scan(stage, init, xs, reverse=reverse)
-    C = -(-Tp // size)
-    pad = C * size - Tp
-    steps = jnp.arange(C * size).reshape(C, size)  # padded stages get indices >= Tp >= T: inactive
-    rest = tuple(jnp.pad(a, ((0, pad),) + ((0, 0),) * (a.ndim - 1)).reshape((C, size) + a.shape[1:]) for a in xs[1:])
+    rest = _to_blocks(xs[1:])
+    steps = jnp.arange(rest[0].shape[0] * BLOCK).reshape(-1, BLOCK)  # padded stages: indices >= Tp >= T, inactive
 
     def block(carry, inp):
         return jax.lax.cond(
@@ -354,7 +360,7 @@ def scan_active(stage: Callable, init, xs, T, *, skipped: Callable, reverse: boo
         )
 
     carry, out = jax.lax.scan(block, init, (steps,) + rest, reverse=reverse)
-    return carry, jax.tree_util.tree_map(lambda a: a.reshape((C * size,) + a.shape[2:])[:Tp], out)
+    return carry, _from_blocks(out, Tp)
 
 
 # ----------------------------------------------------------------------------- backward pass
