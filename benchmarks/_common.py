@@ -47,33 +47,22 @@ class Timing:
 def measure(fn: Callable[[], object], *, repeats: int, warmup: int = 1) -> tuple[Timing, object]:
     """Time ``fn()``: first call apart, ``warmup`` unrecorded calls, then ``repeats`` recorded.
 
-    Returns the :class:`Timing` and the result of the last call.
+    Returns the :class:`Timing` and the result of the last call (:func:`measure_interleaved`
+    with one callable).
     """
-    if repeats < 1:
-        raise ValueError(f"`repeats` must be >= 1; got {repeats}")
-    if warmup < 0:
-        raise ValueError(f"`warmup` must be >= 0; got {warmup}")
-    t = time.perf_counter()
-    out = fn()
-    first = time.perf_counter() - t
-    for _ in range(warmup):
-        out = fn()
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        out = fn()
-        times.append(time.perf_counter() - t)
-    return Timing(first, statistics.median(times), min(times), max(times), tuple(times)), out
+    return measure_interleaved({"fn": fn}, repeats=repeats, warmup=warmup)["fn"]
 
 
 def measure_interleaved(
-    fns: "dict[str, Callable[[], object]]", *, repeats: int, warmup: int = 1
-) -> "dict[str, tuple[Timing, object]]":
+    fns: dict[str, Callable[[], object]], *, repeats: int, warmup: int = 1
+) -> dict[str, tuple[Timing, object]]:
     """:func:`measure` for several callables at once, their timed calls interleaved (a, b, c, a,
     b, c, ...), so that a change in the machine's load during the run hits all of them alike and
     their ratios stay meaningful. First calls and warm-up calls come before any timed call."""
     if repeats < 1:
         raise ValueError(f"`repeats` must be >= 1; got {repeats}")
+    if warmup < 0:
+        raise ValueError(f"`warmup` must be >= 0; got {warmup}")
     first, out, times = {}, {}, {name: [] for name in fns}
     for name, fn in fns.items():
         t = time.perf_counter()

@@ -29,7 +29,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import freehorizon as fh  # noqa: E402
-from benchmarks._common import RESULTS, markdown_table, report  # noqa: E402
+from benchmarks._common import RESULTS, markdown_table, measure, report  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
 
 GOAL_RATIO = 20.0
@@ -79,12 +79,8 @@ class CaseResult:
 def one_iteration_seconds(problem: fh.Problem, T: int, capacity: int, repeats: int = 5) -> float:
     """Median wall time of a solve at horizon T stopped after one iteration (from zero controls)."""
     options = fh.Options(max_iter=1)
-    times = []
-    for _ in range(repeats):
-        t = time.perf_counter()
-        fh.solve(problem, T, options=options, capacity=capacity)
-        times.append(time.perf_counter() - t)
-    return statistics.median(times)
+    timing, _ = measure(lambda: fh.solve(problem, T, options=options, capacity=capacity), repeats=repeats, warmup=0)
+    return timing.median_s
 
 
 def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
