@@ -219,7 +219,7 @@ class _Checkpoint:
 
     def save(self, row: "HorizonRow", us: np.ndarray) -> None:
         _atomic_write(self.folder / f"us_{row.T}.npy", lambda fh: np.save(fh, us))
-        self.rows = [r for r in self.rows if r["T"] != row.T] + [row.as_dict()]
+        self.rows.append(row.as_dict())
         blob = json.dumps({"settings": self.settings, "rows": self.rows}, indent=1).encode()
         _atomic_write(self.folder / "sweep.json", lambda fh: fh.write(blob))
 
@@ -280,6 +280,10 @@ def first_hitting_time(
     # A JAX Problem: one program for the whole sweep (it skips padded stages in blocks, so a short
     # T costs about what T costs); other systems get capacity buckets (:func:`capacities`).
     buckets = [horizons[-1]] if isinstance(problem, Problem) else capacities(horizons[-1])
+
+    def capacity_of(T: int) -> int:
+        return next(b for b in buckets if b >= T)
+
     m = problem.control_dim
     ckpt = None
     if checkpoint_dir is not None:
@@ -292,7 +296,7 @@ def first_hitting_time(
         ckpt = _Checkpoint(checkpoint_dir, settings)
 
     def solve_T(T, us_prev) -> tuple[Solution, str]:
-        capacity = next(b for b in buckets if b >= T)
+        capacity = capacity_of(T)
         # A cold start passes us_init=None: zeros for a JAX Problem, the system's own seed for a
         # system that cannot leave u = 0 (the MuJoCo fish).
         if warm == "cold":
@@ -349,11 +353,11 @@ def first_hitting_time(
             us0 = None if us_init is None else extend_controls(us_init, hit_T)
         else:
             us0 = extend_controls(ckpt.us(horizons[i - 1]), hit_T)
-        hit = solve_fh(hit_T, us0, options=options, capacity=next(b for b in buckets if b >= hit_T))
+        hit = solve_fh(hit_T, us0, options=options, capacity=capacity_of(hit_T))
     if last is None:
         T_last = rows[-1].T
         last = hit if hit is not None else solve_fh(
-            T_last, extend_controls(us_prev, T_last), options=options, capacity=next(b for b in buckets if b >= T_last)
+            T_last, extend_controls(us_prev, T_last), options=options, capacity=capacity_of(T_last)
         )
     if hit is None:
         return HorizonResult(None, None, last, tuple(rows), HorizonStatus.NOT_REACHED, mode, T_max, problem.M, problem.beta)
