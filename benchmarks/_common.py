@@ -14,6 +14,7 @@ from __future__ import annotations
 
 import dataclasses
 import datetime
+import json
 import os
 import platform
 import shlex
@@ -188,6 +189,20 @@ def report(
         with results.open("a") as fh:
             fh.write(header + text + "\n")
     return text
+
+
+def run_with_json(json_out: bool, call: Callable[[], object]):
+    """``call()``; with ``json_out`` its printed tables go to stderr and its result's ``as_dict()``
+    is printed as the one JSON object on stdout (each benchmark's ``--json``)."""
+    if not json_out:
+        return call()
+    real, sys.stdout = sys.stdout, sys.stderr
+    try:
+        res = call()
+    finally:
+        sys.stdout = real
+    print(json.dumps(res.as_dict()))
+    return res
 
 
 def ms(seconds: float) -> float:

@@ -21,7 +21,6 @@ from __future__ import annotations
 
 import argparse
 import dataclasses
-import json
 import sys
 import time
 from pathlib import Path
@@ -31,7 +30,9 @@ if __package__ in (None, ""):
 
 import numpy as np
 
-from benchmarks._common import machine, markdown_table, measure, ms, profile_pieces, profile_table, report
+from benchmarks._common import (
+    machine, markdown_table, measure, ms, profile_pieces, profile_table, report, run_with_json,
+)
 
 import freehorizon as fh
 from freehorizon.systems import car as carmod
@@ -239,13 +240,8 @@ def main(argv=None) -> None:
     ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
-    if args.json:
-        real, sys.stdout = sys.stdout, sys.stderr
-    res = run(args.T, case=args.case, repeats=args.repeats, warmup=args.warmup, profile=not args.no_profile,
-              append=not args.no_append)
-    if args.json:
-        sys.stdout = real
-        print(json.dumps(res.as_dict()))
+    run_with_json(args.json, lambda: run(args.T, case=args.case, repeats=args.repeats, warmup=args.warmup,
+                                         profile=not args.no_profile, append=not args.no_append))
 
 
 if __name__ == "__main__":
