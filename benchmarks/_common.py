@@ -229,15 +229,14 @@ class PieceProfile:
 def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfile:
     """Time rollout, derivatives, backward_pass and one line-search trial, each jitted alone.
 
-    Calls per solve are *estimated* by replaying the solution's trace with the rules of
+    Calls per solve are read from the solution's trace (which iterations ran the DDP sweep,
+    after which steps the dynamics' second derivatives were recomputed) plus the rules of
     ``freehorizon.ilqr._iterate`` as of this writing: one backward pass per iteration plus one
     after the loop (the gains at the returned plan) unless the last iteration found the plan
-    stationary (its gains are reused); derivatives once at the start and after every accepted step, with the
-    dynamics' second derivatives (DDP phase, ``Options.second_order``) from the first full
-    step (alpha = 1) whose relative decrease is below ``Options.ddp_switch``; one rollout (of
-    the initial guess; accepted trials carry their costs);
-    line-search trials from one step size above the last accepted one up to the accepted one
-    (all remaining ones when none is accepted; none at a final stationary iteration).
+    stationary (its gains are reused); derivatives once at the start and after every accepted
+    step; one rollout (of the initial guess; accepted trials carry their costs); line-search
+    trials from one step size above the last accepted one up to the accepted one (all
+    remaining ones when none is accepted; none at a final stationary iteration).
     """
     import inspect
 
@@ -268,25 +267,23 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
         timing, _ = measure(lambda: jax.block_until_ready(fn()), repeats=repeats, warmup=2)
         return timing.median_s
 
-    # Replay the trace: which iterations ran in the DDP phase, and how many trials each took.
+    # Replay the trace: how many trials each iteration took, and which pieces ran in which phase.
     alphas = list(options.alphas)
-    ddp_switch = getattr(options, "ddp_switch", 0.0)
-    near, first_trial, trials = False, 0, 0
+    first_trial, trials = 0, 0
     n_bp = {False: 0, True: 0}
     n_der = {False: 1, True: 0}
-    costs = [rec.cost for rec in sol.trace] + [sol.total_cost]
+    near = False  # the phase of the gains computed after the loop
     for i, rec in enumerate(sol.trace):
-        n_bp[near] += 1
+        n_bp[rec.second_order] += 1
         if rec.accepted:
             idx = min(range(len(alphas)), key=lambda j: abs(alphas[j] - rec.alpha))
             trials += max(idx - first_trial + 1, 1)
             first_trial = max(idx - 1, 0)
-            rel = (costs[i] - costs[i + 1]) / max(abs(costs[i]), 1e-300)
-            near = second_order and (near or (rec.alpha == 1.0 and rel < ddp_switch))
-            n_der[near] += 1
+            n_der[rec.curvature] += 1
+            near = rec.curvature or rec.second_order
         elif not (i == len(sol.trace) - 1 and sol.converged):
             trials += len(alphas) - first_trial
-            first_trial, near = 0, False
+            first_trial = 0
     stationary_end = bool(sol.trace) and not sol.trace[-1].accepted and sol.converged
     if not stationary_end:  # the gains at the returned plan (reused when it ended stationary)
         n_bp[near] += 1

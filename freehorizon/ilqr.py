@@ -93,6 +93,8 @@ class IterationRecord:
     alpha: float  # accepted step size; 0 when no step was accepted
     expected_decrease: float  # predicted by the quadratic model at the accepted alpha
     accepted: bool
+    second_order: bool = False  # the step came from the DDP sweep (dynamics' curvature on)
+    curvature: bool = False  # the dynamics' second derivatives were (re)computed after the step
 
 
 @dataclasses.dataclass(frozen=True)
@@ -147,6 +149,12 @@ class Options:
     quadratic convergence near the optimum, and far better steps where the Gauss-Newton model
     crawls, e.g. the car at horizons too short to reach the goal); a failed DDP step falls back
     to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
+    curvature_refresh: in the DDP phase the second derivatives (most of an iteration's cost on
+    the car: 4x the first ones) are recomputed after a step only when it lowered J by more
+    than this (relative) or was accepted at alpha < 1; after a smaller full step the plan has
+    moved so little that the previous ones are kept (Newton with a curvature a step old still
+    converges superlinearly: the error of fxx is of the order of that step). 0 recomputes them
+    after every step.
     """
 
     max_iter: int = 200
@@ -160,12 +168,13 @@ class Options:
     mu_factor: float = 10.0
     second_order: bool = True
     ddp_switch: float = 1e-3
-    ddp_alpha: float = 0.1
+    ddp_alpha: float = 0.5
+    curvature_refresh: float = 1e-6
 
     def __post_init__(self):
         if not isinstance(self.max_iter, (int, np.integer)) or self.max_iter < 1:
             raise ValueError(f"`max_iter` must be an integer >= 1; got {self.max_iter!r}")
-        for name in ("rtol", "gtol", "utol", "mu_min"):
+        for name in ("rtol", "gtol", "utol", "mu_min", "curvature_refresh"):
             if not (np.isfinite(getattr(self, name)) and getattr(self, name) >= 0):
                 raise ValueError(f"`{name}` must be finite and >= 0; got {getattr(self, name)!r}")
         alphas = tuple(float(a) for a in self.alphas)
@@ -511,6 +520,8 @@ class _Carry(NamedTuple):
     trace_alpha: Any
     trace_expected: Any
     trace_accepted: Any
+    trace_ddp: Any
+    trace_curvature: Any
     near: Any  # in the DDP phase (second-order terms on)
     first_trial: Any  # line-search batch to start from: one above the last accepted one
     K: Any  # gains of the last backward pass
@@ -617,6 +628,8 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         trace_alpha=xp.zeros(n_iter),
         trace_expected=xp.zeros(n_iter),
         trace_accepted=xp.zeros(n_iter, dtype=bool),
+        trace_ddp=xp.zeros(n_iter, dtype=bool),
+        trace_curvature=xp.zeros(n_iter, dtype=bool),
         near=xp.asarray(False),
         first_trial=xp.asarray(0),
         K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if traceable else None,
@@ -647,7 +660,15 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             & (c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)) | (ls.alpha < options.ddp_alpha)),
         )
         ddp_failed = c.near & ~accepted & ~stationary
-        D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, near_new), lambda: c.D)
+        # The dynamics' second derivatives: on entering the DDP phase and after large or damped
+        # steps; otherwise those of the previous plan are kept (Options.curvature_refresh).
+        refresh = near_new & (~c.near | (rel > options.curvature_refresh) | (ls.alpha < 1.0))
+        D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, refresh), lambda: c.D)
+        if D_new.fxx is not None:
+            keep = ~refresh
+            D_new = D_new._replace(**{
+                name: xp.where(keep, getattr(c.D, name), getattr(D_new, name)) for name in ("fxx", "fuu", "fux")
+            })
         du = xp.max(xp.abs(us_new - c.us))
         small_step = du <= options.utol * (1.0 + xp.max(xp.abs(c.us)))
         converged = stationary | (accepted & ((rel < options.rtol) | small_step))
@@ -680,6 +701,8 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
             trace_alpha=_set(c.trace_alpha, c.it, xp.where(accepted, ls.alpha, 0.0)),
             trace_expected=_set(c.trace_expected, c.it, xp.where(accepted, ls.expected, 0.0)),
             trace_accepted=_set(c.trace_accepted, c.it, accepted),
+            trace_ddp=_set(c.trace_ddp, c.it, c.near & ~stationary),
+            trace_curvature=_set(c.trace_curvature, c.it, accepted & refresh),
             near=near_new,
             first_trial=xp.where(accepted, xp.maximum(ls.i - 2, 0), 0),
             K=bw.K,
@@ -703,7 +726,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
     meta = jnp.concatenate([
         jnp.stack([carry.running, carry.phi, carry.it, carry.status]).astype(jnp.float64),
         carry.trace_J, pad(carry.trace_mu), pad(carry.trace_alpha), pad(carry.trace_expected),
-        pad(carry.trace_accepted),
+        pad(carry.trace_accepted), pad(carry.trace_ddp), pad(carry.trace_curvature),
     ])
     return _Output(carry.xs, carry.us, K, k, meta)
 
@@ -712,7 +735,8 @@ class _Output(NamedTuple):
     """What a solve hands back to Python (not the derivatives: they stay on the device).
 
     meta = [running, phi, iterations, status, trace_J [N+1], trace_mu, trace_alpha,
-    trace_expected, trace_accepted (each padded to N+1)], N = Options.max_iter.
+    trace_expected, trace_accepted, trace_ddp, trace_curvature (each padded to N+1)],
+    N = Options.max_iter.
     """
 
     xs: Any
@@ -855,7 +879,7 @@ def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
     c = jax.device_get(out)
     meta = np.asarray(c.meta)
     running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
-    trace_J, trace_mu, trace_alpha, trace_expected, trace_accepted = meta[4:].reshape(5, -1)
+    trace_J, trace_mu, trace_alpha, trace_expected, trace_accepted, trace_ddp, trace_curvature = meta[4:].reshape(7, -1)
     trace = tuple(
         IterationRecord(
             iteration=i,
@@ -864,6 +888,8 @@ def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
             alpha=float(trace_alpha[i]),
             expected_decrease=float(trace_expected[i]),
             accepted=bool(trace_accepted[i]),
+            second_order=bool(trace_ddp[i]),
+            curvature=bool(trace_curvature[i]),
         )
         for i in range(iterations)
     )

@@ -102,3 +102,35 @@ def test_options_are_validated():
         fh.Options(armijo=1.0)
     with pytest.raises(TypeError):
         fh.Options(tolerance=1e-3)  # unknown keyword
+
+
+def test_reused_curvature_reaches_the_same_optimum():
+    """Keeping the dynamics' second derivatives after small steps (Options.curvature_refresh)
+    changes the path, not the limit: the car's plan at T = 40 matches the plan that recomputes
+    them after every step, and it is a stationary point (gradient below 1e-9 relative)."""
+    import jax
+    import jax.numpy as jnp
+
+    from freehorizon.systems.car import car
+
+    problem, T = car(1), 40
+    lagged = fh.solve(problem, T)
+    every = fh.solve(problem, T, options=fh.Options(curvature_refresh=0.0))
+    assert lagged.converged and every.converged
+    assert abs(lagged.total_cost - every.total_cost) <= 1e-10 * every.total_cost
+    assert rel(lagged.us, every.us) < 1e-6
+    # The trace says which steps recomputed the curvature: only DDP-phase steps, and fewer of them.
+    n_lagged = sum(r.curvature for r in lagged.trace)
+    n_every = sum(r.curvature for r in every.trace)
+    assert 1 <= n_lagged < n_every
+    for prev, r in zip(lagged.trace, lagged.trace[1:]):
+        assert not r.second_order or prev.curvature or prev.second_order  # the phase starts with fresh curvature
+
+    def total(us):
+        x, J = jnp.asarray(problem.x0), 0.0
+        for u in us:
+            J, x = J + problem.running_cost(x, u), problem.dynamics(x, u)
+        return J + problem.terminal_cost(x)
+
+    g = jax.jit(jax.grad(total))(jnp.asarray(lagged.us))
+    assert float(jnp.max(jnp.abs(g))) < 1e-9 * lagged.total_cost
