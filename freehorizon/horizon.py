@@ -295,14 +295,17 @@ def first_hitting_time(
         )
         ckpt = _Checkpoint(checkpoint_dir, settings)
 
-    def solve_T(T, us_prev) -> tuple[Solution, str]:
+    def solve_T(T, us_prev, prev: Solution | None) -> tuple[Solution, str]:
         capacity = capacity_of(T)
         # A cold start passes us_init=None: zeros for a JAX Problem, the system's own seed for a
         # system that cannot leave u = 0 (the MuJoCo fish).
         if warm == "cold":
             return solve_fh(T, None, options=options, capacity=capacity), "cold"
-        warm_init = extend_controls(us_prev, T) if us_prev.shape[0] > 0 else None
-        sol = solve_fh(T, warm_init, options=options, capacity=capacity)
+        if prev is not None:  # a JAX Problem: the same solve, reusing prev's derivatives on its stages
+            sol = solve(problem, T, options=options, capacity=capacity, extends=prev)
+        else:
+            warm_init = extend_controls(us_prev, T) if us_prev.shape[0] > 0 else None
+            sol = solve_fh(T, warm_init, options=options, capacity=capacity)
         if restart_every and (T == horizons[0] or T % restart_every == 0) and us_prev.shape[0] > 0:
             cold = solve_fh(T, None, options=options, capacity=capacity)
             if cold.status is not Status.NON_FINITE and not (cold.total_cost >= sol.total_cost):
@@ -318,19 +321,20 @@ def first_hitting_time(
     hit_T: int | None = None
     hit: Solution | None = None
     last: Solution | None = None
+    prev: Solution | None = None  # the solution us_prev came from (a JAX Problem's continuation)
     done = {r["T"]: r for r in ckpt.rows} if ckpt else {}
     for T in horizons:
         if T in done:  # resume: replay the stored horizon
             row = HorizonRow(**done[T])
             rows.append(row)
             if row.status != Status.NON_FINITE.name:
-                us_prev = ckpt.us(T)
+                us_prev, prev = ckpt.us(T), None
             if hit_T is None and row.status != Status.NON_FINITE.name and row.phi_T <= problem.M:
                 hit_T = T
                 if stop_at_hit:
                     break
             continue
-        sol, start = solve_T(T, us_prev)
+        sol, start = solve_T(T, us_prev, prev)
         row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status.name, start)
         rows.append(row)
         if ckpt:
@@ -340,6 +344,7 @@ def first_hitting_time(
         last = sol
         if sol.status is not Status.NON_FINITE:
             us_prev = sol.us
+            prev = sol if isinstance(problem, Problem) else None
         if hit_T is None and sol.status is not Status.NON_FINITE and sol.terminal_cost <= problem.M:
             hit_T, hit = T, sol
             if stop_at_hit:

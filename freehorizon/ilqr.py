@@ -119,6 +119,9 @@ class Solution:
     iterations: int
     status: Status
     trace: tuple[IterationRecord, ...]
+    # The derivatives along the returned plan, left on the device for a continuation
+    # (``solve(..., extends=this)``); not part of the result's value.
+    _linearization: Any = dataclasses.field(default=None, repr=False, compare=False)
 
     @property
     def converged(self) -> bool:
@@ -275,14 +278,24 @@ class JaxBackend:
             x0, xs, us, K, k, alphas, T, beta
         )
 
-    def derivatives(self, xs, us, T, second=False) -> Derivatives:
+    def derivatives(self, xs, us, T, second=False, *, start=0, previous: Derivatives | None = None) -> Derivatives:
+        """Along (xs, us), stages [0, T); with ``previous``, the first derivatives of stages
+        k < ``start`` are taken from it (their (x, u) are those it was computed at: a
+        continuation) and only the rest computed."""
+
+        def take(name):
+            return None if previous is None else getattr(previous, name)
+
         def stage(x, u):  # f', c', c'' of one stage
             fx, fu = jax.jacfwd(self.f, argnums=(0, 1))(x, u)
             cx, cu = jax.grad(self.c, argnums=(0, 1))(x, u)
             (cxx, _), (cux, cuu) = jax.hessian(self.c, argnums=(0, 1))(x, u)
             return fx, fu, cx, cu, cxx, cuu, cux
 
-        fx, fu, cx, cu, cxx, cuu, cux = active_stages(stage, xs[:-1], us, T, blocked=self.blocked)
+        fx, fu, cx, cu, cxx, cuu, cux = active_stages(
+            stage, xs[:-1], us, T, blocked=self.blocked, start=start,
+            previous=None if previous is None else tuple(map(take, ("fx", "fu", "cx", "cu", "cxx", "cuu", "cux"))),
+        )
         x_T = xs[T]
         D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, jax.grad(self.phi)(x_T), jax.hessian(self.phi)(x_T))
         if self.second_order:  # computed only when the solver is in its DDP phase
@@ -306,9 +319,11 @@ class JaxBackend:
 BLOCK = 16  # a padded horizon's stages go in blocks of this many; blocks wholly past T are skipped
 
 
-def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True):
+def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True, start=0, previous=None):
     """``jax.vmap(fn)(xs, us)`` over stages [Tp]; with ``blocked``, stages in blocks wholly past T
-    are left at 0 instead of computed.
+    are left at 0 instead of computed. With ``previous`` (outputs of an earlier call, [Tp, ...]
+    each), stages k < ``start`` are taken from it, and with ``blocked`` blocks wholly below
+    ``start`` are not computed either (a continuation: only the new stages cost).
 
     The padded stages k >= T are no-ops for the solver, but a vmap over all Tp stages pays for
     them (for the car, the derivatives through 100 Euler substeps are most of an iteration). So
@@ -322,15 +337,26 @@ def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True):
     Tp = us.shape[0]
     full = jax.vmap(fn)
     if not blocked or Tp <= BLOCK:
-        return full(xs, us)
-    xb, ub = _to_blocks((xs, us))
-    zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(full, xb[0], ub[0]))
+        out = full(xs, us)
+    else:
+        xb, ub = _to_blocks((xs, us))
+        zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(full, xb[0], ub[0]))
+        old = zeros if previous is None else _to_blocks(tuple(previous))
+        lo = 0 if previous is None else start
 
-    def block(inp):
-        i, x, u = inp
-        return jax.lax.cond(i * BLOCK < T, lambda: full(x, u), lambda: zeros)
+        def block(inp):
+            i, x, u = inp[:3]
+            kept = zeros if previous is None else tuple(inp[3:])
+            return jax.lax.cond((i * BLOCK < T) & ((i + 1) * BLOCK > lo), lambda: full(x, u), lambda: kept)
 
-    return _from_blocks(jax.lax.map(block, (jnp.arange(xb.shape[0]), xb, ub)), Tp)
+        extra = () if previous is None else tuple(old)
+        out = _from_blocks(jax.lax.map(block, (jnp.arange(xb.shape[0]), xb, ub) + extra), Tp)
+    if previous is None:
+        return out
+    reused = jnp.arange(Tp) < start
+    return tuple(
+        jnp.where(reused.reshape((Tp,) + (1,) * (a.ndim - 1)), b, a) for a, b in zip(out, previous)
+    )
 
 
 def _to_blocks(arrays):
@@ -601,8 +627,12 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
     return _while(backend.traceable, lambda t: wanted & ~t.found & (t.i < n_batches) & bw.ok, trial, init)
 
 
-def _iterate(backend, options: Options, x0, us0, T, beta):
-    """Run iLQR from ``us0``; returns the final carry. Written once for every backend."""
+def _iterate(backend, options: Options, x0, us0, T, beta, D0: Derivatives | None = None, start=0):
+    """Run iLQR from ``us0``; returns the final carry. Written once for every backend.
+
+    A continuation passes ``D0``, the derivatives of a solve whose plan ``us0`` extends: its
+    stages k < ``start`` are reused, not recomputed (the same values: the same (x, u)).
+    """
     traceable = backend.traceable
     xp = _numpy(traceable)
     blocked = getattr(backend, "blocked", False)
@@ -611,6 +641,11 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
     ddp = bool(options.second_order and getattr(backend, "second_order", False))
     n_iter = options.max_iter
     first = backend.rollout(x0, us0, T, beta)
+    D_first = (
+        backend.derivatives(first.xs, first.us, T)
+        if D0 is None
+        else backend.derivatives(first.xs, first.us, T, start=start, previous=D0)
+    )
     J0 = first.running + beta**T * first.phi
     finite0 = xp.isfinite(J0) & xp.all(xp.isfinite(first.xs))
     carry = _Carry(
@@ -619,7 +654,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         J=J0,
         running=first.running,
         phi=first.phi,
-        D=backend.derivatives(first.xs, first.us, T),
+        D=D_first,
         mu=xp.asarray(0.0, dtype=xp.float64),  # strong-typed: no recompile of backward_pass
         it=xp.asarray(0),
         status=xp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
@@ -728,7 +763,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta):
         carry.trace_J, pad(carry.trace_mu), pad(carry.trace_alpha), pad(carry.trace_expected),
         pad(carry.trace_accepted), pad(carry.trace_ddp), pad(carry.trace_curvature),
     ])
-    return _Output(carry.xs, carry.us, K, k, meta)
+    return _Output(carry.xs, carry.us, K, k, meta, carry.D._replace(fxx=None, fuu=None, fux=None))
 
 
 class _Output(NamedTuple):
@@ -744,6 +779,7 @@ class _Output(NamedTuple):
     K: Any
     k: Any
     meta: Any
+    D: Any = None  # the derivatives along (xs, us): stay on the device (a continuation reuses them)
 
 
 # ----------------------------------------------------------------------------- programs and solve
@@ -786,14 +822,14 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
     if prog is None:
         treedef, static, is_array = structure
 
-        def run(dynamic, x0, us0, T, beta):
+        def run(dynamic, x0, us0, T, beta, D0, start):
             global TRACE_COUNT
             TRACE_COUNT += 1
             it = iter(dynamic)
             leaves = [next(it) if a else leaf for leaf, a in zip(static, is_array)]
             f, c, phi = jax.tree_util.tree_unflatten(treedef, leaves)
             backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order, blocked=blocked)
-            return _iterate(backend, options, x0, us0, T, beta)
+            return _iterate(backend, options, x0, us0, T, beta, D0, start)
 
         prog = _PROGRAMS[key] = jax.jit(run)
     return prog, dynamic
@@ -818,6 +854,7 @@ def solve(
     options: Options | None = None,
     capacity: int | None = None,
     x0=None,
+    extends: Solution | None = None,
 ) -> Solution:
     """Solve FH-OCP at horizon ``T`` from ``problem.x0`` (or ``x0``) by iLQR.
 
@@ -831,6 +868,11 @@ def solve(
         of ``BLOCK`` (a short T in a long program costs about what T costs). Without it the
         program is for T alone (compiles faster, ~15% faster at T).
       x0: start state overriding ``problem.x0`` (checked for shape and finiteness only).
+      extends: a Solution of this problem, with the same options, capacity and x0, at a
+        horizon <= T (a continuation in T): the solve starts from its controls padded with
+        zeros (instead of ``us_init``) and reuses its derivatives on the stages they share, so
+        only the new stages are linearized. The result is that of ``us_init = [extends.us, 0]``
+        (the same arithmetic), one linearization cheaper.
     """
     options = Options() if options is None else options
     if not isinstance(options, Options):
@@ -839,6 +881,12 @@ def solve(
     T, capacity = check_horizon(T, capacity)
     n, m = problem.state_dim, problem.control_dim
     x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=n)
+    x0 = np.asarray(x0, np.float64)
+    if extends is not None:
+        if us_init is not None:
+            raise ValueError("Pass `us_init` or `extends`, not both: `extends` starts from its own controls.")
+        us_init = np.zeros((T, m))
+        us_init[: min(T, extends.us.shape[0])] = extends.us[:T]
     if us_init is None:
         us_init = np.zeros((T, m))
     us_init = np.asarray(us_init, dtype=np.float64)
@@ -849,9 +897,45 @@ def solve(
     us_pad = np.zeros((capacity, m))
     us_pad[:T] = us_init
     prog, data = _program(problem, capacity, options, blocked)
+    D0, start = _no_linearization(prog, problem, capacity), 0
+    if extends is not None:
+        lin = extends._linearization
+        if (
+            lin is None or lin.program is not prog or lin.data is not data or extends.T > T
+            or extends.beta != problem.beta or not np.array_equal(lin.x0, x0)
+        ):
+            raise ValueError(
+                "`extends` must be a Solution of this problem solved with the same options, capacity "
+                f"and x0, at a horizon <= T = {T}; pass its controls as `us_init` instead."
+            )
+        D0, start = lin.D, extends.T
     # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
-    out = prog(data, np.asarray(x0, np.float64), us_pad, np.int64(T), np.float64(problem.beta))
-    return _to_solution(out, T, problem.beta)
+    out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), D0, np.int64(start))
+    sol = _to_solution(out, T, problem.beta)
+    lin = _Linearization(out.D, prog, data, x0)
+    return dataclasses.replace(sol, _linearization=lin)
+
+
+class _Linearization(NamedTuple):
+    """What a continuation needs of a solve: its derivatives and phase, and what they belong to."""
+
+    D: Derivatives  # first derivatives only: the curvature is recomputed when a DDP phase starts
+    program: Any
+    data: Any
+    x0: np.ndarray
+
+
+_ZEROS: dict = {}
+
+
+def _no_linearization(prog, problem: Problem, capacity: int) -> Derivatives:
+    """Zero first derivatives of the program's shapes: what a solve that continues nothing passes."""
+    D = _ZEROS.get(prog)
+    if D is None:
+        n, m, Tp = problem.state_dim, problem.control_dim, capacity
+        z = lambda *shape: jnp.zeros(shape)  # noqa: E731
+        D = _ZEROS[prog] = Derivatives(z(Tp, n, n), z(Tp, n, m), z(Tp, n), z(Tp, m), z(Tp, n, n), z(Tp, m, m), z(Tp, m, n), z(n), z(n, n))
+    return D
 
 
 def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None) -> Solution:
@@ -876,7 +960,7 @@ def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: O
 
 
 def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
-    c = jax.device_get(out)
+    c = _Output(*jax.device_get(tuple(out[:5])))  # not D: it stays on the device
     meta = np.asarray(c.meta)
     running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
     trace_J, trace_mu, trace_alpha, trace_expected, trace_accepted, trace_ddp, trace_curvature = meta[4:].reshape(7, -1)

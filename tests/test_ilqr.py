@@ -134,3 +134,28 @@ def test_reused_curvature_reaches_the_same_optimum():
 
     g = jax.jit(jax.grad(total))(jnp.asarray(lagged.us))
     assert float(jnp.max(jnp.abs(g))) < 1e-9 * lagged.total_cost
+
+
+def test_continuation_is_the_warm_start_without_relinearizing():
+    """solve(T, extends=prev) reuses prev's derivatives on its stages: the same arithmetic as
+    the warm start us_init = [prev.us, 0], so the same plan bit for bit, in the same program."""
+    from freehorizon.horizon import extend_controls
+    from freehorizon.systems.car import car
+
+    problem = car(1)
+    prev = fh.solve(problem, 21, capacity=48)
+    before = ilqr.TRACE_COUNT
+    for T in (21, 22, 33, 48):
+        a = fh.solve(problem, T, extend_controls(prev.us, T), capacity=48)
+        b = fh.solve(problem, T, extends=prev, capacity=48)
+        assert a.iterations == b.iterations and a.total_cost == b.total_cost
+        assert np.array_equal(a.us, b.us) and np.array_equal(a.K, b.K)
+    assert ilqr.TRACE_COUNT == before
+    with pytest.raises(ValueError, match="extends"):
+        fh.solve(problem, 30, extends=prev, capacity=64)  # another program: its derivatives do not fit
+    with pytest.raises(ValueError, match="extends"):
+        fh.solve(problem, 20, extends=prev, capacity=48)  # a shorter horizon
+    with pytest.raises(ValueError, match="extends"):
+        fh.solve(car(2), 30, extends=prev, capacity=48)  # another problem
+    with pytest.raises(ValueError, match="not both"):
+        fh.solve(problem, 30, prev.us[:1].repeat(30, 0), extends=prev, capacity=48)
