@@ -763,7 +763,8 @@ def _iterate(backend, options: Options, x0, us0, T, beta, D0: Derivatives | None
         carry.trace_J, pad(carry.trace_mu), pad(carry.trace_alpha), pad(carry.trace_expected),
         pad(carry.trace_accepted), pad(carry.trace_ddp), pad(carry.trace_curvature),
     ])
-    return _Output(carry.xs, carry.us, K, k, meta, carry.D._replace(fxx=None, fuu=None, fux=None))
+    D_out = None if D0 is None else carry.D._replace(fxx=None, fuu=None, fux=None)  # for a continuation
+    return _Output(carry.xs, carry.us, K, k, meta, D_out)
 
 
 class _Output(NamedTuple):
@@ -822,7 +823,7 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
     if prog is None:
         treedef, static, is_array = structure
 
-        def run(dynamic, x0, us0, T, beta, D0, start):
+        def run(dynamic, x0, us0, T, beta, D0=None, start=0):
             global TRACE_COUNT
             TRACE_COUNT += 1
             it = iter(dynamic)
@@ -897,6 +898,11 @@ def solve(
     us_pad = np.zeros((capacity, m))
     us_pad[:T] = us_init
     prog, data = _program(problem, capacity, options, blocked)
+    if not blocked:  # a program for one horizon: no continuation (it would cost every solve two buffers)
+        if extends is not None:
+            raise ValueError("`extends` needs `capacity`: a continuation runs in a program padded for many horizons.")
+        out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta))
+        return _to_solution(out, T, problem.beta)
     D0, start = _no_linearization(prog, problem, capacity), 0
     if extends is not None:
         lin = extends._linearization

@@ -157,5 +157,7 @@ def test_continuation_is_the_warm_start_without_relinearizing():
         fh.solve(problem, 20, extends=prev, capacity=48)  # a shorter horizon
     with pytest.raises(ValueError, match="extends"):
         fh.solve(car(2), 30, extends=prev, capacity=48)  # another problem
+    with pytest.raises(ValueError, match="capacity"):
+        fh.solve(problem, 30, extends=prev)  # a one-horizon program keeps no derivatives
     with pytest.raises(ValueError, match="not both"):
         fh.solve(problem, 30, prev.us[:1].repeat(30, 0), extends=prev, capacity=48)
