@@ -9,7 +9,7 @@ controls and takes the smallest T with phi(x_T) <= M; the exact search is
 10 steps), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
 
 Where the exact search's time goes (second table): its solves split into the warm chain and the
-cold restarts (wall time and iterations of each), and a *bound*: any exact scan must solve each
+cold restarts (wall time and iterations of each, from one run through a timing wrapper), and a *bound*: any exact scan must solve each
 of the T* horizons 1..T* at least once, and no solve is cheaper than one iteration (rollout,
 derivatives, backward pass, line search, gains), so the sum over T <= T* of the measured time
 of a one-iteration solve at T bounds every exact scan with this solver from below;
@@ -89,11 +89,15 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     fh.solve(problem, 5, capacity=t_max)  # the one program every horizon of the sweep runs in
     compile_s = time.perf_counter() - t
     exact_times, brute_times = [], []
-    for _ in range(repeats):  # the split below is that of the last exact run
-        timed = TimedProblem(problem, t_max)
+    for _ in range(repeats):
         t = time.perf_counter()
-        exact = fh.first_hitting_time(timed, t_max)
+        exact = fh.first_hitting_time(problem, t_max)
         exact_times.append(time.perf_counter() - t)
+    # The split into warm chain and cold restarts comes from one more run through a timing
+    # wrapper: a duck-typed system, so its warm solves start from us_init without reusing the
+    # previous horizon's derivatives (solve(..., extends=...)); a little slower than the run above.
+    timed = TimedProblem(problem, t_max)
+    fh.first_hitting_time(timed, t_max)
     for _ in range(repeats):
         t = time.perf_counter()
         brute = fh.first_hitting_time(problem, t_max, warm="cold", stop_at_hit=False)
