@@ -115,6 +115,14 @@ def _git() -> str:
         return "unknown"
 
 
+def _usable_cores() -> int:
+    """Cores this process may run on (its CPU affinity, e.g. 1 under ``taskset -c 0``)."""
+    try:
+        return len(os.sched_getaffinity(0))
+    except (AttributeError, OSError):
+        return os.cpu_count() or 1
+
+
 def machine() -> dict:
     """The machine and software of this run, as a flat dict of strings."""
     try:
@@ -125,7 +133,7 @@ def machine() -> dict:
 
     return {
         "date (UTC)": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M"),
-        "cpu": f"{_cpu_model()}, {os.cpu_count()} logical cores",
+        "cpu": f"{_cpu_model()}, {os.cpu_count()} logical cores, {_usable_cores()} usable by this process",
         "load average (1, 5, 15 min) before": load,
         "os": f"{platform.system()} {platform.release()}",
         "python": platform.python_version(),
