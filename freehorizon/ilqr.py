@@ -123,6 +123,12 @@ class Solution:
     # (``solve(..., extends=this)``); not part of the result's value.
     _linearization: Any = dataclasses.field(default=None, repr=False, compare=False)
 
+    def __getstate__(self):  # pickle / copy: the result's value, not the device-side linearization
+        return dict(self.__dict__, _linearization=None)
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
     @property
     def converged(self) -> bool:
         return self.status is Status.CONVERGED

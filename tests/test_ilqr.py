@@ -161,3 +161,10 @@ def test_continuation_is_the_warm_start_without_relinearizing():
         fh.solve(problem, 30, extends=prev)  # a one-horizon program keeps no derivatives
     with pytest.raises(ValueError, match="not both"):
         fh.solve(problem, 30, prev.us[:1].repeat(30, 0), extends=prev, capacity=48)
+    # A pickled solution keeps its value and drops the device-side linearization.
+    import pickle
+
+    back = pickle.loads(pickle.dumps(prev))
+    assert np.array_equal(back.us, prev.us) and back.total_cost == prev.total_cost and back.status is prev.status
+    with pytest.raises(ValueError, match="extends"):
+        fh.solve(problem, 30, extends=back, capacity=48)
