@@ -160,10 +160,11 @@ class Options:
     to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
     curvature_refresh: in the DDP phase the second derivatives (most of an iteration's cost on
     the car: 4x the first ones) are recomputed after a step only when it lowered J by more
-    than this (relative) or was accepted at alpha < 1; after a smaller full step the plan has
-    moved so little that the previous ones are kept (Newton with a curvature a step old still
-    converges superlinearly: the error of fxx is of the order of that step). 0 recomputes them
-    after every step.
+    than this (relative), was accepted at alpha < 1, or lowered J by more than a tenth of the
+    step before (convergence has slowed: the kept curvature has gone stale, as on the
+    cart-pole at T = 80, where a kept one crawled at a rate of 0.9 per iteration); after a
+    smaller full step that keeps converging fast the previous ones are kept. 0 recomputes
+    them after every step.
     """
 
     max_iter: int = 200
@@ -559,6 +560,7 @@ class _Carry(NamedTuple):
     K: Any  # gains of the last backward pass
     k: Any
     gains_current: Any  # K, k are those of the backward pass at (xs, us) with mu, near
+    rel_prev: Any  # relative decrease of the last accepted step (inf before the first)
 
 
 def _numpy(traceable: bool):
@@ -676,6 +678,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta, D0: Derivatives | None
         K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if traceable else None,
         k=jnp.zeros(us0.shape) if traceable else None,
         gains_current=xp.asarray(False),
+        rel_prev=xp.asarray(np.inf),
     )
 
     def step(c: _Carry) -> _Carry:
@@ -702,8 +705,12 @@ def _iterate(backend, options: Options, x0, us0, T, beta, D0: Derivatives | None
         )
         ddp_failed = c.near & ~accepted & ~stationary
         # The dynamics' second derivatives: on entering the DDP phase and after large or damped
-        # steps; otherwise those of the previous plan are kept (Options.curvature_refresh).
-        refresh = near_new & (~c.near | (rel > options.curvature_refresh) | (ls.alpha < 1.0))
+        # steps, or when the decrease shrank by less than 10x since the last step (a curvature
+        # gone stale converges only linearly); otherwise those of the previous plan are kept
+        # (Options.curvature_refresh).
+        refresh = near_new & (
+            ~c.near | (rel > options.curvature_refresh) | (ls.alpha < 1.0) | (rel > 0.1 * c.rel_prev)
+        )
         D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, refresh), lambda: c.D)
         if D_new.fxx is not None:
             keep = ~refresh
@@ -749,6 +756,7 @@ def _iterate(backend, options: Options, x0, us0, T, beta, D0: Derivatives | None
             K=bw.K,
             k=bw.k,
             gains_current=stationary,  # then xs, us, mu and the phase are those of bw
+            rel_prev=xp.where(accepted, rel, c.rel_prev),
         )
 
     running = lambda c: c.status == Status.RUNNING.value  # noqa: E731

@@ -136,6 +136,19 @@ def test_reused_curvature_reaches_the_same_optimum():
     assert float(jnp.max(jnp.abs(g))) < 1e-9 * lagged.total_cost
 
 
+def test_kept_curvature_is_refreshed_when_convergence_slows():
+    """On the cart-pole at T = 80 a curvature kept after small steps went stale and the solver
+    crawled (decrease shrinking 0.9x per iteration) into the iteration limit; refreshing it when
+    the decrease stops shrinking fast restores convergence to the same optimum."""
+    from freehorizon.systems import make
+
+    problem = make("cartpole")
+    lagged = fh.solve(problem, 80, capacity=96)
+    every = fh.solve(problem, 80, capacity=96, options=fh.Options(curvature_refresh=0.0))
+    assert every.converged and lagged.converged
+    assert abs(lagged.total_cost - every.total_cost) <= 1e-9 * every.total_cost
+
+
 def test_continuation_is_the_warm_start_without_relinearizing():
     """solve(T, extends=prev) reuses prev's derivatives on its stages: the same arithmetic as
     the warm start us_init = [prev.us, 0], so the same plan bit for bit, in the same program."""
