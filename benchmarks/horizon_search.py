@@ -70,6 +70,7 @@ class CaseResult:
     cold_iterations: int
     bound_s: float  # sum over T <= T* of a one-iteration solve at T
     compile_s: float
+    split_s: float  # wall time of the run through the timing wrapper that gave the split
 
     @property
     def max_ratio(self) -> float:
@@ -97,7 +98,9 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     # wrapper: a duck-typed system, so its warm solves start from us_init without reusing the
     # previous horizon's derivatives (solve(..., extends=...)); a little slower than the run above.
     timed = TimedProblem(problem, t_max)
+    t = time.perf_counter()
     fh.first_hitting_time(timed, t_max)
+    split_s = time.perf_counter() - t
     for _ in range(repeats):
         t = time.perf_counter()
         brute = fh.first_hitting_time(problem, t_max, warm="cold", stop_at_hit=False)
@@ -112,7 +115,7 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
         case, exact.T_star, brute.T_star, exact_s, brute_s, brute_s / exact_s,
         sum(c[2] for c in warm), len(warm), sum(c[3] for c in warm),
         sum(c[2] for c in cold), len(cold), sum(c[3] for c in cold),
-        bound_s, compile_s,
+        bound_s, compile_s, split_s,
     )
 
 

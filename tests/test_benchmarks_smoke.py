@@ -109,6 +109,6 @@ def test_horizon_search_benchmark_runs(tmp_path):
     r = out[2]
     assert r.T_exact == r.T_brute == 39
     assert r.warm_solves + r.cold_solves >= 39  # every horizon 1..T* solved at least once
-    assert 0 < r.warm_s + r.cold_s <= r.exact_s
+    assert 0 < r.warm_s + r.cold_s <= r.split_s  # the split's solves lie inside its run
     assert 0 < r.bound_s and r.max_ratio > 0
     assert not (tmp_path / "R.md").exists()
