@@ -160,8 +160,8 @@ class Options:
     to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
     curvature_refresh: in the DDP phase the second derivatives (most of an iteration's cost on
     the car: 4x the first ones) are recomputed after a step only when it lowered J by more
-    than this (relative), was accepted at alpha < 1, or lowered J by more than a tenth of the
-    step before (convergence has slowed: the kept curvature has gone stale, as on the
+    than this (relative), was accepted at alpha < 1, or lowered J by more than a tenth of what
+    the step before did (convergence has slowed: the kept curvature has gone stale, as on the
     cart-pole at T = 80, where a kept one crawled at a rate of 0.9 per iteration); after a
     smaller full step that keeps converging fast the previous ones are kept. 0 recomputes
     them after every step.
