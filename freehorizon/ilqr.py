@@ -937,7 +937,7 @@ def solve(
 
 
 class _Linearization(NamedTuple):
-    """What a continuation needs of a solve: its derivatives and phase, and what they belong to."""
+    """What a continuation needs of a solve: its first derivatives, and what they belong to."""
 
     D: Derivatives  # first derivatives only: the curvature is recomputed when a DDP phase starts
     program: Any
