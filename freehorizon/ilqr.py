@@ -290,9 +290,6 @@ class JaxBackend:
         k < ``start`` are taken from it (their (x, u) are those it was computed at: a
         continuation) and only the rest computed."""
 
-        def take(name):
-            return None if previous is None else getattr(previous, name)
-
         def stage(x, u):  # f', c', c'' of one stage
             fx, fu = jax.jacfwd(self.f, argnums=(0, 1))(x, u)
             cx, cu = jax.grad(self.c, argnums=(0, 1))(x, u)
@@ -301,7 +298,7 @@ class JaxBackend:
 
         fx, fu, cx, cu, cxx, cuu, cux = active_stages(
             stage, xs[:-1], us, T, blocked=self.blocked, start=start,
-            previous=None if previous is None else tuple(map(take, ("fx", "fu", "cx", "cu", "cxx", "cuu", "cux"))),
+            previous=None if previous is None else tuple(previous[:7]),  # fx .. cux: the stage fields
         )
         x_T = xs[T]
         D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, jax.grad(self.phi)(x_T), jax.hessian(self.phi)(x_T))
@@ -348,16 +345,15 @@ def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True, start=0, pre
     else:
         xb, ub = _to_blocks((xs, us))
         zeros = jax.tree_util.tree_map(lambda s: jnp.zeros(s.shape, s.dtype), jax.eval_shape(full, xb[0], ub[0]))
-        old = zeros if previous is None else _to_blocks(tuple(previous))
+        old = () if previous is None else _to_blocks(tuple(previous))  # per block: the kept outputs
         lo = 0 if previous is None else start
 
         def block(inp):
             i, x, u = inp[:3]
-            kept = zeros if previous is None else tuple(inp[3:])
+            kept = tuple(inp[3:]) if old else zeros
             return jax.lax.cond((i * BLOCK < T) & ((i + 1) * BLOCK > lo), lambda: full(x, u), lambda: kept)
 
-        extra = () if previous is None else tuple(old)
-        out = _from_blocks(jax.lax.map(block, (jnp.arange(xb.shape[0]), xb, ub) + extra), Tp)
+        out = _from_blocks(jax.lax.map(block, (jnp.arange(xb.shape[0]), xb, ub) + old), Tp)
     if previous is None:
         return out
     reused = jnp.arange(Tp) < start
