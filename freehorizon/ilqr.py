@@ -927,9 +927,7 @@ def solve(
         D0, start = lin.D, extends.T
     # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
     out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), D0, np.int64(start))
-    sol = _to_solution(out, T, problem.beta)
-    lin = _Linearization(out.D, prog, data, x0)
-    return dataclasses.replace(sol, _linearization=lin)
+    return _to_solution(out, T, problem.beta, _Linearization(out.D, prog, data, x0))
 
 
 class _Linearization(NamedTuple):
@@ -975,7 +973,7 @@ def solve_backend(backend, x0, T: int, us_init, *, beta: float = 1.0, options: O
     return _to_solution(out, T, beta)
 
 
-def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
+def _to_solution(out: "_Output", T: int, beta: float, linearization: "_Linearization | None" = None) -> Solution:
     c = _Output(*jax.device_get(tuple(out[:5])))  # not D: it stays on the device
     meta = np.asarray(c.meta)
     running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
@@ -1006,4 +1004,5 @@ def _to_solution(out: "_Output", T: int, beta: float) -> Solution:
         iterations=iterations,
         status=Status(status),
         trace=trace,
+        _linearization=linearization,
     )
