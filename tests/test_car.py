@@ -8,6 +8,7 @@ import pytest
 import freehorizon as fh
 from freehorizon.horizon import acocp_cost
 from freehorizon.systems.car import CASES, car, car_dynamics, car_running_cost
+from objective import total_cost
 
 
 def test_car_jacobians_equal_central_differences():
@@ -31,21 +32,10 @@ def test_car_jacobians_equal_central_differences():
             np.testing.assert_allclose(fu[:, j], fd, atol=tol * max(1.0, float(np.max(np.abs(fu)))))
 
 
-def _total_cost(problem, us):
-    def J(us):
-        def step(x, u):
-            return problem.dynamics(x, u), problem.running_cost(x, u)
-
-        xT, cs = jax.lax.scan(step, jnp.asarray(problem.x0), us)
-        return jnp.sum(cs) + problem.terminal_cost(xT)
-
-    return J
-
-
 def test_plan_at_T_star_is_stationary(car1_search):
     res = car1_search
     sol = res.solution
-    J = _total_cost(car(1), sol.us)
+    J = total_cost(car(1))
     g = jax.grad(J)(jnp.asarray(sol.us))
     assert abs(float(J(jnp.asarray(sol.us))) - sol.total_cost) < 1e-9 * sol.total_cost
     assert float(jnp.max(jnp.abs(g))) < 1e-6 * sol.total_cost

@@ -7,6 +7,7 @@ import freehorizon as fh
 from freehorizon import ilqr
 from freehorizon.horizon import capacities
 from linear_quadratic import random_lq, riccati
+from objective import total_cost
 
 
 def rel(a, b):
@@ -126,13 +127,7 @@ def test_reused_curvature_reaches_the_same_optimum():
     for prev, r in zip(lagged.trace, lagged.trace[1:]):
         assert not r.second_order or prev.curvature or prev.second_order  # the phase starts with fresh curvature
 
-    def total(us):
-        x, J = jnp.asarray(problem.x0), 0.0
-        for u in us:
-            J, x = J + problem.running_cost(x, u), problem.dynamics(x, u)
-        return J + problem.terminal_cost(x)
-
-    g = jax.jit(jax.grad(total))(jnp.asarray(lagged.us))
+    g = jax.jit(jax.grad(total_cost(problem)))(jnp.asarray(lagged.us))
     assert float(jnp.max(jnp.abs(g))) < 1e-9 * lagged.total_cost
 
 
