@@ -183,6 +183,13 @@ def diagnose_step(system, T: int, *, iterations: int = 8, alphas=(1.0, 0.5, 0.25
     def J_of(roll):
         return float(np.asarray(roll.running).reshape(-1)[0] + np.asarray(roll.phi).reshape(-1)[0])
 
+    def linear_trial(a):  # the policy u = us + a k + K dx on the linear model: dx [T+1, n], du [T, m]
+        dx, du = np.zeros((T + 1, n)), np.zeros_like(us)
+        for i in range(T):
+            du[i] = a * k[i] + K[i] @ dx[i]
+            dx[i + 1] = fx[i] @ dx[i] + fu[i] @ du[i]
+        return dx, du
+
     J0 = J_of(b.rollout(system.x0, us, T, 1.0))
     rows = []
     for a in alphas:
@@ -190,10 +197,9 @@ def diagnose_step(system, T: int, *, iterations: int = 8, alphas=(1.0, 0.5, 0.25
         xa, ua = np.asarray(ls.xs[0]), np.asarray(ls.us[0])
         dx = np.stack([system.difference(xs[i], xa[i]) for i in range(T + 1)])
         du = ua[:T] - us
-        dxl = np.zeros((T + 1, n))
+        dxl, _ = linear_trial(a)
         one = 0.0
         for i in range(T):
-            dxl[i + 1] = fx[i] @ dxl[i] + fu[i] @ (a * k[i] + K[i] @ dxl[i])
             nxt = np.linalg.norm(dx[i + 1])
             if nxt > 0:
                 one = max(one, float(np.linalg.norm(dx[i + 1] - fx[i] @ dx[i] - fu[i] @ du[i]) / nxt))
@@ -203,10 +209,7 @@ def diagnose_step(system, T: int, *, iterations: int = 8, alphas=(1.0, 0.5, 0.25
                          lin_error=float(np.linalg.norm(dx - dxl, axis=1).max() / scale), one_step=one,
                          max_du=float(np.abs(du).max())))
     # curvature along the full step's linear-model control change
-    dx, du = np.zeros((T + 1, n)), np.zeros_like(us)
-    for i in range(T):
-        du[i] = k[i] + K[i] @ dx[i]
-        dx[i + 1] = fx[i] @ dx[i] + fu[i] @ du[i]
+    dx, du = linear_trial(1.0)
     cxx, cuu, pxx = np.asarray(D.cxx)[:T], np.asarray(D.cuu)[:T], np.asarray(D.pxx)
     gn = float(np.einsum("ti,tij,tj->", dx[:T], cxx, dx[:T]) + np.einsum("ti,tij,tj->", du, cuu, du) + dx[T] @ pxx @ dx[T])
 
