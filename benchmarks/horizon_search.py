@@ -3,14 +3,15 @@
     python -m benchmarks.horizon_search [--case 1 2] [--t-max 150] [--repeats 3] [--no-append]
 
 Both sides use the same solver and the same compiled program (padded to T_max; it skips the
-padded stages of a short horizon in blocks), compiled before timing (compile time reported apart). Brute force solves every T from zero
-controls and takes the smallest T with phi(x_T) <= M; the exact search is
+padded stages of a short horizon in blocks), compiled before timing (compile time reported
+apart). Brute force solves every T from zero controls and takes the smallest T with
+phi(x_T) <= M; the exact search is
 ``first_hitting_time`` with its default rule (warm start from T-1 plus cold restarts every
 10 steps), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
 
 Where the exact search's time goes (second table): its solves split into the warm chain and the
-cold restarts (wall time and iterations of each, from one run through a timing wrapper), and a *bound*: any exact scan must solve each
-of the T* horizons 1..T* at least once, and no solve is cheaper than one iteration (rollout,
+cold restarts (wall time and iterations of each, from one run through a timing wrapper), and a
+*bound*: any exact scan must solve each of the T* horizons 1..T* at least once, and no solve is cheaper than one iteration (rollout,
 derivatives, backward pass, line search, gains), so the sum over T <= T* of the measured time
 of a one-iteration solve at T bounds every exact scan with this solver from below;
 brute / bound is the largest ratio any such scan could show.

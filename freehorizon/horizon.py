@@ -32,8 +32,9 @@ with *cold* solves (every T from zero controls). The speed comes from the warm s
 at T*, not from skipping horizons. For a JAX Problem every horizon of a sweep runs in one
 compiled program padded to T_max, which skips the padded stages in blocks of 16
 (``ilqr.BLOCK``), and each warm solve continues the previous one (``solve(..., extends=...)``:
-the same arithmetic as the warm start, without relinearizing the stages they share); other systems share a few capacities (:func:`capacities`: 16, 64, 256, ...
-capped at T_max). Never one program per T.
+the same arithmetic as the warm start, without relinearizing the stages they share); other
+systems share a few capacities (:func:`capacities`: 16, 64, 256, ... capped at T_max). Never
+one program per T.
 
 ``mode="grid"`` is the paper's procedure: T = step, 2 step, ... each warm-started from the
 previous grid solution padded with zeros, no restarts; T*_grid is the first grid T that hits.

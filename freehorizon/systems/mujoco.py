@@ -747,6 +747,9 @@ class MujocoBackend:
 # ----------------------------------------------------------------------------- forked workers
 
 
+_BLOCK_OUTPUTS = ("fx", "fu", "cx", "cu", "cxx", "cuu")  # what a derivative block writes, in order
+
+
 def _views(buffer, spec):
     """Numpy views [name -> array] laid out one after another in ``buffer``."""
     out, offset = {}, 0
@@ -765,7 +768,7 @@ def _worker_main(backend, j, conn, parent_end, parent_pid, buf):  # pragma: no c
     """Serve derivative blocks and line-search trials of worker j until told to stop, or until the
     parent process is gone (checked every second: a killed parent sends nothing)."""
     parent_end.close()  # the fork copied the caller's end of the pipe; keep only ours
-    out = tuple(buf[name] for name in ("fx", "fu", "cx", "cu", "cxx", "cuu"))
+    out = tuple(buf[name] for name in _BLOCK_OUTPUTS)
     while True:
         try:
             while not conn.poll(1.0):
@@ -799,8 +802,9 @@ class _ForkedWorkers:
 
     Calls into mujoco's Python bindings from two threads did not overlap (measured: 1.0 CPU s
     per wall s, although the GIL is released: a Python loop runs on while a thread is inside
-    mj_step), so threads share one core; processes do not. Inputs (xs, us, K, k) and outputs (the derivative blocks, the trial plans)
-    live in one anonymous shared mapping made before the fork; commands and the trial costs go
+    mj_step), so threads share one core; processes do not. Inputs (xs, us, K, k) and outputs
+    (the derivative blocks, the trial plans) live in one anonymous shared mapping made before
+    the fork; commands and the trial costs go
     through pipes. A child computes exactly what the caller would (same code, same MjModel, f
     pure), so results are bit-identical to the sequential path.
     """
@@ -868,7 +872,7 @@ class _ForkedWorkers:
         for j, conn in enumerate(self.conns, start=1):
             self._reply(conn)
             lo, hi = int(blocks[j]), int(blocks[j + 1])
-            for a, name in zip(out, ("fx", "fu", "cx", "cu", "cxx", "cuu")):
+            for a, name in zip(out, _BLOCK_OUTPUTS):
                 a[lo:hi] = self.buf[name][lo:hi]
 
     def line_search(self, x0, xs, us, K, k, alphas, T, beta, own):
