@@ -17,37 +17,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from freehorizon.problem import as_vector
-
-
-def weight_matrix(W, name: str, size: int | None = None, *, definite: bool = False) -> np.ndarray:
-    """A symmetric PSD (or PD when ``definite``) float64 matrix, or a ValueError naming ``name``.
-
-    A 1-D input is taken as the diagonal.
-    """
-    W = np.asarray(W, dtype=np.float64)
-    if W.ndim == 1:
-        W = np.diag(W)
-    if W.ndim != 2 or W.shape[0] != W.shape[1]:
-        raise ValueError(f"`{name}` must be a square matrix or a diagonal vector; got shape {W.shape}.")
-    if size is not None and W.shape[0] != size:
-        raise ValueError(f"`{name}` must be {size}x{size} to match the target; got {W.shape}.")
-    if not np.all(np.isfinite(W)):
-        raise ValueError(f"`{name}` contains NaN or inf.")
-    if not np.allclose(W, W.T, rtol=1e-12, atol=1e-12):
-        raise ValueError(f"`{name}` must be symmetric; use 0.5 * (W + W.T).")
-    eig = np.linalg.eigvalsh(W)
-    tol = 1e-12 * max(1.0, float(np.max(np.abs(eig))))
-    if definite and eig.min() <= tol:
-        raise ValueError(
-            f"`{name}` must be positive definite (smallest eigenvalue {eig.min():.3g}); "
-            "add a small multiple of the identity."
-        )
-    if eig.min() < -tol:
-        raise ValueError(
-            f"`{name}` must be positive semidefinite; its smallest eigenvalue is {eig.min():.3g}."
-        )
-    return W
+from freehorizon._checks import as_vector, weight_matrix  # noqa: F401 - weight_matrix is part of costs' API
 
 
 @jax.tree_util.register_dataclass

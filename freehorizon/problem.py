@@ -17,40 +17,62 @@ what the solvers vary.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+from freehorizon._checks import as_vector, check_beta, check_int, check_scalar
+
+if TYPE_CHECKING:  # the solver is built on Problem; only its types are needed here
+    from freehorizon.ilqr import Options, Solution
+
 Array = jax.Array
 
 
-def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
-    """A finite float64 vector, or a ValueError that names ``name``."""
-    try:
-        arr = np.asarray(value, dtype=np.float64)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"`{name}` must be a vector of numbers; got {value!r}") from exc
-    if arr.ndim != 1:
-        raise ValueError(f"`{name}` must be 1-D (shape [n]); got shape {arr.shape}. Pass a flat vector.")
-    if size is not None and arr.shape[0] != size:
-        raise ValueError(f"`{name}` must have length {size}; got length {arr.shape[0]}.")
-    if not np.all(np.isfinite(arr)):
-        raise ValueError(f"`{name}` contains NaN or inf: {arr}. Pass finite values.")
-    return arr
+@runtime_checkable
+class System(Protocol):
+    """What the horizon search, the registry and the contract test need of a system.
 
+    :class:`Problem` (a JAX model: derivatives by autodiff) and
+    :class:`freehorizon.systems.mujoco.MujocoSystem` (a MuJoCo model: derivatives by
+    ``mjd_transitionFD`` in tangent space) both implement it. States live in ``[state_dim]``;
+    differences between states, the gains ``K`` and the linearization live in the tangent
+    space ``[tangent_dim]`` (equal to ``state_dim`` for a JAX Problem).
 
-def check_scalar(value, name: str, *, positive: bool = False) -> float:
-    try:
-        out = float(value)
-    except (TypeError, ValueError) as exc:
-        raise ValueError(f"`{name}` must be a real number; got {value!r}") from exc
-    if not np.isfinite(out):
-        raise ValueError(f"`{name}` must be finite; got {out}.")
-    if positive and out <= 0:
-        raise ValueError(f"`{name}` must be > 0; got {out}. Choose a positive value.")
-    return out
+      step(x, u)              f(x, u) [state_dim]
+      running(x, u)           c(x, u)
+      phi(x)                  phi(x), the terminal cost
+      difference(x_ref, x)    x (-) x_ref [tangent_dim]   (a Problem: x - x_ref)
+      integrate(x, dx)        x (+) dx [state_dim]        (a Problem: x + dx)
+      linearize(x, u)         (A [tangent_dim, tangent_dim], B [tangent_dim, control_dim])
+      capacities(T_max)       the padded horizons a sweep up to T_max compiles or allocates
+      solve(T, us_init, ...)  FH-OCP at horizon T by the one iLQR -> ilqr.Solution
+    """
+
+    x0: np.ndarray
+    M: float
+    beta: float
+    name: str
+
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def control_dim(self) -> int: ...
+    @property
+    def tangent_dim(self) -> int: ...
+    def step(self, x, u) -> np.ndarray: ...
+    def running(self, x, u) -> float: ...
+    def phi(self, x) -> float: ...
+    def in_terminal_set(self, x) -> bool: ...
+    def difference(self, x_ref, x) -> np.ndarray: ...
+    def integrate(self, x, dx) -> np.ndarray: ...
+    def linearize(self, x, u) -> tuple[np.ndarray, np.ndarray]: ...
+    def capacities(self, T_max: int) -> list[int]: ...
+    def replace(self, **changes) -> "System": ...
+    def solve(self, T: int, us_init=None, *, options: "Options | None" = None, capacity: int | None = None,
+              x0=None, extends: "Solution | None" = None) -> "Solution": ...
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -87,14 +109,9 @@ class Problem:
                 raise TypeError(f"`{fname}` must be callable; got {getattr(self, fname)!r}")
         x0 = as_vector(self.x0, "x0")
         object.__setattr__(self, "x0", x0)
-        if not isinstance(self.control_dim, (int, np.integer)) or self.control_dim < 1:
-            raise ValueError(f"`control_dim` must be a positive integer; got {self.control_dim!r}")
-        object.__setattr__(self, "control_dim", int(self.control_dim))
+        object.__setattr__(self, "control_dim", check_int(self.control_dim, "control_dim"))
         object.__setattr__(self, "M", check_scalar(self.M, "M", positive=True))
-        beta = check_scalar(self.beta, "beta")
-        if not 0.0 < beta <= 1.0:
-            raise ValueError(f"`beta` must lie in (0, 1]; got {beta}. Use 1 for no discount.")
-        object.__setattr__(self, "beta", beta)
+        object.__setattr__(self, "beta", check_beta(self.beta))
         n, m = x0.shape[0], self.control_dim
         x = jnp.asarray(x0)
         u = jnp.zeros(m)
@@ -133,6 +150,20 @@ class Problem:
         """A validated copy with some fields changed, e.g. ``problem.replace(x0=x, M=0.01)``."""
         return dataclasses.replace(self, **changes)
 
+    @property
+    def tangent_dim(self) -> int:
+        """A JAX Problem's states are vectors: the tangent space is the state space."""
+        return self.state_dim
+
+    # -- the System protocol (slow, single-state paths; the solver compiles its own)
+    def step(self, x, u) -> np.ndarray:
+        """f(x, u) [n] as a NumPy array."""
+        return np.asarray(self.dynamics(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64)))
+
+    def running(self, x, u) -> float:
+        """c(x, u) as a Python float."""
+        return float(self.running_cost(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64)))
+
     def phi(self, x) -> float:
         """phi(x) as a Python float."""
         return float(self.terminal_cost(jnp.asarray(x)))
@@ -140,3 +171,27 @@ class Problem:
     def in_terminal_set(self, x) -> bool:
         """x in Omega_M = {phi(x) <= M}."""
         return self.phi(x) <= self.M
+
+    def difference(self, x_ref, x) -> np.ndarray:
+        """x - x_ref [n]."""
+        return np.asarray(x, np.float64) - np.asarray(x_ref, np.float64)
+
+    def integrate(self, x, dx) -> np.ndarray:
+        """x + dx [n]."""
+        return np.asarray(x, np.float64) + np.asarray(dx, np.float64)
+
+    def linearize(self, x, u) -> tuple[np.ndarray, np.ndarray]:
+        """(A [n, n], B [n, m]) = (df/dx, df/du) at (x, u), by JAX autodiff."""
+        A, B = jax.jacfwd(self.dynamics, argnums=(0, 1))(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64))
+        return np.asarray(A), np.asarray(B)
+
+    def capacities(self, T_max: int) -> list[int]:
+        """One padded program serves every horizon up to T_max (it skips padded stages itself)."""
+        return [check_int(T_max, "T_max")]
+
+    def solve(self, T: int, us_init=None, *, options: "Options | None" = None, capacity: int | None = None,
+              x0=None, extends: "Solution | None" = None) -> "Solution":
+        """FH-OCP at horizon T: :func:`freehorizon.ilqr.solve` on this problem (same arguments)."""
+        from freehorizon.ilqr import solve  # deferred: the solver is a layer above Problem
+
+        return solve(self, T, us_init, options=options, capacity=capacity, x0=x0, extends=extends)
