@@ -59,20 +59,20 @@ def test_padding_gives_the_same_car_solution():
 def test_one_compilation_across_a_sweep():
     problem, _ = random_lq(4, unstable=False)
     fh.solve(problem, 5, capacity=25)  # compiles (or reuses) the capacity-25 program
-    before = ilqr.TRACE_COUNT
+    before = ilqr.compile_count()
     for T in range(1, 26):
         fh.solve(problem, T, capacity=25)
     # and a new x0 (same functions) reuses it too
     fh.solve(problem.replace(x0=problem.x0 * 2), 9, capacity=25)
-    assert ilqr.TRACE_COUNT == before
+    assert ilqr.compile_count() == before
 
 
 def test_sweep_compiles_one_program():
     problem, _ = random_lq(5, unstable=True)
-    before = ilqr.TRACE_COUNT
+    before = ilqr.compile_count()
     res = fh.first_hitting_time(problem, 70, stop_at_hit=False)
     assert len(res.table) == 70
-    assert ilqr.TRACE_COUNT - before <= 1  # 70 horizons, one program (padded to T_max = 70)
+    assert ilqr.compile_count() - before <= 1  # 70 horizons, one program (padded to T_max = 70)
     assert capacities(70) == [16, 64, 70]  # the buckets of duck-typed systems (MuJoCo)
 
 
@@ -152,13 +152,13 @@ def test_continuation_is_the_warm_start_without_relinearizing():
 
     problem = car(1)
     prev = fh.solve(problem, 21, capacity=48)
-    before = ilqr.TRACE_COUNT
+    before = ilqr.compile_count()
     for T in (21, 22, 33, 48):
         a = fh.solve(problem, T, extend_controls(prev.us, T), capacity=48)
         b = fh.solve(problem, T, extends=prev, capacity=48)
         assert a.iterations == b.iterations and a.total_cost == b.total_cost
         assert np.array_equal(a.us, b.us) and np.array_equal(a.K, b.K)
-    assert ilqr.TRACE_COUNT == before
+    assert ilqr.compile_count() == before
     with pytest.raises(ValueError, match="extends"):
         fh.solve(problem, 30, extends=prev, capacity=64)  # another program: its derivatives do not fit
     with pytest.raises(ValueError, match="extends"):

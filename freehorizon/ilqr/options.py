@@ -1,0 +1,79 @@
+"""Solver settings (:class:`Options`) and the fixed thresholds of the iteration, named.
+
+The constants are the rules the iteration applies that are not worth a setting; each says
+what it means where it is used.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+from freehorizon._checks import check_int, check_scalar
+
+# In the DDP phase the kept curvature has gone stale (convergence only linear) when a step
+# lowers J by more than this fraction of what the step before it did: recompute it.
+CURVATURE_STALE_RATIO = 0.1
+# Floor of |J| in the relative decrease (J_old - J_new) / max(|J_old|, .): no division by 0.
+REL_DECREASE_FLOOR = 1e-300
+# The line search resumes this many batches above the last accepted one (after a failure: at
+# the first batch), so a solver crawling at small alphas does not retry every larger alpha.
+RESUME_BATCHES_ABOVE = 1
+# Largest control dimension m whose Quu + mu I is solved by an unrolled Cholesky in scalar
+# operations (per-op cost dominates at this size on a CPU); larger m uses LAPACK.
+UNROLLED_CHOLESKY_MAX_M = 4
+
+
+@dataclasses.dataclass(frozen=True)
+class Options:
+    """Solver settings; every field is keyword-only and validated.
+
+    max_iter: iteration limit (>= 1). rtol: stop when the relative cost decrease of an accepted
+    step falls below it. gtol: stop when the model's predicted first-order decrease
+    ``-sum beta^k k'Qu`` falls below ``gtol * (1 + |J|)`` (the plan is stationary). utol: stop
+    when the largest control change of an accepted step is below ``utol * (1 + max|u|)``.
+    alphas: line-search step sizes, tried largest first; the first accepted wins. armijo: the
+    sufficient-decrease fraction in (0, 1). mu_min, mu_max, mu_factor: the regularization
+    schedule (mu = 0 until the first failure; a failure sets mu = max(mu_min, mu * mu_factor);
+    a success divides by mu_factor and drops below mu_min to 0). second_order: once a full
+    Gauss-Newton step lowers J by less than ``ddp_switch`` (relative), or once a step is accepted
+    only at alpha < ``ddp_alpha``, add the dynamics' second derivatives to Qxx, Quu, Qux (DDP:
+    quadratic convergence near the optimum, and far better steps where the Gauss-Newton model
+    crawls, e.g. the car at horizons too short to reach the goal); a failed DDP step falls back
+    to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
+    curvature_refresh: in the DDP phase the second derivatives (most of an iteration's cost on
+    the car: 4x the first ones) are recomputed after a step only when it lowered J by more
+    than this (relative), was accepted at alpha < 1, or lowered J by more than
+    ``CURVATURE_STALE_RATIO`` of what the step before did (convergence has slowed: the kept
+    curvature has gone stale); after a smaller full step that keeps converging fast the
+    previous ones are kept. 0 recomputes them after every step.
+    """
+
+    max_iter: int = 200
+    rtol: float = 1e-12
+    gtol: float = 1e-14
+    utol: float = 1e-12
+    alphas: tuple[float, ...] = tuple(0.5**i for i in range(12))
+    armijo: float = 1e-4
+    mu_min: float = 1e-8
+    mu_max: float = 1e10
+    mu_factor: float = 10.0
+    second_order: bool = True
+    ddp_switch: float = 1e-3
+    ddp_alpha: float = 0.5
+    curvature_refresh: float = 1e-6
+
+    def __post_init__(self):
+        object.__setattr__(self, "max_iter", check_int(self.max_iter, "max_iter"))
+        for name in ("rtol", "gtol", "utol", "mu_min", "curvature_refresh"):
+            if check_scalar(getattr(self, name), name) < 0:
+                raise ValueError(f"`{name}` must be finite and >= 0; got {getattr(self, name)!r}")
+        alphas = tuple(float(a) for a in self.alphas)
+        if not alphas or any(not (0 < a <= 1) for a in alphas):
+            raise ValueError(f"`alphas` must be a non-empty sequence in (0, 1]; got {self.alphas!r}")
+        object.__setattr__(self, "alphas", tuple(sorted(alphas, reverse=True)))
+        if not 0 < self.armijo < 1:
+            raise ValueError(f"`armijo` must lie in (0, 1); got {self.armijo!r}")
+        if not self.mu_factor > 1:
+            raise ValueError(f"`mu_factor` must be > 1; got {self.mu_factor!r}")
+        if not self.mu_max > self.mu_min:
+            raise ValueError("`mu_max` must be larger than `mu_min`.")

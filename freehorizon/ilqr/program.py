@@ -1,0 +1,94 @@
+"""Compiled solver programs: one per structure of (f, c, phi), capacity, options and padding.
+
+A program is ``jax.jit`` of the whole iteration for one :class:`JaxBackend`; the arrays inside
+the problem's functions (weights, targets, matrices of pytree costs and dynamics) are its
+arguments, so problems that differ only in such data share one compilation. The cache keeps
+the ``PROGRAM_CACHE_SIZE`` most recently used programs; :func:`clear_programs` empties it and
+:func:`compile_count` says how many times a program was traced (compiled) in this process.
+"""
+
+from __future__ import annotations
+
+import functools
+import weakref
+
+import jax
+import jax.numpy as jnp
+import numpy as np
+
+from freehorizon.ilqr.backend import Derivatives, JaxBackend
+from freehorizon.ilqr.iterate import _iterate
+from freehorizon.ilqr.options import Options
+from freehorizon.problem import Problem
+
+PROGRAM_CACHE_SIZE = 128  # compiled programs kept (least recently used dropped first)
+
+_traces = 0  # programs traced so far: compile_count()
+
+
+def compile_count() -> int:
+    """How many times a solver program was traced (compiled) in this process: a solve that
+    reuses a cached program does not add to it."""
+    return _traces
+
+
+def clear_programs() -> None:
+    """Forget every compiled program (and the zero linearizations passed with them)."""
+    _compiled.cache_clear()
+    _zero_linearization.cache_clear()
+
+
+def _split(functions):
+    """Split (f, c, phi) into a hashable static structure and their array leaves.
+
+    Functions that are JAX pytrees (the quadratic costs, :class:`LinearDynamics`) carry their
+    weights, targets and matrices as array leaves; those become *arguments* of the compiled
+    program, so problems that differ only in such data share one compilation. Anything else
+    (a plain Python function, a float) is part of the static key.
+    """
+    leaves, treedef = jax.tree_util.tree_flatten(functions)
+    is_array = tuple(isinstance(leaf, (jax.Array, np.ndarray)) for leaf in leaves)
+    static = tuple(None if a else leaf for leaf, a in zip(leaves, is_array))
+    dynamic = tuple(jnp.asarray(leaf) for leaf, a in zip(leaves, is_array) if a)
+    return (treedef, static, is_array), dynamic
+
+
+# A Problem is frozen: split it (and upload its arrays) once per Problem, forgotten with it.
+_SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary()
+
+
+def _program(problem: Problem, capacity: int, options: Options, blocked: bool = False):
+    """The compiled solver for these functions' structure, capacity, options and ``blocked``
+    (skip blocks of padded stages: a program for many horizons); and its data.
+
+    A NumPy array inside a user's pytree changed in place after the first solve is not seen:
+    build a new Problem (or use jnp arrays).
+    """
+    split = _SPLITS.get(problem)
+    if split is None:
+        split = _SPLITS[problem] = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
+    structure, dynamic = split
+    return _compiled(structure, capacity, options, blocked), dynamic
+
+
+@functools.lru_cache(maxsize=PROGRAM_CACHE_SIZE)
+def _compiled(structure, capacity: int, options: Options, blocked: bool):
+    treedef, static, is_array = structure
+
+    def run(dynamic, x0, us0, T, beta, D0=None, start=0):
+        global _traces
+        _traces += 1
+        it = iter(dynamic)
+        leaves = [next(it) if a else leaf for leaf, a in zip(static, is_array)]
+        f, c, phi = jax.tree_util.tree_unflatten(treedef, leaves)
+        backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order, blocked=blocked)
+        return _iterate(backend, options, x0, us0, T, beta, D0, start)
+
+    return jax.jit(run)
+
+
+@functools.lru_cache(maxsize=PROGRAM_CACHE_SIZE)
+def _zero_linearization(n: int, m: int, Tp: int) -> Derivatives:
+    """Zero first derivatives of these shapes: what a padded solve that continues nothing passes."""
+    z = lambda *shape: jnp.zeros(shape)  # noqa: E731
+    return Derivatives(z(Tp, n, n), z(Tp, n, m), z(Tp, n), z(Tp, m), z(Tp, n, n), z(Tp, m, m), z(Tp, m, n), z(n), z(n, n))

@@ -1,0 +1,98 @@
+"""What a solve returns: :class:`Solution`, its :class:`Status` and the per-iteration trace."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+from typing import Any
+
+import numpy as np
+
+
+class Status(enum.Enum):
+    """Why the solver stopped; ``.message`` says what to do about it."""
+
+    RUNNING = 0
+    CONVERGED = 1
+    MAX_ITERATIONS = 2
+    NO_DESCENT = 3
+    NON_FINITE = 4
+
+    @property
+    def message(self) -> str:
+        return _STATUS_MESSAGES[self]
+
+
+_STATUS_MESSAGES = {
+    Status.RUNNING: "The solver has not finished.",
+    Status.CONVERGED: "Converged: the predicted decrease, the relative cost change or the step is below tolerance.",
+    Status.MAX_ITERATIONS: (
+        "Stopped at the iteration limit before convergence: increase `Options.max_iter`, "
+        "or warm-start with a better `us_init`."
+    ),
+    Status.NO_DESCENT: (
+        "No step lowered the cost even with regularization `Options.mu_max`: the plan is a "
+        "stationary point to within round-off or the model is not smooth there; check the "
+        "derivatives, loosen `Options.rtol`, or start from a different `us_init`."
+    ),
+    Status.NON_FINITE: (
+        "The rollout of the initial guess is not finite: the dynamics or costs returned NaN/inf "
+        "along it. Check `dynamics` and the costs, and pass a smaller or different `us_init`."
+    ),
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class IterationRecord:
+    """One iteration of the trace: the cost before the step and what the step did."""
+
+    iteration: int
+    cost: float
+    mu: float
+    alpha: float  # accepted step size; 0 when no step was accepted
+    expected_decrease: float  # predicted by the quadratic model at the accepted alpha
+    accepted: bool
+    second_order: bool = False  # the step came from the DDP sweep (dynamics' curvature on)
+    curvature: bool = False  # the dynamics' second derivatives were (re)computed after the step
+    trials: int = 0  # line-search batches tried (each of Backend.batch step sizes); 0 when stationary
+
+
+@dataclasses.dataclass(frozen=True)
+class Solution:
+    """The FH-OCP solution at horizon ``T``.
+
+    xs [T+1, n], us [T, m]; K [T, m, n] and k [T, m] are the feedback and feedforward terms of
+    the backward pass at the returned plan (time-varying LQR about it: u = us + K (x - xs)).
+    ``running_cost`` = sum beta^k c, ``terminal_cost`` = phi(xs[T]) (not discounted),
+    ``total_cost`` = running_cost + beta^T phi(xs[T]).
+    """
+
+    xs: np.ndarray
+    us: np.ndarray
+    K: np.ndarray
+    k: np.ndarray
+    running_cost: float
+    terminal_cost: float
+    total_cost: float
+    T: int
+    beta: float
+    iterations: int
+    status: Status
+    trace: tuple[IterationRecord, ...]
+    # The derivatives along the returned plan, left on the device for a continuation
+    # (``solve(..., extends=this)``); not part of the result's value.
+    _linearization: Any = dataclasses.field(default=None, repr=False, compare=False)
+
+    def __getstate__(self):  # pickle / copy: the result's value, not the device-side linearization
+        return dict(self.__dict__, _linearization=None)
+
+    def __setstate__(self, state):
+        self.__dict__.update(state)
+
+    @property
+    def converged(self) -> bool:
+        return self.status is Status.CONVERGED
+
+    @property
+    def message(self) -> str:
+        return self.status.message

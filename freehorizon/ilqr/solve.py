@@ -1,0 +1,159 @@
+"""The entry points: :func:`solve` for a JAX Problem, :func:`solve_backend` for any Backend."""
+
+from __future__ import annotations
+
+from typing import Any, NamedTuple
+
+import jax
+import numpy as np
+
+from freehorizon._checks import as_vector, check_controls, check_horizon, check_int
+from freehorizon.ilqr.backend import Backend, Derivatives
+from freehorizon.ilqr.iterate import _iterate, _Output
+from freehorizon.ilqr.options import Options
+from freehorizon.ilqr.program import _program, _zero_linearization
+from freehorizon.ilqr.result import IterationRecord, Solution, Status
+from freehorizon.problem import Problem
+
+
+def solve(
+    problem: Problem,
+    T: int,
+    us_init=None,
+    *,
+    options: Options | None = None,
+    capacity: int | None = None,
+    x0=None,
+    extends: Solution | None = None,
+) -> Solution:
+    """Solve FH-OCP at horizon ``T`` from ``problem.x0`` (or ``x0``) by iLQR.
+
+    Args:
+      problem: the :class:`Problem` (its ``beta`` weights the stages).
+      T: the horizon, an integer >= 1.
+      us_init: initial controls [T, m]; zeros when omitted.
+      options: :class:`Options`.
+      capacity: the padded horizon the program is compiled for (>= T). Solving many horizons
+        with one capacity compiles once, and such a program skips the padded stages in blocks
+        of ``BLOCK`` (a short T in a long program costs about what T costs). Without it the
+        program is for T alone (compiles faster, ~15% faster at T).
+      x0: start state overriding ``problem.x0`` (checked for shape and finiteness only).
+      extends: a Solution of this problem, with the same options, capacity and x0, at a
+        horizon <= T (a continuation in T): the solve starts from its controls padded with
+        zeros (instead of ``us_init``) and reuses its derivatives on the stages they share, so
+        only the new stages are linearized. The result is that of ``us_init = [extends.us, 0]``
+        (the same arithmetic), one linearization cheaper.
+    """
+    options = _check_options(options)
+    blocked = capacity is not None
+    T, capacity = check_horizon(T, capacity)
+    x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=problem.state_dim)
+    x0 = np.asarray(x0, np.float64)
+    us_pad = _padded_controls(us_init, extends, T, problem.control_dim, capacity)
+    prog, data = _program(problem, capacity, options, blocked)
+    if not blocked:  # a program for one horizon: no continuation (it would cost every solve two buffers)
+        if extends is not None:
+            raise ValueError("`extends` needs `capacity`: a continuation runs in a program padded for many horizons.")
+        out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta))
+        return _to_solution(out, T, problem.beta)
+    D0, start = _zero_linearization(problem.state_dim, problem.control_dim, capacity), 0
+    if extends is not None:
+        lin = extends._linearization
+        if (
+            lin is None or lin.program is not prog or lin.data is not data or extends.T > T
+            or extends.beta != problem.beta or not np.array_equal(lin.x0, x0)
+        ):
+            raise ValueError(
+                "`extends` must be a Solution of this problem solved with the same options, capacity "
+                f"and x0, at a horizon <= T = {T}; pass its controls as `us_init` instead."
+            )
+        D0, start = lin.D, extends.T
+    # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
+    out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), D0, np.int64(start))
+    return _to_solution(out, T, problem.beta, _Linearization(out.D, prog, data, x0))
+
+
+def _check_options(options) -> Options:
+    if options is None:
+        return Options()
+    if not isinstance(options, Options):
+        raise TypeError(f"`options` must be a freehorizon.Options; got {type(options).__name__}")
+    return options
+
+
+def _padded_controls(us_init, extends: Solution | None, T: int, m: int, capacity: int) -> np.ndarray:
+    """The initial controls [capacity, m]: ``us_init`` (or ``extends.us``, or zeros) then zeros."""
+    if extends is not None:
+        if us_init is not None:
+            raise ValueError("Pass `us_init` or `extends`, not both: `extends` starts from its own controls.")
+        us_init = np.zeros((T, m))
+        us_init[: min(T, extends.us.shape[0])] = extends.us[:T]
+    us_init = np.zeros((T, m)) if us_init is None else check_controls(us_init, "us_init", T=T, m=m)
+    us_pad = np.zeros((capacity, m))
+    us_pad[:T] = us_init
+    return us_pad
+
+
+class _Linearization(NamedTuple):
+    """What a continuation needs of a solve: its first derivatives, and what they belong to."""
+
+    D: Derivatives  # first derivatives only: the curvature is recomputed when a DDP phase starts
+    program: Any
+    data: Any
+    x0: np.ndarray
+
+
+def solve_backend(
+    backend: Backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None
+) -> Solution:
+    """The same iLQR over any :class:`Backend` (e.g. MuJoCo's C library), driven from Python.
+
+    x0 [nx] is the backend's start state; ``us_init`` [T, m] is padded to ``backend.capacity``;
+    ``K`` of the result acts on the backend's tangent space.
+    """
+    options = _check_options(options)
+    T = check_int(T, "T")
+    if T > backend.capacity:
+        raise ValueError(f"`T` must lie in [1, backend.capacity = {backend.capacity}]; got {T}")
+    us_init = np.asarray(us_init, dtype=np.float64)
+    if us_init.ndim != 2:
+        raise ValueError(f"`us_init` must have shape (T, m) with T = {T}; got {us_init.shape}.")
+    us_pad = np.zeros((backend.capacity, us_init.shape[1]))
+    us_pad[:T] = check_controls(us_init, "us_init", T=T, m=us_init.shape[1])
+    out = _iterate(backend, options, as_vector(x0, "x0"), us_pad, T, beta)
+    return _to_solution(out, T, beta)
+
+
+def _to_solution(out: "_Output", T: int, beta: float, linearization: "_Linearization | None" = None) -> Solution:
+    c = _Output(*jax.device_get(tuple(out[:5])))  # not D: it stays on the device
+    meta = np.asarray(c.meta)
+    running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
+    trace_J, trace_mu, trace_alpha, trace_expected, trace_accepted, trace_ddp, trace_curvature = meta[4:].reshape(7, -1)
+    trace = tuple(
+        IterationRecord(
+            iteration=i,
+            cost=float(trace_J[i]),
+            mu=float(trace_mu[i]),
+            alpha=float(trace_alpha[i]),
+            expected_decrease=float(trace_expected[i]),
+            accepted=bool(trace_accepted[i]),
+            second_order=bool(trace_ddp[i]),
+            curvature=bool(trace_curvature[i]),
+        )
+        for i in range(iterations)
+    )
+    return Solution(
+        xs=np.asarray(c.xs)[: T + 1],
+        us=np.asarray(c.us)[:T],
+        K=np.asarray(c.K)[:T],
+        k=np.asarray(c.k)[:T],
+        running_cost=running,
+        terminal_cost=phi,
+        total_cost=running + beta**T * phi,
+        T=T,
+        beta=float(beta),
+        iterations=iterations,
+        status=Status(status),
+        trace=trace,
+        _linearization=linearization,
+    )
