@@ -13,8 +13,8 @@ Also printed, as the evidence of core use: CPU seconds per wall second of the wh
 over the calling process (all its threads) and the backend's forked worker processes (read from
 /proc/<pid>/stat; 2.0 = both cores busy all the time), the CPU seconds of the workers alone, and
 the time of one backward pass alone (the largest part of what lies above the floor). With
-``--parallel thread`` the workers are threads; calls of mj_step / mjd_transitionFD from two
-Python threads did not overlap (mujoco 4.0.1), so that mode shows ~1.0 CPU s per wall s.
+``--parallel thread`` the workers are threads; calls into mujoco's Python bindings from two
+threads do not overlap, so that mode keeps one core busy.
 
     python benchmarks/mujoco_iteration.py [--T 600] [--iters 5] [--threads 2] [--parallel process|thread] [--json] [--no-append]
 """
@@ -28,6 +28,7 @@ import sys
 import time
 from pathlib import Path
 
+import jax
 import numpy as np
 
 if __package__ in (None, ""):
@@ -35,23 +36,24 @@ if __package__ in (None, ""):
 
 from benchmarks._common import markdown_table, report  # noqa: E402
 
-from freehorizon import Options
-from freehorizon.systems.fish import fish
+from freehorizon import Options, ilqr  # noqa: E402
+from freehorizon.systems.fish import fish  # noqa: E402
 
 
 class Timed:
-    """Wraps a backend; accumulates wall time spent in rollout, line_search and derivatives."""
+    """A Backend wrapping another; accumulates wall time spent in rollout, line_search and derivatives."""
 
     def __init__(self, backend):
         self.b = backend
-        self.capacity, self.batch, self.traceable = backend.capacity, backend.batch, False
+        self.capacity, self.batch, self.traceable = backend.capacity, backend.batch, backend.traceable
+        self.blocked, self.second_order = backend.blocked, backend.second_order
         self.t = {"rollout": 0.0, "line_search": 0.0, "derivatives": 0.0}
         self.cpu = dict(self.t)
         self.calls = {k: 0 for k in self.t}
 
-    def _timed(self, name, *args):
+    def _timed(self, name, *args, **kwargs):
         t0, c0 = time.perf_counter(), time.process_time() + worker_cpu_seconds(self.b)
-        out = getattr(self.b, name)(*args)
+        out = getattr(self.b, name)(*args, **kwargs)
         self.t[name] += time.perf_counter() - t0
         self.cpu[name] += time.process_time() + worker_cpu_seconds(self.b) - c0
         self.calls[name] += 1
@@ -63,8 +65,8 @@ class Timed:
     def line_search(self, *a):
         return self._timed("line_search", *a)
 
-    def derivatives(self, *a):
-        return self._timed("derivatives", *a)
+    def derivatives(self, *a, **kw):
+        return self._timed("derivatives", *a, **kw)
 
 
 def worker_cpu_seconds(backend) -> float:
@@ -90,8 +92,6 @@ def main():
     ap.add_argument("--json", action="store_true")
     ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args()
-    from freehorizon import ilqr
-
     s = fish(1, threads=args.threads)
     if args.parallel is not None:
         s = s.replace(parallel=args.parallel)
@@ -124,8 +124,6 @@ def main():
     backend.line_search(s.x0, xs, us, K, kk, np.ones(backend.batch), T, 1.0)
     t_trial = time.perf_counter() - t0
     trials = timed.calls["line_search"] / max(k, 1)
-    import jax
-
     D = backend.derivatives(xs, us, T)
     mu = jax.numpy.asarray(0.0, dtype=jax.numpy.float64)
     jax.block_until_ready(ilqr.backward_pass(D, mu, 1.0, T, False))

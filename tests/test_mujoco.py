@@ -13,14 +13,19 @@ Tolerances:
 
 from __future__ import annotations
 
+import dataclasses
+
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import freehorizon as fh
 from freehorizon import ilqr, systems
+from freehorizon.horizon import Rule, extend_controls
+from freehorizon.problem import System
 from freehorizon.systems.fish import fish
-from freehorizon.systems.mujoco import MujocoSystem, QuadraticCost, StateTerm, load_model
+from freehorizon.systems.mujoco import (InitialGuess, MujocoSystem, PointTerm, QuadraticCost, Squash, StateTerm,
+                                        difference, difference_into, load_model)
 
 EPS = 1e-6
 
@@ -143,7 +148,7 @@ def test_pendulum_same_ilqr_solution_as_jax():
     # Stop on the step size, not on the cost change: a relative cost change of rtol leaves u
     # off by ~sqrt(rtol J / curvature) (1e-6 at the default rtol = 1e-12), more than the FD error.
     opts = fh.Options(max_iter=300, rtol=0.0, utol=1e-14, gtol=1e-20)
-    a = mj.solve_fh(T, options=opts)
+    a = mj.solve(T, options=opts)
     b = fh.solve(jx, T, options=opts)
     assert a.status is fh.Status.CONVERGED and b.status is fh.Status.CONVERGED
     np.testing.assert_allclose(a.us, b.us, atol=1e-6)
@@ -158,13 +163,13 @@ def test_pendulum_same_ilqr_solution_as_jax():
 def test_fish_solve_is_deterministic_and_thread_independent():
     T = 15
     opts = fh.Options(max_iter=4)
-    one = fish(1, threads=1).solve_fh(T, options=opts, capacity=16)
-    two = fish(1, threads=2).solve_fh(T, options=opts, capacity=16)
+    one = fish(1, threads=1).solve(T, options=opts, capacity=16)
+    two = fish(1, threads=2).solve(T, options=opts, capacity=16)
     runs = []
     for parallel in ("process", "thread"):  # forked worker processes (the default) and threads
         fast = fish(1, threads=2).replace(parallel=parallel)
         fast.backend(16).parallel_min_T = 1  # force the parallel paths at this small T
-        runs.append(fast.solve_fh(T, options=opts, capacity=16))
+        runs.append(fast.solve(T, options=opts, capacity=16))
         fast.backend(16).close()
     assert np.all(np.isfinite(one.xs)) and np.isfinite(one.total_cost)
     for s in (two, *runs):
@@ -198,27 +203,92 @@ def test_ilqr_model_slope_is_the_true_slope_along_the_step():
 def test_warm_start_padding_continues_the_seed():
     """Trailing exact-zero rows (extend_controls' padding) become the seed's rows for those stages;
     zero rows inside the guess and guesses without padding are left alone."""
-    from freehorizon.horizon import extend_controls
-
-    s = fish(1, threads=1).replace(seed_padding=True)
+    s = fish(1, threads=1, seed_padding=True)
+    guess = s.initial_guess
+    assert guess.pad == "seed" and guess.replace_zeros
     rng = np.random.default_rng(3)
     us = rng.standard_normal((6, 5))
     us[2] = 0.0  # a zero row inside: not padding
     padded = extend_controls(us, 10)
-    out = s.fill_padding(padded)
+    out = guess.resolve(padded, 10, 5)
     np.testing.assert_array_equal(out[:6], us)
     np.testing.assert_array_equal(out[6:], s.guess(10)[6:])
-    np.testing.assert_array_equal(s.fill_padding(us), us)
-    a = s.solve_fh(10, padded, options=fh.Options(max_iter=1))
-    b = s.solve_fh(10, out, options=fh.Options(max_iter=1))
-    np.testing.assert_array_equal(a.us, b.us)  # solve_fh applies the padding rule itself
-    off = s.replace(seed_padding=False).solve_fh(10, padded, options=fh.Options(max_iter=1))
+    np.testing.assert_array_equal(guess.resolve(us, 6, 5), us)
+    a = s.solve(10, padded, options=fh.Options(max_iter=1))
+    b = s.solve(10, out, options=fh.Options(max_iter=1))
+    np.testing.assert_array_equal(a.us, b.us)  # solve applies the padding rule itself
+    zeros = s.replace(initial_guess=dataclasses.replace(guess, pad="zeros"))
+    off = zeros.solve(10, padded, options=fh.Options(max_iter=1))
     assert off.trace[0].cost != a.trace[0].cost  # without the rule the zero tail is used as given
+
+
+def test_initial_guess_rules_are_explicit():
+    """The fish replaces an all-zero guess by its gait (u = 0 is a stationary point); a system
+    without a seed uses the guess as given; extends=prev is us_init = prev.us padded with zeros."""
+    s = fish(1, threads=1)
+    opts = fh.Options(max_iter=1)
+    np.testing.assert_array_equal(s.initial_guess.resolve(np.zeros((8, 5)), 8, 5), s.guess(8))
+    np.testing.assert_array_equal(s.solve(8, np.zeros((8, 5)), options=opts).us, s.solve(8, options=opts).us)
+    keep = s.replace(initial_guess=dataclasses.replace(s.initial_guess, replace_zeros=False))
+    np.testing.assert_array_equal(keep.initial_guess.resolve(np.zeros((8, 5)), 8, 5), np.zeros((8, 5)))
+    np.testing.assert_array_equal(InitialGuess().controls(4, 2), np.zeros((4, 2)))
+    prev = s.solve(6, options=opts)
+    a = s.solve(10, extends=prev, options=opts)
+    b = s.solve(10, extend_controls(prev.us, 10), options=opts)
+    np.testing.assert_array_equal(a.us, b.us)
+    np.testing.assert_array_equal(a.xs, b.xs)
+    with pytest.raises(ValueError, match="`us_init` or `extends`"):
+        s.solve(10, b.us, extends=prev)
+    with pytest.raises(ValueError, match="`pad`"):
+        InitialGuess(s.guess, pad="wave")
+    with pytest.raises(ValueError, match="need a `seed`"):
+        InitialGuess(replace_zeros=True)
+    with pytest.raises(TypeError, match="`initial_guess`"):
+        s.replace(initial_guess=s.guess)
+
+
+def test_system_protocol_and_capacities():
+    s = fish(1, threads=1)
+    assert isinstance(s, System)
+    assert s.capacities(10) == [10] and s.capacities(70) == [16, 64, 70] and s.capacities(300) == [16, 64, 256, 300]
+    with pytest.raises(ValueError, match="`T_max`"):
+        s.capacities(0)
+    b = s.backend(4)
+    xs, us = np.stack([s.x0] * 5), s.guess(4)
+    D = b.derivatives(xs, us, 4)
+    again = b.derivatives(xs, us, 4, start=2, previous=D)  # accepted and ignored: same numbers
+    for name in ("fx", "fu", "cx", "cxx", "px", "pxx"):
+        np.testing.assert_array_equal(getattr(D, name), getattr(again, name))
+
+
+def test_tangent_and_squash_have_one_definition():
+    """The hot loop's allocation-free forms write exactly what the slow paths return."""
+    s = fish(2, threads=1)
+    rng = np.random.default_rng(4)
+    x_ref, x = _fish_state(s, rng), _fish_state(s, rng)
+    dx = np.full(s.tangent_dim, np.nan)
+    assert difference_into(dx, s.model, x_ref, x) is dx
+    np.testing.assert_array_equal(dx, difference(s.model, x_ref, x))
+    np.testing.assert_allclose(s.difference(x_ref, s.integrate(x_ref, dx)), dx, atol=1e-12)
+    squash = s.sigma
+    assert isinstance(squash, Squash) and squash.active
+    u = 3.0 * rng.standard_normal((7, s.control_dim))
+    ctrl = np.empty_like(u)
+    assert squash.apply_into(ctrl, u) is ctrl
+    lo, hi = s.model.actuator_ctrlrange[:, 0], s.model.actuator_ctrlrange[:, 1]
+    mid, half = 0.5 * (lo + hi), 0.5 * (hi - lo)
+    np.testing.assert_array_equal(ctrl, mid + half * np.tanh((u - mid) / half))  # all 5 are ctrl-limited
+    np.testing.assert_array_equal(squash.apply(u), ctrl)
+    np.testing.assert_array_equal(squash.slope(u), 1.0 - np.tanh((u - mid) / half) ** 2)
+    off = Squash.of(s.model, enabled=False)
+    assert not off.active
+    np.testing.assert_array_equal(off.apply(u), u)
+    np.testing.assert_array_equal(off.slope(u), np.ones_like(u))
 
 
 def test_solution_costs_match_the_plan():
     s = fish(1, threads=1)
-    sol = s.solve_fh(10, options=fh.Options(max_iter=2), capacity=16)
+    sol = s.solve(10, options=fh.Options(max_iter=2), capacity=16)
     assert sol.xs.shape == (11, 27) and sol.us.shape == (10, 5) and sol.K.shape == (10, 5, 26)
     x = s.x0
     running = 0.0
@@ -244,10 +314,18 @@ def test_validation_names_the_argument():
     with pytest.raises(ValueError, match="`substeps`"):
         mj.replace(substeps=0)
     with pytest.raises(ValueError, match="`us_init`"):
-        mj.solve_fh(5, np.zeros((4, 1)))
+        mj.solve(5, np.zeros((4, 1)))
+    with pytest.raises(ValueError, match="`threads`"):
+        mj.replace(threads=0)
+    with pytest.raises(ValueError, match="`line_search_batch`"):
+        mj.replace(line_search_batch=0)
+    with pytest.raises(ValueError, match="`parallel`"):
+        mj.replace(parallel="gpu")
+    with pytest.raises(ValueError, match="`beta`"):
+        mj.replace(beta=1.5)
+    with pytest.raises(ValueError, match="`capacity`"):
+        mj.backend(0)
     with pytest.raises(ValueError, match="no site named"):
-        from freehorizon.systems.mujoco import PointTerm
-
         mj.replace(running_cost=QuadraticCost((PointTerm("site", "nose", np.zeros(3), np.eye(3)),)))
 
 
@@ -263,8 +341,8 @@ def test_registered_mujoco_systems(name):
     assert np.all(np.isfinite(x)) and np.isfinite(s.phi(x))
     A, B = s.linearize(x, us[0])
     assert A.shape == (s.tangent_dim, s.tangent_dim) and B.shape == (s.tangent_dim, s.control_dim)
-    a = s.solve_fh(T, options=fh.Options(max_iter=2), capacity=16)
-    b = s.solve_fh(T, options=fh.Options(max_iter=2), capacity=16)
+    a = s.solve(T, options=fh.Options(max_iter=2), capacity=16)
+    b = s.solve(T, options=fh.Options(max_iter=2), capacity=16)
     np.testing.assert_array_equal(a.us, b.us)
     assert isinstance(a, ilqr.Solution)
 
@@ -273,15 +351,15 @@ def test_killed_sweep_resumes_to_the_identical_result(tmp_path):
     """A sweep interrupted after a checkpoint and rerun gives the same T*, table and plan."""
     mj, _ = _pendulums()
     opts = fh.Options(max_iter=60)
-    args = dict(mode="exact", T_min=14, restart_every=0, options=opts)  # T* = 20 (measured)
+    args = dict(rule=Rule(T_min=14, restart_every=0), options=opts)  # T* = 20 (measured)
     full = fh.first_hitting_time(mj, 24, checkpoint_dir=tmp_path / "full", **args)
     assert full.T_star is not None and 14 < full.T_star <= 24
 
     class Killed(Exception):
         pass
 
-    def kill_at(T, row):
-        if T == full.T_star - 3:
+    def kill_at(event):
+        if event.data.T == full.T_star - 3:
             raise Killed
 
     with pytest.raises(Killed):
@@ -296,7 +374,7 @@ def test_sweep_extends_to_a_larger_T_max(tmp_path):
     """A MuJoCo sweep stopped short of T* (T_max = 17) and rerun with T_max = 24 equals the sweep
     to 24 at once: the capacity buckets differ (17 vs 24) and the plans do not."""
     mj, _ = _pendulums()
-    args = dict(mode="exact", T_min=14, restart_every=0, options=fh.Options(max_iter=60))
+    args = dict(rule=Rule(T_min=14, restart_every=0), options=fh.Options(max_iter=60))
     full = fh.first_hitting_time(mj, 24, **args)
     short = fh.first_hitting_time(mj, 17, checkpoint_dir=tmp_path, **args)
     assert short.T_star is None and full.T_star > 17
@@ -306,7 +384,7 @@ def test_sweep_extends_to_a_larger_T_max(tmp_path):
 
 
 def test_video_writes_a_gif_or_says_why(tmp_path):
-    from freehorizon.video import NoGLError, gl_available, render_plan
+    from freehorizon.report.video import NoGLError, gl_available, render_plan
 
     mj, _ = _pendulums()
     xs = np.array([[0.0, 0.0], [0.5, 1.0], [1.0, 0.0]])

@@ -1,4 +1,4 @@
-"""dm_control's fish with the authors' cost (shared/paper/PARAMETERS.md), as a MujocoSystem.
+"""dm_control's fish with the authors' cost, as a MujocoSystem.
 
     x = (qpos [14], qvel [13])   free root joint (3 position + 4 quaternion) + 7 hinges; tangent n = 26
     u [5] in [-1, 1]             tail, tail_twist, fins_flap, finleft_pitch, finright_pitch
@@ -10,21 +10,24 @@ about p*, and case 1 starts 0.11 m from p* (inside it: T* = 0 would be trivial).
 and choose S = 24000 so that Omega_M is the ball of radius 5 cm (a third of the fish's length)
 about the target. The model has 5 actuators; the paper says 6 inputs (no public model has a sixth).
 
-Cases (interpretation of the paper's table, PARAMETERS.md): (torso y, torso z, quaternion w) =
+Cases (our reading of the paper's table of start states): (torso y, torso z, quaternion w) =
 (0.5, 0.25, 1) and (-0.2, -0.1, -0.5), torso x = 0, the quaternion a rotation about the vertical
 axis (w = -0.5: 240 degrees), all joints at 0, at rest. The model's contacts are disabled
 (dm_control's fish has ``<flag contact="disable"/>``-equivalent disableflags), so z < 0 is water.
 
-Seed (the fish at u = 0 has a linearization with no way to move, MUJOCO_NOTES.md): the initial
-guess at horizon T is the gait :func:`gait` (sinusoidal tail and fins, period 0.4 s, amplitude
-0.5), identical on the common prefix of every T.
+Initial guess: at u = 0 the fish is a stationary point of iLQR (no gravity, and the drag has
+zero derivative at rest, so the gradient in u vanishes), so the guess at horizon T is the gait
+:func:`gait` (sinusoidal tail and fins, period 0.4 s, amplitude 0.5, in absolute time: identical
+on the common prefix of every T), also in place of an all-zero guess (:class:`InitialGuess`).
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from freehorizon.systems.mujoco import MujocoSystem, PointTerm, QuadraticCost, suite_model
+from freehorizon.systems.mujoco import InitialGuess, MujocoSystem, PointTerm, QuadraticCost, suite_model
 
 TARGET = np.array([0.0, 0.4, 0.2])
 Q_TORSO = 9.0
@@ -48,8 +51,9 @@ def case_state(model, case: int) -> np.ndarray:
     return np.concatenate([qpos, np.zeros(model.nv)])
 
 
-def gait(T: int, dt: float = 0.004) -> np.ndarray:
-    """us [T, 5]: tail and tail_twist sinusoids, fins flapping a quarter period apart."""
+def gait(T: int, dt: float) -> np.ndarray:
+    """us [T, 5] at control steps of ``dt`` s: the tail's sinusoid, the fins flapping a quarter
+    period ahead of it (tail_twist and the fins' pitch at 0)."""
     t = np.arange(T) * dt
     phase = 2 * np.pi * t / GAIT_PERIOD
     us = np.zeros((T, 5))
@@ -61,7 +65,12 @@ def gait(T: int, dt: float = 0.004) -> np.ndarray:
 def fish(case: int = 1, *, x0=None, M: float = M, S: float = S_TORSO, beta: float = 1.0, substeps: int = 1,
          centered: bool = False, threads: int | None = None, terminal: bool = True,
          seed_padding: bool = False) -> MujocoSystem:
-    """The fish problem; ``terminal=False`` drops phi (the paper's no-terminal-cost variant)."""
+    """The fish problem; ``terminal=False`` drops phi (the paper's no-terminal-cost variant).
+
+    The initial guess is :func:`gait` at the control step ``substeps * model.opt.timestep``, in
+    place of an all-zero guess too; ``seed_padding`` also continues the gait in a warm start's
+    zero padding (``InitialGuess(pad="seed")``; default: the authors' zero padding).
+    """
     model = suite_model("fish")
     model.geom_pos[model.geom("target").id] = TARGET  # show the target where the cost puts it
     x0 = case_state(model, case) if x0 is None else x0
@@ -77,7 +86,7 @@ def fish(case: int = 1, *, x0=None, M: float = M, S: float = S_TORSO, beta: floa
         substeps=substeps,
         centered=centered,
         threads=threads,
-        seed_padding=seed_padding,
-        seed=lambda T: gait(T, dt),
+        initial_guess=InitialGuess(functools.partial(gait, dt=dt), replace_zeros=True,
+                                   pad="seed" if seed_padding else "zeros"),
         name=f"fish-case{case}",
     )

@@ -5,18 +5,21 @@
     c(x, u) = 0.5 * 9 |p(x) - p*|^2 + 0.5 * 0.1 |u|^2      p = nose (x, y), p* = the target geom (x, y)
     phi(x)  = 0.5 * S |p(x) - p*|^2,  S = 2 M / r^2       M = 30, r = RADIUS = 0.05 m
 
-No parameters are given for the swimmer (PARAMETERS.md names only the target): the weights copy
+The paper gives no parameters for the swimmer beyond its target: the weights copy
 the fish's. The physics timestep is 0.002 s; one control step is ``substeps`` = 10 physics steps
 (0.02 s) so that the seconds a swimmer needs fit in a few hundred control steps. Start: the
-model's qpos0 (straight, at the origin), at rest. Seed: a travelling wave :func:`wave` (period
-1 s, amplitude 0.5), the same on the common prefix of every T.
+model's qpos0 (straight, at the origin), at rest. Initial guess: a travelling wave :func:`wave`
+(period 1 s, amplitude 0.5), the same on the common prefix of every T, also in place of an
+all-zero guess (:class:`InitialGuess`).
 """
 
 from __future__ import annotations
 
+import functools
+
 import numpy as np
 
-from freehorizon.systems.mujoco import MujocoSystem, PointTerm, QuadraticCost, suite_model
+from freehorizon.systems.mujoco import InitialGuess, MujocoSystem, PointTerm, QuadraticCost, suite_model
 
 Q_NOSE = 9.0
 R_CONTROL = 0.1
@@ -37,6 +40,8 @@ def wave(T: int, m: int, dt: float) -> np.ndarray:
 
 def swimmer(links: int = 6, *, x0=None, M: float = M, S: float = S_NOSE, beta: float = 1.0,
             substeps: int = SUBSTEPS, threads: int | None = None, seed_padding: bool = False) -> MujocoSystem:
+    """The swimmer problem; ``seed_padding`` continues the wave in a warm start's zero padding
+    (``InitialGuess(pad="seed")``; default: the authors' zero padding)."""
     if links not in (3, 6):
         raise ValueError(f"`links` must be 3 or 6 (the dm_control suite's swimmers); got {links!r}")
     model = suite_model("swimmer", links)
@@ -54,7 +59,7 @@ def swimmer(links: int = 6, *, x0=None, M: float = M, S: float = S_NOSE, beta: f
         beta=beta,
         substeps=substeps,
         threads=threads,
-        seed_padding=seed_padding,
-        seed=lambda T: wave(T, model.nu, dt),
+        initial_guess=InitialGuess(functools.partial(wave, m=model.nu, dt=dt), replace_zeros=True,
+                                   pad="seed" if seed_padding else "zeros"),
         name=f"swimmer{links}",
     )
