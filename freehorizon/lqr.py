@@ -16,7 +16,11 @@ equation of ``(sqrt(beta) A, sqrt(beta) B, Q, R, N')`` (:func:`scipy.linalg.solv
 and ``K = (R + beta B'PB)^-1 (beta B'PA + N)``. So
 
     phi(x) = (x - x_goal)' P (x - x_goal)         (:attr:`LQRTerminal.terminal_cost`)
-    pi(x)  = u_goal - K (x - x_goal)              (:meth:`LQRTerminal.policy`)
+    pi(x)  = u_goal - K (x - x_goal)              (:attr:`LQRTerminal.policy`)
+
+phi is ``costs.quadratic_terminal_cost(2 P, x_goal)`` (``0.5 e'(2P)e``, the 1/2 convention of
+:mod:`freehorizon.costs`) and pi a :class:`LinearPolicy`; both are registered JAX pytrees, so a
+new (A, B, Q, R) passes its matrices to the compiled solver as data and compiles nothing new.
 
 and for a linear f with quadratic c, phi is exactly the infinite-horizon cost-to-go: FH-OCP with
 this phi equals infinite-horizon LQR at every T (a test asserts it).
@@ -32,41 +36,40 @@ quadratic phi instead.
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 import scipy.linalg
 
-from freehorizon.problem import Problem, as_vector
+from freehorizon._checks import as_vector, check_beta
+from freehorizon.costs import QuadraticTerminalCost, quadratic_terminal_cost
+from freehorizon.problem import Problem
+
+UNIT_CIRCLE_MARGIN = 1e-12  # |sqrt(beta) lambda| >= 1 - this counts as on or outside the unit circle
+PBH_RANK_RTOL = 1e-9  # rank [A - lambda I, B] < n when its smallest singular value is below this x the largest
+EQUILIBRIUM_RTOL = 1e-8  # |f(x_goal, u_goal) - x_goal| <= this x (1 + |x_goal|): the goal is an equilibrium
+STATIONARY_ATOL = 1e-8  # |c_x|, |c_u| <= this at the goal: the goal minimizes c
 
 
 class NotStabilizableError(ValueError):
     """The linearization at the goal is not stabilizable: there is no LQR terminal cost."""
 
 
-@dataclasses.dataclass(frozen=True, eq=False)
-class QuadraticForm:
-    """phi(x) = (x - x_goal)' P (x - x_goal), JAX-traceable; usable as a Problem terminal_cost."""
-
-    P: jax.Array
-    x_goal: jax.Array
-
-    def __call__(self, x):
-        e = x - self.x_goal
-        return e @ (self.P @ e)
-
-
+@jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
 class LinearPolicy:
-    """pi(x) = u_goal - K (x - x_goal), JAX-traceable."""
+    """u = pi(x, k) = u_goal - K (x - x_goal) for every k; K [m, n], x_goal [n], u_goal [m].
 
-    K: jax.Array
-    x_goal: jax.Array
-    u_goal: jax.Array
+    NumPy in, NumPy out; JAX-traceable (a pytree: its arrays are data under ``jax.jit``). ``k``
+    is accepted so the policy fits ``u = policy(x, k)`` and ignored.
+    """
 
-    def __call__(self, x):
+    K: np.ndarray
+    x_goal: np.ndarray
+    u_goal: np.ndarray
+
+    def __call__(self, x, k=None):
         return self.u_goal - self.K @ (x - self.x_goal)
 
 
@@ -90,12 +93,12 @@ class LQRTerminal:
     u_goal: np.ndarray
     beta: float
     closed_loop_eigenvalues: np.ndarray
-    terminal_cost: QuadraticForm
+    terminal_cost: QuadraticTerminalCost
     policy: LinearPolicy
     problem_name: str
 
     def apply(self, problem: Problem) -> Problem:
-        """``problem`` with phi replaced by the LQR cost-to-go (one shared callable: one compile)."""
+        """``problem`` with phi replaced by the LQR cost-to-go."""
         return problem.replace(terminal_cost=self.terminal_cost)
 
 
@@ -114,7 +117,8 @@ def _default_goal(problem: Problem, x_goal, u_goal):
     return x_goal, u_goal
 
 
-def uncontrollable_modes(A: np.ndarray, B: np.ndarray, *, beta: float = 1.0, tol: float = 1e-9) -> list[complex]:
+def uncontrollable_modes(A: np.ndarray, B: np.ndarray, *, beta: float = 1.0,
+                         tol: float = PBH_RANK_RTOL) -> list[complex]:
     """Eigenvalues lambda of A with |sqrt(beta) lambda| >= 1 that fail the PBH rank test.
 
     A [n, n], B [n, m]. ``rank [A - lambda I, B] < n`` is decided by the smallest singular
@@ -124,13 +128,36 @@ def uncontrollable_modes(A: np.ndarray, B: np.ndarray, *, beta: float = 1.0, tol
     n = A.shape[0]
     bad = []
     for lam in np.linalg.eigvals(A):
-        if np.sqrt(beta) * abs(lam) < 1.0 - 1e-12:
+        if np.sqrt(beta) * abs(lam) < 1.0 - UNIT_CIRCLE_MARGIN:
             continue
         H = np.hstack([A - lam * np.eye(n), B])
         s = np.linalg.svd(H, compute_uv=False)
         if s[n - 1] <= tol * max(1.0, s[0]):
             bad.append(complex(lam))
     return bad
+
+
+def _expansion(problem: Problem, x_goal: np.ndarray, u_goal: np.ndarray):
+    """(A, B, Q, N, R) of f and c at the goal, after checking the goal is an equilibrium and c's minimizer."""
+    xg, ug = jnp.asarray(x_goal), jnp.asarray(u_goal)
+    drift = np.asarray(problem.dynamics(xg, ug)) - x_goal
+    if np.max(np.abs(drift)) > EQUILIBRIUM_RTOL * (1.0 + np.max(np.abs(x_goal))):
+        raise ValueError(
+            f"(x_goal, u_goal) is not an equilibrium of problem {problem.name!r}: f(x_goal, u_goal) - x_goal "
+            f"= {drift}. Pass the goal state and the control that holds it."
+        )
+    A, B = (np.asarray(J) for J in jax.jacfwd(problem.dynamics, argnums=(0, 1))(xg, ug))
+    cx, cu = (np.asarray(g) for g in jax.grad(problem.running_cost, argnums=(0, 1))(xg, ug))
+    if max(np.max(np.abs(cx)), np.max(np.abs(cu))) > STATIONARY_ATOL:
+        raise ValueError(
+            f"the running cost of problem {problem.name!r} is not stationary at the goal (c_x = {cx}, "
+            f"c_u = {cu}): the LQR expansion assumes the goal is the minimizer of c."
+        )
+    (cxx, _), (cux, cuu) = jax.hessian(problem.running_cost, argnums=(0, 1))(xg, ug)
+    Q, N, R = 0.5 * np.asarray(cxx), 0.5 * np.asarray(cux), 0.5 * np.asarray(cuu)
+    if np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0:
+        raise ValueError(f"c_uu of problem {problem.name!r} is not positive definite at the goal; LQR needs R > 0.")
+    return A, B, Q, N, R
 
 
 def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | None = None) -> LQRTerminal:
@@ -148,27 +175,8 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
         problem and suggests a heuristic quadratic phi.
     """
     x_goal, u_goal = _default_goal(problem, x_goal, u_goal)
-    beta = problem.beta if beta is None else float(beta)
-    if not 0.0 < beta <= 1.0:
-        raise ValueError(f"`beta` must lie in (0, 1]; got {beta}")
-    xg, ug = jnp.asarray(x_goal), jnp.asarray(u_goal)
-    drift = np.asarray(problem.dynamics(xg, ug)) - x_goal
-    if np.max(np.abs(drift)) > 1e-8 * (1.0 + np.max(np.abs(x_goal))):
-        raise ValueError(
-            f"(x_goal, u_goal) is not an equilibrium of problem {problem.name!r}: f(x_goal, u_goal) - x_goal "
-            f"= {drift}. Pass the goal state and the control that holds it."
-        )
-    A, B = (np.asarray(J) for J in jax.jacfwd(problem.dynamics, argnums=(0, 1))(xg, ug))
-    cx, cu = (np.asarray(g) for g in jax.grad(problem.running_cost, argnums=(0, 1))(xg, ug))
-    if max(np.max(np.abs(cx)), np.max(np.abs(cu))) > 1e-8:
-        raise ValueError(
-            f"the running cost of problem {problem.name!r} is not stationary at the goal (c_x = {cx}, "
-            f"c_u = {cu}): the LQR expansion assumes the goal is the minimizer of c."
-        )
-    (cxx, _), (cux, cuu) = jax.hessian(problem.running_cost, argnums=(0, 1))(xg, ug)
-    Q, N, R = 0.5 * np.asarray(cxx), 0.5 * np.asarray(cux), 0.5 * np.asarray(cuu)
-    if np.linalg.eigvalsh(0.5 * (R + R.T)).min() <= 0:
-        raise ValueError(f"c_uu of problem {problem.name!r} is not positive definite at the goal; LQR needs R > 0.")
+    beta = problem.beta if beta is None else check_beta(beta)
+    A, B, Q, N, R = _expansion(problem, x_goal, u_goal)
     bad = uncontrollable_modes(A, B, beta=beta)
     if bad:
         raise NotStabilizableError(
@@ -190,51 +198,10 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
         ) from exc
     P = 0.5 * (P + P.T)
     K = np.linalg.solve(R + beta * B.T @ P @ B, beta * B.T @ P @ A + N)
-    eig = np.linalg.eigvals(A - B @ K)
     return LQRTerminal(
-        A=A,
-        B=B,
-        Q=Q,
-        R=R,
-        N=N,
-        P=P,
-        K=K,
-        x_goal=x_goal,
-        u_goal=u_goal,
-        beta=beta,
-        closed_loop_eigenvalues=eig,
-        terminal_cost=QuadraticForm(jnp.asarray(P), jnp.asarray(x_goal)),
-        policy=LinearPolicy(jnp.asarray(K), jnp.asarray(x_goal), jnp.asarray(u_goal)),
+        A=A, B=B, Q=Q, R=R, N=N, P=P, K=K, x_goal=x_goal, u_goal=u_goal, beta=beta,
+        closed_loop_eigenvalues=np.linalg.eigvals(A - B @ K),
+        terminal_cost=quadratic_terminal_cost(2.0 * P, x_goal),
+        policy=LinearPolicy(K, x_goal, u_goal),
         problem_name=problem.name,
     )
-
-
-_ROLLOUTS: dict = {}
-
-
-def policy_rollout(problem: Problem, policy: Callable, x0, steps: int):
-    """Run ``u = policy(x)`` on the problem's (nonlinear) dynamics for ``steps`` steps.
-
-    Returns ``(xs [steps+1, n], us [steps, m], costs [steps])`` with ``costs[k] = c(xs[k], us[k])``
-    (undiscounted). This is a closed-loop simulation, not an optimizer. The tail cost of a
-    transfer ending in x_T is ``sum_k beta^(T+k) costs[k]`` from ``x0 = x_T``.
-    """
-    if not isinstance(steps, (int, np.integer)) or steps < 1:
-        raise ValueError(f"`steps` must be an integer >= 1; got {steps!r}")
-    x0 = as_vector(x0, "x0", size=problem.state_dim)
-    key = (problem.dynamics, problem.running_cost, policy, int(steps))
-    prog = _ROLLOUTS.get(key)
-    if prog is None:
-        f, c = problem.dynamics, problem.running_cost
-
-        def run(x):
-            def stage(x, _):
-                u = policy(x)
-                return f(x, u), (x, u, c(x, u))
-
-            x_end, (xs, us, costs) = jax.lax.scan(stage, x, None, length=int(steps))
-            return jnp.concatenate([xs, x_end[None]]), us, costs
-
-        prog = _ROLLOUTS[key] = jax.jit(run)
-    xs, us, costs = prog(jnp.asarray(x0))
-    return np.asarray(xs), np.asarray(us), np.asarray(costs)

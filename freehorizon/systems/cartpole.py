@@ -1,4 +1,5 @@
-"""The predecessor paper's cart-pole (arXiv 2304.00375; parameters in shared/paper/PARAMETERS.md).
+"""The predecessor paper's cart-pole (arXiv 2304.00375; parameters from the
+authors' public code, with their sources in docs/parameters.md).
 
     state x = [p, p', theta, theta'] (theta = 0 upright, theta = pi hanging), input u = force on the cart
     point-mass pole (Tedrake, Underactuated Robotics, ch. 3, with psi = theta + pi measured from down):
@@ -15,13 +16,12 @@ Start: x0 = (0, 0, pi, 0), the pole hanging. M = 0.01 (our choice; not given by 
 
 from __future__ import annotations
 
-import functools
-
 import jax.numpy as jnp
 import numpy as np
 
 from freehorizon.costs import quadratic_running_cost, zero_terminal_cost
 from freehorizon.integrators import rk4
+from freehorizon.lqr import LQRTerminal, lqr_terminal
 from freehorizon.problem import Problem
 
 CART_MASS = 1.0
@@ -51,11 +51,8 @@ cartpole_dynamics = rk4(cartpole_ode, DT)
 cartpole_running_cost = quadratic_running_cost(Q, R, GOAL)
 
 
-@functools.lru_cache(maxsize=None)
-def cartpole_lqr(beta: float = 1.0):
-    """The LQR terminal ingredients at the upright goal, computed once per beta (one compile)."""
-    from freehorizon.lqr import lqr_terminal
-
+def cartpole_lqr(beta: float = 1.0) -> LQRTerminal:
+    """The LQR terminal ingredients at the upright goal (phi is a pytree: every beta shares one program)."""
     base = Problem(cartpole_dynamics, cartpole_running_cost, zero_terminal_cost, GOAL, control_dim=1, M=M, beta=beta,
                    name="cartpole")
     return lqr_terminal(base, GOAL, np.zeros(1))

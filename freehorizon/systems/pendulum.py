@@ -1,4 +1,5 @@
-"""The predecessor paper's pendulum (arXiv 2304.00375; parameters in shared/paper/PARAMETERS.md).
+"""The predecessor paper's pendulum (arXiv 2304.00375; parameters from the
+authors' public code, with their sources in docs/parameters.md).
 
     state x = [theta, omega] (theta = 0 hanging down, theta = pi upright), input u = torque
     theta' = omega,   omega' = -(g / l) sin(theta) + u / (m l^2)      (point mass, no friction)
@@ -15,13 +16,12 @@ where the LQR policy stabilizes the pendulum).
 
 from __future__ import annotations
 
-import functools
-
 import jax.numpy as jnp
 import numpy as np
 
 from freehorizon.costs import quadratic_running_cost, zero_terminal_cost
 from freehorizon.integrators import rk4
+from freehorizon.lqr import LQRTerminal, lqr_terminal
 from freehorizon.problem import Problem
 
 MASS = 0.5
@@ -45,11 +45,8 @@ pendulum_dynamics = rk4(pendulum_ode, DT)
 pendulum_running_cost = quadratic_running_cost(Q, R, GOAL)
 
 
-@functools.lru_cache(maxsize=None)
-def pendulum_lqr(beta: float = 1.0):
-    """The LQR terminal ingredients at the upright goal, computed once per beta (one compile)."""
-    from freehorizon.lqr import lqr_terminal
-
+def pendulum_lqr(beta: float = 1.0) -> LQRTerminal:
+    """The LQR terminal ingredients at the upright goal (phi is a pytree: every beta shares one program)."""
     base = Problem(pendulum_dynamics, pendulum_running_cost, zero_terminal_cost, GOAL, control_dim=1, M=M, beta=beta,
                    name="pendulum")
     return lqr_terminal(base, GOAL, np.zeros(1))
