@@ -88,6 +88,9 @@ class Problem:
       M: the terminal-set level, Omega_M = {phi <= M}; must be > 0.
       beta: discount in (0, 1]; 1 is the undiscounted AC-OCP.
       name: a label used in reports.
+      terminal_policy: ``u = terminal_policy(x, k)``, a policy that keeps x in Omega_M after the
+        plan ends (the system's own, e.g. the car's brake); None: the LQR policy at the goal
+        (:func:`freehorizon.policy.lqr_terminal_policy`).
 
     Construction evaluates f, c and phi once at ``(x0, 0)`` and raises a ``ValueError`` that
     names the argument when a shape is wrong or a value is not finite.
@@ -102,11 +105,14 @@ class Problem:
     M: float
     beta: float = 1.0
     name: str = "problem"
+    terminal_policy: Callable | None = None
 
     def __post_init__(self):
         for fname in ("dynamics", "running_cost", "terminal_cost"):
             if not callable(getattr(self, fname)):
                 raise TypeError(f"`{fname}` must be callable; got {getattr(self, fname)!r}")
+        if self.terminal_policy is not None and not callable(self.terminal_policy):
+            raise TypeError(f"`terminal_policy` must be callable u = pi(x, k) or None; got {self.terminal_policy!r}")
         x0 = as_vector(self.x0, "x0")
         object.__setattr__(self, "x0", x0)
         object.__setattr__(self, "control_dim", check_int(self.control_dim, "control_dim"))
