@@ -10,9 +10,10 @@ program for every step), applies u_k = us[0], and warm-starts step k+1 with the 
 one and its last input repeated: ``us_init = [us[1], ..., us[N-1], us[N-1]]``. Step 0 starts
 from zero controls (the rule of the AC-OCP search, so both methods see the same start).
 
-``max_iter`` sets a fixed iteration budget per step (``None``: solve to convergence under the
-default :class:`~freehorizon.Options`). The plant is separate from the planning model: pass
-``plant=`` (model mismatch) or ``ws=`` (additive process noise) to :func:`run_mpc`.
+``options`` are the iLQR :class:`~freehorizon.Options` of every step: the default solves each
+step to convergence, ``Options(max_iter=i)`` gives a fixed budget of i iterations per step. The
+plant is separate from the planning model: pass ``plant=`` (model mismatch) or ``ws=`` (additive
+process noise) to :func:`run_mpc`.
 """
 
 from __future__ import annotations
@@ -24,9 +25,10 @@ from typing import Callable
 
 import numpy as np
 
+from freehorizon._checks import as_vector, check_int
 from freehorizon.ilqr import Options, Status, solve
-from freehorizon.policy import SimStatus, Trajectory, simulate
-from freehorizon.problem import Problem, as_vector
+from freehorizon.problem import Problem
+from freehorizon.simulate import SimStatus, Trajectory, simulate
 
 
 @dataclasses.dataclass(frozen=True)
@@ -35,7 +37,7 @@ class MPCStep:
 
     k: int
     iterations: int
-    status: str
+    status: Status
     predicted_cost: float
     seconds: float
 
@@ -46,26 +48,22 @@ class MPC:
     Args:
       problem: the planning model (f, c, phi).
       N: the prediction horizon (>= 1).
-      max_iter: iLQR iterations per step (None: to convergence, ``Options().max_iter`` at most).
-      options: full iLQR :class:`~freehorizon.Options` (mutually exclusive with ``max_iter``).
+      options: the iLQR :class:`~freehorizon.Options` of every step (default ``Options()``: to
+        convergence, ``Options().max_iter`` iterations at most).
 
     ``mpc.log`` holds one :class:`MPCStep` per call since the last :meth:`reset`. The controller
     ignores ``k`` except to record it: each call plans from the given state.
     """
 
-    def __init__(self, problem: Problem, N: int, *, max_iter: int | None = None, options: Options | None = None):
+    def __init__(self, problem: Problem, N: int, *, options: Options | None = None):
         if not isinstance(problem, Problem):
             raise TypeError(f"`problem` must be a freehorizon.Problem; got {type(problem).__name__}")
-        if isinstance(N, bool) or not isinstance(N, (int, np.integer)) or N < 1:
-            raise ValueError(f"`N` must be an integer >= 1; got {N!r}")
-        if options is not None and max_iter is not None:
-            raise ValueError("Pass `max_iter` or `options`, not both (set `Options(max_iter=...)`).")
-        if options is None:
-            options = Options() if max_iter is None else Options(max_iter=max_iter)
+        N = check_int(N, "N")
+        options = Options() if options is None else options
         if not isinstance(options, Options):
             raise TypeError(f"`options` must be a freehorizon.Options; got {type(options).__name__}")
         self.problem = problem
-        self.N = int(N)
+        self.N = N
         self.options = options
         self.reset()
 
@@ -90,7 +88,7 @@ class MPC:
         else:
             u = sol.us[0].copy()
             self._us_warm = np.concatenate([sol.us[1:], sol.us[-1:]], axis=0)
-        self.log.append(MPCStep(int(k), sol.iterations, sol.status.name, sol.total_cost, seconds))
+        self.log.append(MPCStep(int(k), sol.iterations, sol.status, sol.total_cost, seconds))
         return u
 
 
@@ -105,8 +103,8 @@ class MPCStatus(enum.Enum):
         return {
             MPCStatus.CONVERGED: "Every step's iLQR solve converged.",
             MPCStatus.BUDGET: (
-                "Some steps stopped at the iteration budget (expected with a fixed `max_iter`); "
-                "raise `max_iter` or pass None to solve every step to convergence."
+                "Some steps stopped at the iteration budget `Options.max_iter` (expected with a small "
+                "fixed budget); raise it to solve every step to convergence."
             ),
             MPCStatus.SOLVER_FAILED: (
                 "Some steps returned NO_DESCENT (that plan was applied as is) or NON_FINITE (the "
@@ -118,7 +116,7 @@ class MPCStatus(enum.Enum):
 
 @dataclasses.dataclass(frozen=True)
 class MPCResult:
-    """An MPC-N run: the closed-loop :class:`~freehorizon.policy.Trajectory`, one :class:`MPCStep`
+    """An MPC-N run: the closed-loop :class:`~freehorizon.simulate.Trajectory`, one :class:`MPCStep`
     per step, the seconds of the first (compiling) solve, and a status."""
 
     N: int
@@ -145,12 +143,11 @@ def run_mpc(
     plant: Callable | None = None,
     x0=None,
     ws=None,
-    max_iter: int | None = None,
     options: Options | None = None,
 ) -> MPCResult:
     """Run MPC-N on the plant for ``steps`` steps (arguments as :class:`MPC` and
-    :func:`freehorizon.policy.simulate`). Compilation is done and timed before the loop."""
-    controller = MPC(problem, N, max_iter=max_iter, options=options)
+    :func:`freehorizon.simulate.simulate`). Compilation is done and timed before the loop."""
+    controller = MPC(problem, N, options=options)
     x_start = problem.x0 if x0 is None else as_vector(x0, "x0", size=problem.state_dim)
     compile_seconds = controller.warmup(x_start)
     traj = simulate(problem, controller, steps, plant=plant, x0=x_start, ws=ws)
@@ -158,9 +155,9 @@ def run_mpc(
     statuses = {s.status for s in log}
     if traj.status is SimStatus.NON_FINITE:
         status = MPCStatus.NON_FINITE
-    elif statuses & {Status.NO_DESCENT.name, Status.NON_FINITE.name}:
+    elif statuses & {Status.NO_DESCENT, Status.NON_FINITE}:
         status = MPCStatus.SOLVER_FAILED
-    elif Status.MAX_ITERATIONS.name in statuses:
+    elif Status.MAX_ITERATIONS in statuses:
         status = MPCStatus.BUDGET
     else:
         status = MPCStatus.CONVERGED

@@ -14,18 +14,12 @@ import scipy.linalg
 
 import freehorizon as fh
 from freehorizon.costs import quadratic_running_cost, quadratic_terminal_cost
+from freehorizon.horizon import Rule
+from freehorizon.lqr import lqr_terminal
 from freehorizon.mpc import MPC, MPCStatus, run_mpc
-from freehorizon.policy import (
-    BrakeToStop,
-    Policy,
-    Resolve,
-    SimStatus,
-    car_terminal,
-    default_terminal,
-    lqr_terminal_policy,
-    simulate,
-)
-from freehorizon.systems.car import car
+from freehorizon.policy import Policy, Resolve, default_terminal, lqr_terminal_policy
+from freehorizon.simulate import SimStatus, simulate
+from freehorizon.systems.car import BrakeToStop, car, car_terminal
 
 T_PLAN = 40  # case 2 enters Omega_M at T = 39 (1-step) / 40 (grid); a cold solve at 40 hits.
 
@@ -70,7 +64,7 @@ def test_lqr_terminal_is_the_dare_gain_and_fixed_point_of_ilqr():
     term = lqr_terminal_policy(problem)
     # Known answer: scipy's DARE; tolerance: both are direct solves of a well-conditioned 2x2 DARE.
     # freehorizon.lqr expands c to second order (Q = c_xx / 2), so its value matrix is P_DI / 2.
-    np.testing.assert_allclose(term.lqr.P, 0.5 * P_DI, rtol=1e-10, atol=1e-12)
+    np.testing.assert_allclose(lqr_terminal(problem).P, 0.5 * P_DI, rtol=1e-10, atol=1e-12)
     x = np.array([0.3, -0.7])
     np.testing.assert_allclose(term(x, 0), K_DI @ x, rtol=1e-10, atol=1e-12)
     # With phi = 0.5 x'Px the Riccati recursion is at its fixed point: every iLQR gain is K_lqr
@@ -88,6 +82,12 @@ def test_car_has_no_lqr_terminal_policy():
     with pytest.raises(ValueError, match="not stabilizable"):
         lqr_terminal_policy(problem, np.array([10.0, 5.0, 0.0, 0.0]))
     assert isinstance(default_terminal(problem), BrakeToStop)
+    assert problem.terminal_policy == car_terminal()  # the car brings its own terminal policy
+
+
+def test_car_names_its_case_only_for_the_case_start():
+    assert car(1).name == "car-case1" and car(2).name == "car-case2"
+    assert car(1, x0=np.array([9.0, 5.0, 0.0, 0.0])).name == "car"
 
 
 def test_brake_to_stop_stops_in_one_step():
@@ -200,7 +200,7 @@ def test_mpc_controller_warm_starts_by_shifting(case2):
     np.testing.assert_array_equal(warm[-1], sol.us[-1])
     with pytest.raises(ValueError, match="`N`"):
         MPC(problem, 0)
-    with pytest.raises(ValueError, match="max_iter"):
+    with pytest.raises(TypeError, match="max_iter"):  # one way to set the budget: Options(max_iter=...)
         MPC(problem, 5, max_iter=3, options=fh.Options())
 
 
@@ -229,6 +229,35 @@ def test_trajectory_scores():
     assert eg % 10 == 0 and eg >= e
 
 
+def test_compiled_simulation_matches_the_loop():
+    problem = _double_integrator(M=0.05)
+    term = lqr_terminal_policy(problem)
+    ws = 1e-3 * np.random.default_rng(1).standard_normal((60, 2))
+    loop = simulate(problem, term, 60, ws=ws)
+    scan = simulate(problem, term, 60, ws=ws, jit=True)
+    assert scan.status is SimStatus.COMPLETED
+    # The same recursion, one compiled scan against NumPy steps: equal to round-off.
+    for name in ("xs", "us", "c", "phi"):
+        np.testing.assert_allclose(getattr(scan, name), getattr(loop, name), rtol=1e-12, atol=1e-15)
+    np.testing.assert_array_equal(scan.policy_seconds, 0.0)
+
+
+def test_compiled_simulation_stops_recording_at_a_non_finite_state():
+    problem = _double_integrator()
+    unstable = lqr_terminal_policy(problem)
+    unstable = type(unstable)(-1e3 * unstable.K, unstable.x_goal, unstable.u_goal)  # u = +1e3 K x: diverges
+    last = []
+    for jit in (False, True):
+        traj = simulate(problem, unstable, 400, jit=jit)
+        assert traj.status is SimStatus.NON_FINITE
+        # k: the first step whose cost or next state is not finite; it is recorded, nothing after it.
+        k = int(np.argmin(np.isfinite(traj.c) & np.all(np.isfinite(traj.xs[1:]), axis=1)))
+        assert np.all(np.isfinite(traj.us[: k + 1])) and np.all(np.isnan(traj.us[k + 1 :]))
+        assert np.all(np.isnan(traj.c[k + 1 :])) and np.all(np.isnan(traj.xs[k + 2 :]))
+        last.append(k)
+    assert last[0] == last[1]
+
+
 def test_event_triggered_resolve_on_drift():
     problem = _double_integrator(M=0.05)
     result = fh.first_hitting_time(problem, 60)
@@ -239,6 +268,7 @@ def test_event_triggered_resolve_on_drift():
     traj = simulate(problem, pol, 60, ws=kick)
     assert [e.reason for e in pol.events][:1] == ["drift"]
     assert pol.events[0].k == 4 and pol.events[0].T_star is not None
+    assert pol.events[0].status is fh.HorizonStatus.REACHED
     assert traj.phi[-1] <= problem.M
     # For an LQ problem with phi = the exact cost-to-go, every iLQR gain is K_lqr and us[k] =
     # K_lqr xs[k]: the plan's feedback policy is already u = K_lqr x, optimal from any state, so
@@ -268,7 +298,8 @@ def test_table2_transfer_times_match_the_paper(case):
 @pytest.mark.slow
 def test_brake_terminal_keeps_case1_in_omega_m_for_500_steps():
     problem = car(1)
-    for result in (fh.first_hitting_time(problem, 200, mode="grid"), fh.first_hitting_time(problem, 150, T_min=10)):
+    for result in (fh.first_hitting_time(problem, 200, rule=Rule(grid_step=10)),
+                   fh.first_hitting_time(problem, 150, rule=Rule(T_min=10))):
         T = result.T_star
         traj = simulate(problem, Policy.from_horizon(problem, result), T + 500)
         assert np.all(traj.phi[T:] <= problem.M)
