@@ -21,8 +21,9 @@ import functools
 import jax.numpy as jnp
 import numpy as np
 
+from freehorizon._checks import as_vector, check_scalar
 from freehorizon.costs import quadratic_running_cost, quadratic_terminal_cost
-from freehorizon.problem import Problem, as_vector, check_scalar
+from freehorizon.problem import Problem
 
 DT = 0.1
 COST_WEIGHTS = (10.0, 1.0)
@@ -47,8 +48,8 @@ def unicycle_dynamics(dt: float):
     return step
 
 
-@functools.lru_cache(maxsize=None)
 def _costs(w_x: float, w_u: float):
+    """(c, phi) for the weights; pytrees, so other weights reuse the compiled program."""
     target = np.zeros(3)
     running = quadratic_running_cost(w_x**2 * np.eye(3), w_u**2 * np.eye(2), target)
     terminal = quadratic_terminal_cost(w_x**2 * np.eye(3), target)
