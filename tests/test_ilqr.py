@@ -176,3 +176,39 @@ def test_continuation_is_the_warm_start_without_relinearizing():
     assert np.array_equal(back.us, prev.us) and back.total_cost == prev.total_cost and back.status is prev.status
     with pytest.raises(ValueError, match="extends"):
         fh.solve(problem, 30, extends=back, capacity=48)
+
+
+@pytest.mark.parametrize("batch", [1, 3])
+def test_trace_counts_line_search_trials(batch):
+    """IterationRecord.trials is the number of line-search batches the step tried: a backend
+    driven from Python counts its line_search calls, and the compiled solve (batch 1) records
+    the same numbers."""
+    import jax
+
+    from freehorizon.systems import make
+
+    class Counting(ilqr.JaxBackend):
+        traceable = False  # the Python-driven loop (the MuJoCo path) over a JAX system
+
+        def __init__(self, *args, **kwargs):
+            super().__init__(*args, **kwargs)
+            self.calls = 0
+            self.rollout = jax.jit(super().rollout)
+            self.derivatives = jax.jit(super().derivatives)
+            self._line_search = jax.jit(super().line_search)
+
+        def line_search(self, *args):
+            self.calls += 1
+            return self._line_search(*args)
+
+    problem, T = make("cartpole"), 50
+    options = fh.Options(max_iter=10, second_order=False)
+    backend = Counting(problem.dynamics, problem.running_cost, problem.terminal_cost, T, second_order=False)
+    backend.batch = batch
+    sol = ilqr.solve_backend(backend, problem.x0, T, np.zeros((T, problem.control_dim)), beta=problem.beta, options=options)
+    assert sum(r.trials for r in sol.trace) == backend.calls
+    assert all(r.trials >= 1 for r in sol.trace if r.accepted)
+    if batch == 1:
+        assert backend.calls > sol.iterations  # some steps backtracked
+        compiled = fh.solve(problem, T, options=options)
+        assert [r.trials for r in compiled.trace] == [r.trials for r in sol.trace]

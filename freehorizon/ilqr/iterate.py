@@ -1,4 +1,18 @@
-"""The iteration of iLQR, written once for every backend (mechanical split; reworked next)."""
+"""The iteration of iLQR, written once for every backend.
+
+One step from the carry (the plan xs [Tp+1, n], us [Tp, m], its cost J, derivatives D, mu and
+the phase):
+
+    bw  = backward_pass(D, mu, beta, T, ddp_phase)     gains K, k; d1 = sum beta^k k'Qu
+    stationary  = -d1 <= gtol (1 + |J|)                the plan is stationary: stop there
+    ls  = _line_search(...)                            backtracking over Options.alphas
+    _accept -> _next_phase -> _refresh_curvature -> _next_mu -> _status, and _record writes
+    the step into the Trace.
+
+Each piece is a pure function of (carry, the step's results, options). JAX systems run the
+step inside one ``lax.while_loop``; a backend that is not traceable (MuJoCo) runs the same
+step from Python with NumPy bookkeeping (``_numpy``).
+"""
 
 from __future__ import annotations
 
@@ -8,10 +22,25 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from freehorizon.ilqr.backend import Derivatives
-from freehorizon.ilqr.options import Options
+from freehorizon.ilqr.backend import Backend, Derivatives
+from freehorizon.ilqr.options import (
+    CURVATURE_STALE_RATIO, REL_DECREASE_FLOOR, RESUME_BATCHES_ABOVE, Options,
+)
 from freehorizon.ilqr.result import Status
 from freehorizon.ilqr.riccati import BackwardPass, backward_pass
+
+
+class Trace(NamedTuple):
+    """The per-iteration record: arrays over iterations i < N = Options.max_iter."""
+
+    J: Any  # [N+1] the cost before iteration i; J[i+1] after it
+    mu: Any  # [N] the regularization of iteration i's backward pass
+    alpha: Any  # [N] the accepted step size (0: none accepted)
+    expected: Any  # [N] the model's predicted decrease at alpha (0: none accepted)
+    accepted: Any  # [N] bool
+    ddp: Any  # [N] bool: the step came from the DDP sweep
+    curvature: Any  # [N] bool: the dynamics' second derivatives were recomputed after the step
+    trials: Any  # [N] line-search batches tried (0: stationary or no positive-definite sweep)
 
 
 class _Carry(NamedTuple):
@@ -24,19 +53,37 @@ class _Carry(NamedTuple):
     mu: Any
     it: Any
     status: Any
-    trace_J: Any
-    trace_mu: Any
-    trace_alpha: Any
-    trace_expected: Any
-    trace_accepted: Any
-    trace_ddp: Any
-    trace_curvature: Any
-    near: Any  # in the DDP phase (second-order terms on)
-    first_trial: Any  # line-search batch to start from: one above the last accepted one
+    trace: Trace
+    ddp_phase: Any  # the second-order terms are on
+    start_batch: Any  # the line-search batch the next iteration starts from
     K: Any  # gains of the last backward pass
     k: Any
-    gains_current: Any  # K, k are those of the backward pass at (xs, us) with mu, near
-    rel_prev: Any  # relative decrease of the last accepted step (inf before the first)
+    gains_at_plan: Any  # K, k are those of a backward pass at (xs, us) with mu and ddp_phase
+    prev_rel_decrease: Any  # relative decrease of the last accepted step (inf before the first)
+
+
+class _Trial(NamedTuple):
+    i: Any  # index of the next batch of step sizes
+    found: Any
+    xs: Any
+    us: Any
+    J: Any
+    running: Any
+    phi: Any
+    alpha: Any
+    expected: Any
+
+
+class _Step(NamedTuple):
+    """The plan after the line search: the trial's when ``accepted``, else the carry's."""
+
+    accepted: Any
+    xs: Any
+    us: Any
+    J: Any
+    running: Any
+    phi: Any
+    rel: Any  # relative decrease (J_old - J) / |J_old|; 0 when not accepted
 
 
 def _numpy(traceable: bool):
@@ -70,23 +117,12 @@ def _while(traceable: bool, cond_fn, body_fn, init):
     return val
 
 
-class _Trial(NamedTuple):
-    i: Any  # index of the next batch of step sizes
-    found: Any
-    xs: Any
-    us: Any
-    J: Any
-    running: Any
-    phi: Any
-    alpha: Any
-    expected: Any
-
-
-def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T, beta, wanted) -> _Trial:
+def _line_search(backend: Backend, options: Options, x0, carry: _Carry, bw: BackwardPass, T, beta, wanted) -> _Trial:
     """Backtracking over ``options.alphas``, ``backend.batch`` step sizes per trial (tried at once).
 
-    It starts one trial above the last accepted one (after a failure: at alpha = 1), so a
-    solver that crawls at small alphas does not pay for every larger alpha on every iteration.
+    It starts at ``carry.start_batch`` (``RESUME_BATCHES_ABOVE`` above the last accepted one;
+    after a failure: at alpha = 1), so a solver that crawls at small alphas does not pay for
+    every larger alpha on every iteration.
 
     Accepts the largest alpha whose true decrease is positive and at least ``armijo`` times the
     model's prediction ``-(alpha d1 + alpha^2 d2 / 2)``; ``found`` is False when none is.
@@ -99,175 +135,195 @@ def _line_search(backend, options: Options, x0, c: "_Carry", bw: BackwardPass, T
 
     def trial(t: _Trial) -> _Trial:
         a = alphas[t.i]
-        ls = backend.line_search(x0, c.xs, c.us, bw.K, bw.k, a, T, beta)
+        ls = backend.line_search(x0, carry.xs, carry.us, bw.K, bw.k, a, T, beta)
         J_a = ls.running + beta**T * ls.phi
         expected = -(a * bw.d1 + 0.5 * a**2 * bw.d2)
-        decrease = c.J - J_a
+        decrease = carry.J - J_a
         good = xp.isfinite(J_a) & (decrease > 0) & (expected > 0) & (decrease >= options.armijo * expected)
         j = xp.argmax(good)
         return _Trial(t.i + 1, xp.any(good), ls.xs[j], ls.us[j], J_a[j], ls.running[j], ls.phi[j], a[j], expected[j])
 
-    init = _Trial(c.first_trial, xp.asarray(False), c.xs, c.us, c.J, c.running, c.phi, xp.asarray(0.0), xp.asarray(0.0))
+    init = _Trial(
+        carry.start_batch, xp.asarray(False), carry.xs, carry.us, carry.J, carry.running, carry.phi,
+        xp.asarray(0.0), xp.asarray(0.0),
+    )
     return _while(backend.traceable, lambda t: wanted & ~t.found & (t.i < n_batches) & bw.ok, trial, init)
 
 
-def _iterate(backend, options: Options, x0, us0, T, beta, D0: Derivatives | None = None, start=0):
-    """Run iLQR from ``us0``; returns the final carry. Written once for every backend.
+def _accept(xp, carry: _Carry, bw: BackwardPass, ls: _Trial, stationary) -> _Step:
+    """The trial's plan if the line search found a step (and the plan was not stationary)."""
+    accepted = ls.found & bw.ok & ~stationary
+    J = xp.where(accepted, ls.J, carry.J)
+    return _Step(
+        accepted=accepted,
+        xs=xp.where(accepted, ls.xs, carry.xs),
+        us=xp.where(accepted, ls.us, carry.us),
+        J=J,
+        running=xp.where(accepted, ls.running, carry.running),
+        phi=xp.where(accepted, ls.phi, carry.phi),
+        rel=(carry.J - J) / xp.maximum(xp.abs(carry.J), REL_DECREASE_FLOOR),
+    )
+
+
+def _next_phase(xp, options: Options, ddp_available: bool, carry: _Carry, ls: _Trial, step: _Step, stationary):
+    """Whether the next step is a DDP step.
+
+    The phase starts after a full Gauss-Newton step with a small relative decrease (near the
+    optimum) or after a step accepted only at alpha < ``ddp_alpha`` (the Gauss-Newton model is
+    poor: the dynamics' curvature matters), and lasts while steps are accepted; a failed DDP
+    step falls back to Gauss-Newton (without raising mu). At a stationary plan nothing
+    changed: the phase, and the gains of this backward pass, are kept.
+    """
+    full_step = ls.alpha == 1.0
+    small_gain = step.rel < options.ddp_switch
+    damped = ls.alpha < options.ddp_alpha
+    enter_ddp = (full_step & small_gain) | damped
+    return xp.where(stationary, carry.ddp_phase, ddp_available & step.accepted & (carry.ddp_phase | enter_ddp))
+
+
+def _refresh_curvature(options: Options, carry: _Carry, ls: _Trial, step: _Step, ddp_phase):
+    """Whether the dynamics' second derivatives are recomputed at the new plan.
+
+    In the DDP phase: on entering it, after a large (``curvature_refresh``) or damped step, or
+    when the decrease shrank by less than 1 / ``CURVATURE_STALE_RATIO`` since the last step (a
+    curvature gone stale converges only linearly); otherwise those of the previous plan are kept.
+    """
+    entering = ~carry.ddp_phase
+    large_gain = step.rel > options.curvature_refresh
+    partial_step = ls.alpha < 1.0
+    stale = step.rel > CURVATURE_STALE_RATIO * carry.prev_rel_decrease
+    return ddp_phase & (entering | large_gain | partial_step | stale)
+
+
+def _derivatives_after(backend: Backend, xp, carry: _Carry, step: _Step, T, refresh) -> Derivatives:
+    """The derivatives at the new plan (the carry's when no step was accepted); the second
+    ones are the carry's unless ``refresh``."""
+    D = _cond(backend.traceable, step.accepted, lambda: backend.derivatives(step.xs, step.us, T, refresh), lambda: carry.D)
+    if D.fxx is None:
+        return D
+    keep = ~refresh
+    return D._replace(**{name: xp.where(keep, getattr(carry.D, name), getattr(D, name)) for name in ("fxx", "fuu", "fux")})
+
+
+def _next_mu(xp, options: Options, mu, accepted, hold):
+    """The Levenberg-Marquardt schedule: down by ``mu_factor`` after a success (to 0 below
+    ``mu_min``), kept when ``hold`` (a stationary plan, or a failed DDP step that falls back to
+    Gauss-Newton), else up to ``max(mu_min, mu * mu_factor)``."""
+    mu_up = xp.maximum(options.mu_min, mu * options.mu_factor)
+    mu_down = xp.where(mu / options.mu_factor < options.mu_min, 0.0, mu / options.mu_factor)
+    return xp.where(accepted, mu_down, xp.where(hold, mu, mu_up))
+
+
+def _status(xp, options: Options, carry: _Carry, step: _Step, stationary, mu):
+    """Converged (stationary, or an accepted step with a relative decrease below ``rtol`` or a
+    control change below ``utol``), no descent (mu past ``mu_max``), the iteration limit, or
+    running."""
+    du = xp.max(xp.abs(step.us - carry.us))
+    small_step = du <= options.utol * (1.0 + xp.max(xp.abs(carry.us)))
+    converged = stationary | (step.accepted & ((step.rel < options.rtol) | small_step))
+    failed = ~step.accepted & ~stationary & (mu > options.mu_max)
+    out_of_iterations = carry.it + 1 >= options.max_iter
+    return xp.where(
+        converged,
+        Status.CONVERGED.value,
+        xp.where(failed, Status.NO_DESCENT.value, xp.where(out_of_iterations, Status.MAX_ITERATIONS.value, Status.RUNNING.value)),
+    )
+
+
+def _record(trace: Trace, i, *, J, mu, alpha, expected, accepted, ddp, curvature, trials) -> Trace:
+    """Iteration ``i`` written into the trace (its resulting cost J at i + 1)."""
+    values = Trace(J, mu, alpha, expected, accepted, ddp, curvature, trials)
+    return Trace(*(_set(a, i + 1 if name == "J" else i, v) for name, a, v in zip(Trace._fields, trace, values)))
+
+
+def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) -> _Carry:
+    """The carry at the initial guess: its rollout, derivatives (stages k < ``start`` from
+    ``D0``: a continuation) and an empty trace; NON_FINITE when the rollout is not finite."""
+    xp = _numpy(backend.traceable)
+    N = options.max_iter
+    first = backend.rollout(x0, us0, T, beta)
+    J0 = first.running + beta**T * first.phi
+    finite0 = xp.isfinite(J0) & xp.all(xp.isfinite(first.xs))
+    zeros = lambda dtype=float: xp.zeros(N, dtype=dtype)  # noqa: E731
+    return _Carry(
+        xs=first.xs,
+        us=first.us,
+        J=J0,
+        running=first.running,
+        phi=first.phi,
+        D=backend.derivatives(first.xs, first.us, T, start=start, previous=D0),
+        mu=xp.asarray(0.0, dtype=xp.float64),  # strong-typed: no recompile of backward_pass
+        it=xp.asarray(0),
+        status=xp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
+        trace=Trace(
+            J=_set(xp.full(N + 1, xp.nan), 0, J0), mu=zeros(), alpha=zeros(), expected=zeros(),
+            accepted=zeros(bool), ddp=zeros(bool), curvature=zeros(bool), trials=zeros(int),
+        ),
+        ddp_phase=xp.asarray(False),
+        start_batch=xp.asarray(0),
+        K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if backend.traceable else None,
+        k=jnp.zeros(us0.shape) if backend.traceable else None,
+        gains_at_plan=xp.asarray(False),
+        prev_rel_decrease=xp.asarray(np.inf),
+    )
+
+
+def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivatives | None = None, start=0):
+    """Run iLQR from ``us0``; returns the final carry and the gains K, k at its plan.
 
     A continuation passes ``D0``, the derivatives of a solve whose plan ``us0`` extends: its
     stages k < ``start`` are reused, not recomputed (the same values: the same (x, u)).
     """
     traceable = backend.traceable
     xp = _numpy(traceable)
-    blocked = getattr(backend, "blocked", False)
     # The DDP phase only where the backend has second derivatives: for one without (MuJoCo) the
     # phase would change nothing but turn a failed step into an identical retry before mu grows.
-    ddp = bool(options.second_order and getattr(backend, "second_order", False))
-    n_iter = options.max_iter
-    first = backend.rollout(x0, us0, T, beta)
-    D_first = (
-        backend.derivatives(first.xs, first.us, T)
-        if D0 is None
-        else backend.derivatives(first.xs, first.us, T, start=start, previous=D0)
-    )
-    J0 = first.running + beta**T * first.phi
-    finite0 = xp.isfinite(J0) & xp.all(xp.isfinite(first.xs))
-    carry = _Carry(
-        xs=first.xs,
-        us=first.us,
-        J=J0,
-        running=first.running,
-        phi=first.phi,
-        D=D_first,
-        mu=xp.asarray(0.0, dtype=xp.float64),  # strong-typed: no recompile of backward_pass
-        it=xp.asarray(0),
-        status=xp.where(finite0, Status.RUNNING.value, Status.NON_FINITE.value),
-        trace_J=_set(xp.full(n_iter + 1, xp.nan), 0, J0),
-        trace_mu=xp.zeros(n_iter),
-        trace_alpha=xp.zeros(n_iter),
-        trace_expected=xp.zeros(n_iter),
-        trace_accepted=xp.zeros(n_iter, dtype=bool),
-        trace_ddp=xp.zeros(n_iter, dtype=bool),
-        trace_curvature=xp.zeros(n_iter, dtype=bool),
-        near=xp.asarray(False),
-        first_trial=xp.asarray(0),
-        K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if traceable else None,
-        k=jnp.zeros(us0.shape) if traceable else None,
-        gains_current=xp.asarray(False),
-        rel_prev=xp.asarray(np.inf),
-    )
+    ddp_available = bool(options.second_order and backend.second_order)
 
-    def step(c: _Carry) -> _Carry:
-        bw = backward_pass(c.D, c.mu, beta, T, c.near, blocked=blocked)
+    def step(carry: _Carry) -> _Carry:
+        bw = backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked)
         if not traceable:
             bw = BackwardPass(*jax.device_get(tuple(bw)))  # NumPy from here on (see _numpy)
-        stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + xp.abs(c.J)))
-        ls = _line_search(backend, options, x0, c, bw, T, beta, ~stationary)
-        accepted = ls.found & bw.ok & ~stationary
-        xs_new = xp.where(accepted, ls.xs, c.xs)
-        us_new = xp.where(accepted, ls.us, c.us)
-        J_new = xp.where(accepted, ls.J, c.J)
-        rel = (c.J - J_new) / xp.maximum(xp.abs(c.J), 1e-300)
-        # DDP phase: switch on after a full Gauss-Newton step with a small relative decrease (near
-        # the optimum), or after a step accepted only at alpha < ddp_alpha (the Gauss-Newton
-        # model is poor: the dynamics' curvature matters); a failed DDP step falls back to
-        # Gauss-Newton without raising mu.
-        near_new = xp.where(
-            stationary,
-            c.near,  # nothing changed: keep the phase (and the gains of this backward pass)
-            ddp
-            & accepted
-            & (c.near | ((ls.alpha == 1.0) & (rel < options.ddp_switch)) | (ls.alpha < options.ddp_alpha)),
-        )
-        ddp_failed = c.near & ~accepted & ~stationary
-        # The dynamics' second derivatives: on entering the DDP phase and after large or damped
-        # steps, or when the decrease shrank by less than 10x since the last step (a curvature
-        # gone stale converges only linearly); otherwise those of the previous plan are kept
-        # (Options.curvature_refresh).
-        refresh = near_new & (
-            ~c.near | (rel > options.curvature_refresh) | (ls.alpha < 1.0) | (rel > 0.1 * c.rel_prev)
-        )
-        D_new = _cond(traceable, accepted, lambda: backend.derivatives(xs_new, us_new, T, refresh), lambda: c.D)
-        if D_new.fxx is not None:
-            keep = ~refresh
-            D_new = D_new._replace(**{
-                name: xp.where(keep, getattr(c.D, name), getattr(D_new, name)) for name in ("fxx", "fuu", "fux")
-            })
-        du = xp.max(xp.abs(us_new - c.us))
-        small_step = du <= options.utol * (1.0 + xp.max(xp.abs(c.us)))
-        converged = stationary | (accepted & ((rel < options.rtol) | small_step))
-        mu_up = xp.maximum(options.mu_min, c.mu * options.mu_factor)
-        mu_down = xp.where(c.mu / options.mu_factor < options.mu_min, 0.0, c.mu / options.mu_factor)
-        mu_new = xp.where(accepted, mu_down, xp.where(stationary | ddp_failed, c.mu, mu_up))
-        failed = ~accepted & ~stationary & (mu_new > options.mu_max)
-        it_new = c.it + 1
-        status = xp.where(
-            converged,
-            Status.CONVERGED.value,
-            xp.where(
-                failed,
-                Status.NO_DESCENT.value,
-                xp.where(it_new >= n_iter, Status.MAX_ITERATIONS.value, Status.RUNNING.value),
-            ),
-        )
+        stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + xp.abs(carry.J)))
+        ls = _line_search(backend, options, x0, carry, bw, T, beta, ~stationary)
+        new = _accept(xp, carry, bw, ls, stationary)
+        ddp_phase = _next_phase(xp, options, ddp_available, carry, ls, new, stationary)
+        refresh = _refresh_curvature(options, carry, ls, new, ddp_phase)
+        ddp_failed = carry.ddp_phase & ~new.accepted & ~stationary
+        mu = _next_mu(xp, options, carry.mu, new.accepted, stationary | ddp_failed)
+        accepted_batch = ls.i - 1
         return _Carry(
-            xs=xs_new,
-            us=us_new,
-            J=J_new,
-            running=xp.where(accepted, ls.running, c.running),
-            phi=xp.where(accepted, ls.phi, c.phi),
-            D=D_new,
-            mu=mu_new,
-            it=it_new,
-            status=status,
-            trace_J=_set(c.trace_J, it_new, J_new),
-            trace_mu=_set(c.trace_mu, c.it, c.mu),
-            trace_alpha=_set(c.trace_alpha, c.it, xp.where(accepted, ls.alpha, 0.0)),
-            trace_expected=_set(c.trace_expected, c.it, xp.where(accepted, ls.expected, 0.0)),
-            trace_accepted=_set(c.trace_accepted, c.it, accepted),
-            trace_ddp=_set(c.trace_ddp, c.it, c.near & ~stationary),
-            trace_curvature=_set(c.trace_curvature, c.it, accepted & refresh),
-            near=near_new,
-            first_trial=xp.where(accepted, xp.maximum(ls.i - 2, 0), 0),
+            xs=new.xs,
+            us=new.us,
+            J=new.J,
+            running=new.running,
+            phi=new.phi,
+            D=_derivatives_after(backend, xp, carry, new, T, refresh),
+            mu=mu,
+            it=carry.it + 1,
+            status=_status(xp, options, carry, new, stationary, mu),
+            trace=_record(
+                carry.trace, carry.it, J=new.J, mu=carry.mu,
+                alpha=xp.where(new.accepted, ls.alpha, 0.0), expected=xp.where(new.accepted, ls.expected, 0.0),
+                accepted=new.accepted, ddp=carry.ddp_phase & ~stationary, curvature=new.accepted & refresh,
+                trials=ls.i - carry.start_batch,
+            ),
+            ddp_phase=ddp_phase,
+            start_batch=xp.where(new.accepted, xp.maximum(accepted_batch - RESUME_BATCHES_ABOVE, 0), 0),
             K=bw.K,
             k=bw.k,
-            gains_current=stationary,  # then xs, us, mu and the phase are those of bw
-            rel_prev=xp.where(accepted, rel, c.rel_prev),
+            gains_at_plan=stationary,  # then xs, us, mu and the phase are those of bw
+            prev_rel_decrease=xp.where(new.accepted, new.rel, carry.prev_rel_decrease),
         )
 
-    running = lambda c: c.status == Status.RUNNING.value  # noqa: E731
-    carry = _while(traceable, running, step, carry)
+    running = lambda carry: carry.status == Status.RUNNING.value  # noqa: E731
+    carry = _while(traceable, running, step, _initial(backend, options, x0, us0, T, beta, D0, start))
     # Gains about the returned plan: a backward pass there with the final regularization (0
     # after a converged run unless a failure raised it) and DDP terms if it ended in that phase.
     K, k = _cond(
         traceable,
-        carry.gains_current,
+        carry.gains_at_plan,
         lambda: (carry.K, carry.k),
-        lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.near, blocked=blocked)[:2]),
+        lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked)[:2]),
     )
-    # Scalars and the trace in one buffer: a solve hands back 5 arrays, not 13 (each transfer
-    # costs tens of microseconds, a noticeable share of a millisecond solve).
-    pad = lambda a: jnp.concatenate([jnp.asarray(a, jnp.float64), jnp.zeros(1)])  # noqa: E731
-    meta = jnp.concatenate([
-        jnp.stack([carry.running, carry.phi, carry.it, carry.status]).astype(jnp.float64),
-        carry.trace_J, pad(carry.trace_mu), pad(carry.trace_alpha), pad(carry.trace_expected),
-        pad(carry.trace_accepted), pad(carry.trace_ddp), pad(carry.trace_curvature),
-    ])
-    D_out = None if D0 is None else carry.D._replace(fxx=None, fuu=None, fux=None)  # for a continuation
-    return _Output(carry.xs, carry.us, K, k, meta, D_out)
-
-
-class _Output(NamedTuple):
-    """What a solve hands back to Python (not the derivatives: they stay on the device).
-
-    meta = [running, phi, iterations, status, trace_J [N+1], trace_mu, trace_alpha,
-    trace_expected, trace_accepted, trace_ddp, trace_curvature (each padded to N+1)],
-    N = Options.max_iter.
-    """
-
-    xs: Any
-    us: Any
-    K: Any
-    k: Any
-    meta: Any
-    D: Any = None  # the derivatives along (xs, us): stay on the device (a continuation reuses them)
+    return carry, K, k

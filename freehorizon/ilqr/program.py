@@ -11,13 +11,14 @@ from __future__ import annotations
 
 import functools
 import weakref
+from typing import Any, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
 from freehorizon.ilqr.backend import Derivatives, JaxBackend
-from freehorizon.ilqr.iterate import _iterate
+from freehorizon.ilqr.iterate import Trace, _Carry, _iterate
 from freehorizon.ilqr.options import Options
 from freehorizon.problem import Problem
 
@@ -82,7 +83,8 @@ def _compiled(structure, capacity: int, options: Options, blocked: bool):
         leaves = [next(it) if a else leaf for leaf, a in zip(static, is_array)]
         f, c, phi = jax.tree_util.tree_unflatten(treedef, leaves)
         backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order, blocked=blocked)
-        return _iterate(backend, options, x0, us0, T, beta, D0, start)
+        carry, K, k = _iterate(backend, options, x0, us0, T, beta, D0, start)
+        return _pack_meta(carry, K, k, continuation=D0 is not None)
 
     return jax.jit(run)
 
@@ -92,3 +94,35 @@ def _zero_linearization(n: int, m: int, Tp: int) -> Derivatives:
     """Zero first derivatives of these shapes: what a padded solve that continues nothing passes."""
     z = lambda *shape: jnp.zeros(shape)  # noqa: E731
     return Derivatives(z(Tp, n, n), z(Tp, n, m), z(Tp, n), z(Tp, m), z(Tp, n, n), z(Tp, m, m), z(Tp, m, n), z(n), z(n, n))
+
+
+class _Output(NamedTuple):
+    """What a solve hands back to Python (not the derivatives: they stay on the device).
+
+    meta = [running, phi, iterations, status, Trace.J [N+1], then every other Trace field
+    padded to N+1], N = Options.max_iter: scalars and the trace in one buffer, so a solve
+    hands back 5 arrays, not 14 (each transfer costs tens of microseconds, a noticeable share
+    of a millisecond solve).
+    """
+
+    xs: Any
+    us: Any
+    K: Any
+    k: Any
+    meta: Any
+    D: Any = None  # the derivatives along (xs, us): stay on the device (a continuation reuses them)
+
+
+def _pack_meta(carry: _Carry, K, k, *, continuation: bool) -> _Output:
+    """The final carry as an :class:`_Output`; with ``continuation`` its first derivatives too."""
+    pad = lambda a: jnp.concatenate([jnp.asarray(a, jnp.float64), jnp.zeros(1)])  # noqa: E731
+    scalars = jnp.stack([carry.running, carry.phi, carry.it, carry.status]).astype(jnp.float64)
+    meta = jnp.concatenate([scalars, carry.trace.J] + [pad(a) for a in carry.trace[1:]])
+    D = carry.D._replace(fxx=None, fuu=None, fux=None) if continuation else None
+    return _Output(carry.xs, carry.us, K, k, meta, D)
+
+
+def _unpack_meta(meta: np.ndarray) -> tuple[float, float, int, int, Trace]:
+    """The inverse of :func:`_pack_meta` on ``meta``: running, phi, iterations, status, trace."""
+    running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
+    return running, phi, iterations, status, Trace(*meta[4:].reshape(len(Trace._fields), -1))

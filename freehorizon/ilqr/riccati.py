@@ -82,6 +82,30 @@ def _mm(A, B):
     return jnp.sum(A[:, :, None] * B[None, :, :], axis=1)
 
 
+def _stack_z(D: Derivatives):
+    """F = [fx fu] [Tp, n, n+m], cz = [cx; cu] [Tp, n+m], czz = [[cxx cux'] [cux cuu]] [Tp, n+m, n+m].
+
+    Stacking z = (x, u) outside the sweep (vectorized over stages) lets each stage do one
+    product for Qz and two for Qzz instead of two and six: on a CPU the sweep's cost is its
+    number of operations per stage, not their size.
+    """
+    F = jnp.concatenate([D.fx, D.fu], axis=2)
+    cz = jnp.concatenate([D.cx, D.cu], axis=1)
+    cux_T = jnp.swapaxes(D.cux, 1, 2)
+    czz = jnp.concatenate(
+        [jnp.concatenate([D.cxx, cux_T], axis=2), jnp.concatenate([D.cux, D.cuu], axis=2)], axis=1
+    )
+    return F, cz, czz
+
+
+def _stack_fzz(D: Derivatives):
+    """The dynamics' second derivatives in z = (x, u), [Tp, n, n+m, n+m], stacked like czz."""
+    fux_T = jnp.swapaxes(D.fux, 2, 3)
+    return jnp.concatenate(
+        [jnp.concatenate([D.fxx, fux_T], axis=3), jnp.concatenate([D.fux, D.fuu], axis=3)], axis=2
+    )
+
+
 @functools.partial(jax.jit, static_argnames=("blocked",))
 def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = False) -> BackwardPass:
     """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through.
@@ -91,15 +115,7 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = 
     """
     Tp, n, m = D.fu.shape
     eye = jnp.eye(m)
-    # Stack z = (x, u) outside the sweep (vectorized over stages) so that each stage does one
-    # product for Qz and two for Qzz instead of two and six: on a CPU the sweep's cost is its
-    # number of operations per stage, not their size.
-    F = jnp.concatenate([D.fx, D.fu], axis=2)  # [Tp, n, n+m]
-    cz = jnp.concatenate([D.cx, D.cu], axis=1)  # [Tp, n+m]
-    cux_T = jnp.swapaxes(D.cux, 1, 2)
-    czz = jnp.concatenate(
-        [jnp.concatenate([D.cxx, cux_T], axis=2), jnp.concatenate([D.cux, D.cuu], axis=2)], axis=1
-    )  # [Tp, n+m, n+m]
+    F, cz, czz = _stack_z(D)
     steps = jnp.arange(Tp)
     active = steps < T
     weight = jnp.where(active, beta ** steps, 0.0)  # discount of each stage's predicted decrease
@@ -140,14 +156,6 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = 
     if D.fxx is None:
         K, k, d1, d2, ok = sweep(xs)
     else:  # the DDP sweep only in the DDP phase: the Gauss-Newton one has fewer ops per stage
-
-        def ddp():
-            fux_T = jnp.swapaxes(D.fux, 2, 3)
-            fzz = jnp.concatenate(
-                [jnp.concatenate([D.fxx, fux_T], axis=3), jnp.concatenate([D.fux, D.fuu], axis=3)], axis=2
-            )  # [Tp, n, n+m, n+m], stacked like czz
-            return sweep(xs + (fzz,))
-
-        K, k, d1, d2, ok = jax.lax.cond(second, ddp, lambda: sweep(xs))
+        K, k, d1, d2, ok = jax.lax.cond(second, lambda: sweep(xs + (_stack_fzz(D),)), lambda: sweep(xs))
     d1, d2, ok = jnp.sum(d1), jnp.sum(d2), jnp.all(ok)
     return BackwardPass(jnp.where(ok, K, 0.0), jnp.where(ok, k, 0.0), jnp.where(ok, d1, 0.0), jnp.where(ok, d2, 0.0), ok)

@@ -9,9 +9,9 @@ import numpy as np
 
 from freehorizon._checks import as_vector, check_controls, check_horizon, check_int
 from freehorizon.ilqr.backend import Backend, Derivatives
-from freehorizon.ilqr.iterate import _iterate, _Output
+from freehorizon.ilqr.iterate import _iterate
 from freehorizon.ilqr.options import Options
-from freehorizon.ilqr.program import _program, _zero_linearization
+from freehorizon.ilqr.program import _Output, _pack_meta, _program, _unpack_meta, _zero_linearization
 from freehorizon.ilqr.result import IterationRecord, Solution, Status
 from freehorizon.problem import Problem
 
@@ -120,25 +120,24 @@ def solve_backend(
         raise ValueError(f"`us_init` must have shape (T, m) with T = {T}; got {us_init.shape}.")
     us_pad = np.zeros((backend.capacity, us_init.shape[1]))
     us_pad[:T] = check_controls(us_init, "us_init", T=T, m=us_init.shape[1])
-    out = _iterate(backend, options, as_vector(x0, "x0"), us_pad, T, beta)
+    out = _pack_meta(*_iterate(backend, options, as_vector(x0, "x0"), us_pad, T, beta), continuation=False)
     return _to_solution(out, T, beta)
 
 
-def _to_solution(out: "_Output", T: int, beta: float, linearization: "_Linearization | None" = None) -> Solution:
+def _to_solution(out: _Output, T: int, beta: float, linearization: _Linearization | None = None) -> Solution:
     c = _Output(*jax.device_get(tuple(out[:5])))  # not D: it stays on the device
-    meta = np.asarray(c.meta)
-    running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
-    trace_J, trace_mu, trace_alpha, trace_expected, trace_accepted, trace_ddp, trace_curvature = meta[4:].reshape(7, -1)
+    running, phi, iterations, status, rows = _unpack_meta(np.asarray(c.meta))
     trace = tuple(
         IterationRecord(
             iteration=i,
-            cost=float(trace_J[i]),
-            mu=float(trace_mu[i]),
-            alpha=float(trace_alpha[i]),
-            expected_decrease=float(trace_expected[i]),
-            accepted=bool(trace_accepted[i]),
-            second_order=bool(trace_ddp[i]),
-            curvature=bool(trace_curvature[i]),
+            cost=float(rows.J[i]),
+            mu=float(rows.mu[i]),
+            alpha=float(rows.alpha[i]),
+            expected_decrease=float(rows.expected[i]),
+            accepted=bool(rows.accepted[i]),
+            second_order=bool(rows.ddp[i]),
+            curvature=bool(rows.curvature[i]),
+            trials=int(rows.trials[i]),
         )
         for i in range(iterations)
     )
