@@ -237,17 +237,13 @@ class PieceProfile:
 def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfile:
     """Time rollout, derivatives, backward_pass and one line-search trial, each jitted alone.
 
-    Calls per solve are read from the solution's trace (which iterations ran the DDP sweep,
-    after which steps the dynamics' second derivatives were recomputed) plus the rules of
-    ``freehorizon.ilqr._iterate`` as of this writing: one backward pass per iteration plus one
-    after the loop (the gains at the returned plan) unless the last iteration found the plan
-    stationary (its gains are reused); derivatives once at the start and after every accepted
-    step; one rollout (of the initial guess; accepted trials carry their costs); line-search
-    trials from one step size above the last accepted one up to the accepted one (all
-    remaining ones when none is accepted; none at a final stationary iteration).
+    Calls per solve are read from the solution's trace (:class:`freehorizon.ilqr.IterationRecord`):
+    one backward pass per iteration (``second_order``: the DDP sweep), plus one at the returned
+    plan unless the last iteration found the plan stationary (not accepted, yet converged: its
+    gains are returned); derivatives at the initial guess and after every accepted step (with
+    the dynamics' second derivatives where ``curvature``); one rollout (of the initial guess:
+    accepted trials carry their costs); ``trials`` line-search trials per iteration.
     """
-    import inspect
-
     import jax
     import jax.numpy as jnp
 
@@ -262,8 +258,7 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
     us = jnp.asarray(sol.us)
     Tj, beta = jnp.asarray(T), jnp.asarray(problem.beta)
     rollout = jax.jit(backend.rollout)
-    has_second = "second" in inspect.signature(backend.derivatives).parameters
-    deriv1 = jax.jit(lambda xs, us: backend.derivatives(xs, us, Tj, False) if has_second else backend.derivatives(xs, us, Tj))
+    deriv1 = jax.jit(lambda xs, us: backend.derivatives(xs, us, Tj, False))
     deriv2 = jax.jit(lambda xs, us: backend.derivatives(xs, us, Tj, True))
     r = rollout(x0, us, Tj, beta)
     D1 = deriv1(r.xs, r.us)
@@ -275,33 +270,20 @@ def profile_pieces(problem, T: int, options, *, repeats: int = 30) -> PieceProfi
         timing, _ = measure(lambda: jax.block_until_ready(fn()), repeats=repeats, warmup=2)
         return timing.median_s
 
-    # Replay the trace: how many trials each iteration took, and which pieces ran in which phase.
-    alphas = list(options.alphas)
-    first_trial, trials = 0, 0
-    n_bp = {False: 0, True: 0}
-    n_der = {False: 1, True: 0}
-    near = False  # the phase of the gains computed after the loop
-    for i, rec in enumerate(sol.trace):
-        n_bp[rec.second_order] += 1
-        if rec.accepted:
-            idx = min(range(len(alphas)), key=lambda j: abs(alphas[j] - rec.alpha))
-            trials += max(idx - first_trial + 1, 1)
-            first_trial = max(idx - 1, 0)
-            n_der[rec.curvature] += 1
-            near = rec.curvature or rec.second_order
-        elif not (i == len(sol.trace) - 1 and sol.converged):
-            trials += len(alphas) - first_trial
-            first_trial = 0
-    stationary_end = bool(sol.trace) and not sol.trace[-1].accepted and sol.converged
-    if not stationary_end:  # the gains at the returned plan (reused when it ended stationary)
-        n_bp[near] += 1
+    trace = sol.trace
+    n_bp = {ddp: sum(rec.second_order == ddp for rec in trace) for ddp in (False, True)}
+    n_der = {ddp: sum(rec.accepted and rec.curvature == ddp for rec in trace) for ddp in (False, True)}
+    n_der[False] += 1  # at the initial guess
+    ended_stationary = bool(trace) and sol.converged and not trace[-1].accepted
+    if not ended_stationary:  # the gains at the returned plan, in the phase the run ended in
+        n_bp[bool(trace) and trace[-1].accepted and (trace[-1].curvature or trace[-1].second_order)] += 1
     pieces = {
         "rollout": (med(lambda: rollout(x0, us, Tj, beta)), 1),
         "derivatives (Gauss-Newton: f', c'')": (med(lambda: deriv1(r.xs, r.us)), n_der[False]),
         "backward_pass (Gauss-Newton)": (med(lambda: ilqr.backward_pass(D1, 0.0, beta, Tj)), n_bp[False]),
-        "line-search trial (1 step size)": (med(lambda: trial(one)), trials),
+        "line-search trial (1 step size)": (med(lambda: trial(one)), sum(rec.trials for rec in trace)),
     }
-    if second_order and has_second and (n_der[True] or n_bp[True]):
+    if second_order and (n_der[True] or n_bp[True]):
         D2 = deriv2(r.xs, r.us)
         pieces["derivatives (DDP phase: + f'')"] = (med(lambda: deriv2(r.xs, r.us)), n_der[True])
         pieces["backward_pass (DDP phase)"] = (med(lambda: ilqr.backward_pass(D2, 0.0, beta, Tj, True)), n_bp[True])
@@ -315,4 +297,4 @@ def profile_table(p: PieceProfile) -> str:
     rows.append(["sum of pieces", "", "", f"{ms(p.model_s):.3f}"])
     rows.append(["whole solve (measured)", "", "", f"{ms(p.measured_s):.3f}"])
     rows.append(["rest (loop, wrapper, estimate error)", "", "", f"{ms(p.measured_s - p.model_s):.3f}"])
-    return markdown_table(["piece (each jitted alone)", "ms per call", "calls per solve (est.)", "ms per solve"], rows)
+    return markdown_table(["piece (each jitted alone)", "ms per call", "calls per solve", "ms per solve"], rows)

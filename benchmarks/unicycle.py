@@ -9,7 +9,9 @@ The problem (crocoddyl's ``ActionModelUnicycle``; freehorizon's ``make("unicycle
 us = 0 and xs = its rollout (x0 repeated) and runs to tight tolerances; the table gives the
 median time per solve over ``repeats`` solves after warm-up, the iterations and the final
 cost with its relative difference to freehorizon's. crocoddyl is run with one thread and with
-its default thread count (OpenMP over the nodes), which on a loaded 2-core machine is slower.
+its default thread count (OpenMP over the nodes: on a loaded machine more threads can be slower).
+The table ends with where freehorizon's time goes (:func:`benchmarks._common.profile_pieces`:
+each piece timed alone, its calls per solve read from the solution's trace).
 
     python -m benchmarks.unicycle [--T 200] [--repeats 50] [--no-append] [--json]
 """
