@@ -37,21 +37,22 @@ GOAL_RATIO = 20.0
 
 
 class TimedProblem:
-    """A duck-typed system for ``first_hitting_time`` that times each FH-OCP solve of ``problem``.
+    """``problem`` for ``first_hitting_time`` (the part of the System protocol the search uses),
+    timing each FH-OCP solve; every solve passes through to ``problem.solve`` unchanged."""
 
-    Every solve runs in the program padded to ``T_max``, as ``first_hitting_time`` does for a
-    Problem itself (a duck-typed system would otherwise get capacity buckets).
-    """
-
-    def __init__(self, problem: fh.Problem, T_max: int):
-        self.problem, self.T_max = problem, T_max
+    def __init__(self, problem: fh.Problem):
+        self.problem = problem
         self.M, self.beta, self.control_dim, self.name = problem.M, problem.beta, problem.control_dim, problem.name
         self.calls: list[tuple[int, str, float, int]] = []  # (T, "warm" | "cold", seconds, iterations)
 
-    def solve_fh(self, T, us_init, *, options, capacity):
+    def capacities(self, T_max):
+        return self.problem.capacities(T_max)
+
+    def solve(self, T, us_init=None, *, options=None, capacity=None, x0=None, extends=None):
         t = time.perf_counter()
-        sol = fh.solve(self.problem, T, us_init, options=options, capacity=self.T_max)
-        self.calls.append((T, "cold" if us_init is None else "warm", time.perf_counter() - t, sol.iterations))
+        sol = self.problem.solve(T, us_init, options=options, capacity=capacity, x0=x0, extends=extends)
+        cold = us_init is None and extends is None
+        self.calls.append((T, "cold" if cold else "warm", time.perf_counter() - t, sol.iterations))
         return sol
 
 
@@ -95,16 +96,15 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
         t = time.perf_counter()
         exact = fh.first_hitting_time(problem, t_max)
         exact_times.append(time.perf_counter() - t)
-    # The split into warm chain and cold restarts comes from one more run through a timing
-    # wrapper: a duck-typed system, so its warm solves start from us_init without reusing the
-    # previous horizon's derivatives (solve(..., extends=...)); a little slower than the run above.
-    timed = TimedProblem(problem, t_max)
+    # The split into warm chain and cold restarts comes from one more run of the same search
+    # through a timing wrapper.
+    timed = TimedProblem(problem)
     t = time.perf_counter()
     fh.first_hitting_time(timed, t_max)
     split_s = time.perf_counter() - t
     for _ in range(repeats):
         t = time.perf_counter()
-        brute = fh.first_hitting_time(problem, t_max, warm="cold", stop_at_hit=False)
+        brute = fh.first_hitting_time(problem, t_max, rule=fh.Rule(warm="cold"), stop_at_hit=False)
         brute_times.append(time.perf_counter() - t)
     exact_s, brute_s = statistics.median(exact_times), statistics.median(brute_times)
     warm = [c for c in timed.calls if c[1] == "warm"]

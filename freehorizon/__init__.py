@@ -47,11 +47,13 @@ from freehorizon.ilqr import Options, Solution, Status, solve  # noqa: E402
 from freehorizon.horizon import (  # noqa: E402
     HorizonResult,
     HorizonStatus,
+    Rule,
     first_hitting_time,
     reference_solve,
 )
 from freehorizon.mpc import MPC, run_mpc  # noqa: E402
-from freehorizon.policy import Policy, simulate  # noqa: E402
+from freehorizon.policy import Policy  # noqa: E402
+from freehorizon.simulate import simulate  # noqa: E402
 
 __all__ = [
     "enable_compilation_cache",
@@ -64,6 +66,7 @@ __all__ = [
     "solve",
     "HorizonResult",
     "HorizonStatus",
+    "Rule",
     "first_hitting_time",
     "reference_solve",
     "MPC",

@@ -1,12 +1,14 @@
 """The paper's car: derivatives, stationarity at T*, the search, Lemma 3 (Bellman)."""
 
+import json
+
 import jax
 import jax.numpy as jnp
 import numpy as np
 import pytest
 
 import freehorizon as fh
-from freehorizon.horizon import acocp_cost
+from freehorizon.horizon import acocp_cost, acocp_cost_of
 from freehorizon.systems.car import CASES, car, car_dynamics, car_running_cost
 from objective import total_cost
 
@@ -43,7 +45,7 @@ def test_plan_at_T_star_is_stationary(car1_search):
 
 @pytest.mark.parametrize("case, expected_grid", [(1, 80), (2, 40)])
 def test_paper_grid_first_hitting_time(case, expected_grid):
-    res = fh.first_hitting_time(car(case), 150, mode="grid")
+    res = fh.first_hitting_time(car(case), 150, rule=fh.Rule(grid_step=10))
     assert res.status is fh.HorizonStatus.REACHED
     assert res.T_star == expected_grid
     Ts = [row.T for row in res.table]
@@ -87,14 +89,15 @@ def test_bellman_equation_along_the_plan(car1_search):
 
 def test_case2_start_is_near_case1_state_at_40():
     """Case 2's x0 is the paper's case-1 state at k = 40; on our grid plan (T = 80) it is close."""
-    grid = fh.first_hitting_time(car(1), 80, mode="grid")
+    grid = fh.first_hitting_time(car(1), 80, rule=fh.Rule(grid_step=10))
     x40 = grid.solution.xs[40]
     assert np.max(np.abs(x40 - CASES[2])) < 0.1
 
 
 def test_acocp_cost_uses_max_phi_M(car2_search):
     sol = car2_search.solution
-    assert car2_search.J_M == pytest.approx(acocp_cost(sol, 0.1))
+    assert car2_search.J_M == pytest.approx(acocp_cost_of(sol, 0.1))
+    assert acocp_cost_of(sol, 0.1) == acocp_cost(sol.running_cost, sol.terminal_cost, sol.T, sol.beta, 0.1)
     assert car2_search.J_M == pytest.approx(sol.running_cost + 0.1)  # phi(x_T*) < M
 
 
@@ -109,8 +112,11 @@ def test_checkpointed_sweep_resumes_to_the_identical_result(tmp_path):
     assert [r.as_dict() for r in resumed.table] == [r.as_dict() for r in full.table]
     np.testing.assert_array_equal(resumed.solution.us, full.solution.us)
     assert resumed.J_M == full.J_M
-    with pytest.raises(ValueError, match="checkpoint_dir"):  # other settings: refused
-        fh.first_hitting_time(p, 60, restart_every=5, checkpoint_dir=tmp_path)
+    assert resumed.table[0].status is fh.Status.CONVERGED  # an enum in the row, its name on disk
+    assert json.loads((tmp_path / "sweep.json").read_text())["rows"][0]["status"] == "CONVERGED"
+    for other in (fh.Rule(restart_every=5), fh.Rule(grid_step=10)):  # another rule: refused, never replayed
+        with pytest.raises(ValueError, match="checkpoint_dir"):
+            fh.first_hitting_time(p, 60, rule=other, checkpoint_dir=tmp_path)
 
 
 def test_checkpointed_sweep_extends_to_a_larger_T_max(tmp_path):
@@ -131,7 +137,7 @@ class _Killed(Exception):
 
 
 def _stop_after(n):
-    def progress(T, row):
-        if T >= n:
+    def progress(event):
+        if event.data.T >= n:
             raise _Killed
     return progress

@@ -57,8 +57,20 @@ def test_solver_and_search_arguments():
         fh.solve(p, 2, np.array([[0.0, np.nan], [0.0, 0.0]]))
     with pytest.raises(ValueError, match="`T_max`"):
         fh.first_hitting_time(p, 0)
-    with pytest.raises(ValueError, match="`mode`"):
-        fh.first_hitting_time(p, 5, mode="bisect")
+    with pytest.raises(ValueError, match="`warm`"):
+        fh.Rule(warm="bisect")
+    with pytest.raises(ValueError, match="`grid_step`"):
+        fh.Rule(grid_step=0)
+    with pytest.raises(ValueError, match="`restart_every`"):
+        fh.Rule(restart_every=-1)
+    with pytest.raises(ValueError, match="`T_min`"):
+        fh.Rule(T_min=0)
+    with pytest.raises(ValueError, match="`T_max`"):
+        fh.first_hitting_time(p, 5, rule=fh.Rule(T_min=6))
+    with pytest.raises(ValueError, match="`T_max`.*`grid_step`"):
+        fh.first_hitting_time(p, 5, rule=fh.Rule(grid_step=10))
+    with pytest.raises(TypeError, match="`rule`"):
+        fh.first_hitting_time(p, 5, rule="cold")
     with pytest.raises(ValueError, match="`x0`"):
         fh.solve(p, 3, x0=np.zeros(2))
 

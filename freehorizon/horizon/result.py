@@ -1,0 +1,89 @@
+"""What a first-hitting-time search returns: one row per solved horizon and the AC-OCP result."""
+
+from __future__ import annotations
+
+import dataclasses
+import enum
+
+from freehorizon.horizon.rule import Rule
+from freehorizon.ilqr import Solution, Status
+
+
+class HorizonStatus(enum.Enum):
+    REACHED = "reached"
+    NOT_REACHED = "not_reached"
+    UNCONVERGED = "unconverged"
+
+    @property
+    def message(self) -> str:
+        return {
+            HorizonStatus.REACHED: "Omega_M reached: T* is the first hitting time under the warm-start rule.",
+            HorizonStatus.NOT_REACHED: (
+                "Omega_M was not reached within T_max: no FH-OCP solution with T <= T_max ends in "
+                "{phi <= M}. Increase `T_max`, or enlarge `M`."
+            ),
+            HorizonStatus.UNCONVERGED: (
+                "A hit was found but iLQR did not converge at T*: the hit is not certified. "
+                "Increase `Options.max_iter` or loosen `Options.rtol`."
+            ),
+        }[self]
+
+
+@dataclasses.dataclass(frozen=True)
+class HorizonRow:
+    """One solved horizon: J_T = FH-OCP total cost, phi_T = phi(x_T), iLQR iterations and status.
+
+    ``start`` names the initial guess that gave the row: ``"warm"`` (the rule's warm start) or
+    ``"cold"`` (the system's cold start). :meth:`as_dict` writes ``status`` as its name
+    (``"CONVERGED"``), the form of checkpoints and JSON; :meth:`from_dict` reads it back.
+    """
+
+    T: int
+    J_T: float
+    phi_T: float
+    running: float
+    iterations: int
+    status: Status
+    start: str = "warm"
+
+    @property
+    def finite(self) -> bool:
+        return self.status is not Status.NON_FINITE
+
+    def as_dict(self) -> dict:
+        return dict(dataclasses.asdict(self), status=self.status.name)
+
+    @classmethod
+    def from_dict(cls, d: dict) -> "HorizonRow":
+        return cls(**dict(d, status=Status[d["status"]]))
+
+
+@dataclasses.dataclass(frozen=True)
+class HorizonResult:
+    """The AC-OCP solution.
+
+    T_star: first hitting time (None if not reached). J_M: sum_{k<T*} beta^k c + beta^T* max(phi, M)
+    (None if not reached). solution: the FH-OCP Solution at T* (or at the last T solved when not
+    reached). table: every horizon solved, in order. rule: the :class:`Rule` that defined x^T.
+    """
+
+    T_star: int | None
+    J_M: float | None
+    solution: Solution
+    table: tuple[HorizonRow, ...]
+    status: HorizonStatus
+    rule: Rule
+    T_max: int
+    M: float
+    beta: float
+
+    @property
+    def phi_T_star(self) -> float | None:
+        return None if self.T_star is None else self.solution.terminal_cost
+
+    @property
+    def message(self) -> str:
+        return self.status.message
+
+    def per_T(self) -> list[dict]:
+        return [row.as_dict() for row in self.table]

@@ -1,0 +1,103 @@
+"""The rule that defines x^T, and so T*.
+
+iLQR finds a local optimum that depends on its initial guess, and on the car phi(x^T_T) is not
+monotone in T, so the first hitting time T* = min {T : phi(x^T_T) <= M} is only defined together
+with a rule for initializing every horizon. A :class:`Rule` is that rule, as a value: the search
+(:func:`freehorizon.horizon.first_hitting_time`), the re-solving policy and the certificates
+take one and record it, and a checkpointed sweep refuses to resume under another.
+
+The default rule (``warm="previous"``, ``restart_every=R``, exact scan from ``T_min``):
+
+    x^T = the better (lower J_T) of  iLQR from [us^(T-1), 0]  (the solution at T-1, one zero
+          appended: the authors' warm start at a 1-step stride)  and, when T = T_min or
+          T is a multiple of R, iLQR from the system's cold start (zero controls).
+
+The cold restarts matter: a pure warm chain from T = 1 follows the optimum of horizons too
+short to reach the goal (on car case 1 it lands on a branch that enters Omega_M at T = 36
+with J^M = 576, against 287 on the branch every cold solve finds). ``warm="cold"`` solves
+every T from the cold start (path-independent, slower).
+
+``grid_step=k`` is the paper's procedure: T = k, 2k, ... each warm-started from the previous
+grid solution padded with zeros, no restarts; T*_grid is the first grid T that hits.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from freehorizon._checks import check_choice, check_int
+
+WARM_STARTS = ("previous", "cold")
+
+
+@dataclasses.dataclass(frozen=True)
+class Rule:
+    """How every horizon of a search is initialized: what defines x^T, and so T*.
+
+    Attributes:
+      warm: ``"previous"``: each horizon starts from the last finite solution of the search
+        (us^(T-1) for an exact scan, the previous grid solution for a grid), padded with zero
+        controls to T (:func:`extend_controls`); the first horizon starts from the search's
+        ``us_init`` (padded or cut to T) or, without one, from the cold start.
+        ``"cold"``: every horizon starts from the system's cold start (``us_init=None``: zero
+        controls for a JAX Problem, the system's own seed for one that cannot leave u = 0);
+        the search's ``us_init`` is ignored.
+      restart_every: R >= 0. With ``warm="previous"`` on an exact scan, a horizon T with
+        T = T_min or T % R == 0 that has a warm start is also solved from the cold start, and
+        the cold solve replaces the warm one unless it is NON_FINITE or its J_T is not lower
+        (a tie keeps the warm solve). 0 turns restarts off. Unused on a grid.
+      T_min: the first horizon of an exact scan (>= 1). Unused on a grid.
+      grid_step: None: the exact scan T = T_min, T_min + 1, ..., T_max. k >= 1: the grid
+        T = k, 2k, ..., <= T_max.
+
+    A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
+    horizon starts from the last finite solution. T* is the first searched T whose solve is
+    finite with phi(x^T_T) <= M (T*_grid on a grid).
+    """
+
+    warm: str = "previous"
+    restart_every: int = 10
+    T_min: int = 1
+    grid_step: int | None = None
+
+    def __post_init__(self):
+        check_choice(self.warm, "warm", WARM_STARTS)
+        object.__setattr__(self, "restart_every", check_int(self.restart_every, "restart_every", min=0))
+        object.__setattr__(self, "T_min", check_int(self.T_min, "T_min"))
+        if self.grid_step is not None:
+            object.__setattr__(self, "grid_step", check_int(self.grid_step, "grid_step"))
+
+    @property
+    def exact(self) -> bool:
+        """True for the 1-step scan from T_min, False for the paper's grid."""
+        return self.grid_step is None
+
+    def restarts_at(self, T: int) -> bool:
+        """Whether horizon T is also solved from the cold start (see ``restart_every``)."""
+        return (self.exact and self.warm == "previous" and self.restart_every > 0
+                and (T == self.T_min or T % self.restart_every == 0))
+
+
+def extend_controls(us: np.ndarray, T: int) -> np.ndarray:
+    """us [T', m] -> [T, m], padding with zero rows (or truncating): the warm start's padding."""
+    us = np.asarray(us)
+    out = np.zeros((T, us.shape[1]))
+    n = min(T, us.shape[0])
+    out[:n] = us[:n]
+    return out
+
+
+def capacities(T_max: int, *, smallest: int = 16, factor: int = 4) -> list[int]:
+    """The capacity ladder 16, 64, 256, ... capped at T_max.
+
+    A system without padded-stage skipping (MuJoCo) runs each T on the smallest capacity >= T,
+    so short horizons do not pay for T_max stages (at most ``factor`` x wasted work) and a sweep
+    uses O(log T_max) backends, not T_max.
+    """
+    out, c = [], smallest
+    while c < T_max:
+        out.append(c)
+        c *= factor
+    return out + [T_max]

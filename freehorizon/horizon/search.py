@@ -1,0 +1,189 @@
+"""The first-hitting-time search: AC-OCP (and D-ACOCP) as a scan over the horizon T.
+
+By Lemma 2 the optimal T of AC-OCP is the first hitting time T* = min {T : phi(x^T_T) <= M},
+where x^T is the FH-OCP solution at horizon T under a :class:`~freehorizon.horizon.Rule`
+(:mod:`freehorizon.horizon.rule` says why the rule is part of the definition).
+
+**Why the search is exact.** :func:`first_hitting_time` solves the rule's horizons (T = T_min,
+T_min + 1, ... for an exact scan) in order and stops at the first T with phi(x^T_T) <= M. Every
+horizon below T* is solved and checked; none is skipped, so no hit can be missed, whatever the
+shape of phi(x^T_T) in T (bisection or galloping would assume monotonicity, which is false
+here). Because the rule makes x^T depend on x^(T-1), "brute force with the same warm start" is
+this same scan continued to T_max, and it gives the same T* by construction; the tests also
+compare with *cold* solves (every T from zero controls). The speed comes from the warm start
+(the (T-1) optimum is close to the T optimum: a few iterations instead of dozens) and from
+stopping at T*, not from skipping horizons.
+
+**Systems.** The search uses only the :class:`~freehorizon.problem.System` protocol:
+``system.capacities(T_max)`` gives the padded horizons a sweep runs in (each T on the smallest
+capacity >= T) and ``system.solve(T, us_init, options=, capacity=, extends=)`` solves one
+horizon. A warm start from a solution of this search passes ``extends=`` (a JAX Problem then
+runs every horizon in one program padded to T_max, skipping padded stages in blocks of
+``ilqr.BLOCK``, and continues the previous solve without relinearizing the stages they share;
+MuJoCo starts from its controls padded). A warm start from stored controls (a resumed
+checkpoint, ``us_init``) passes them as ``us_init`` padded with zeros. A cold start passes
+``us_init=None``.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+
+import numpy as np
+
+from freehorizon._checks import check_controls, check_int
+from freehorizon.horizon.checkpoint import _Checkpoint, sweep_settings
+from freehorizon.horizon.objective import acocp_cost_of
+from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
+from freehorizon.horizon.rule import Rule, extend_controls
+from freehorizon.ilqr import Options, Solution, Status
+from freehorizon.problem import System
+from freehorizon.progress import Progress, report
+
+
+@dataclasses.dataclass(frozen=True)
+class _Chain:
+    """The warm start of the next horizon: the controls us [T', m] of the last finite solve
+    (or ``us_init``, or none: [0, m]) and, when this search solved them, their Solution."""
+
+    us: np.ndarray
+    solution: Solution | None = None
+
+
+def _horizons(rule: Rule, T_max) -> list[int]:
+    """The horizons the rule searches up to T_max, in order."""
+    T_max = check_int(T_max, "T_max")
+    if rule.exact:
+        if T_max < rule.T_min:
+            raise ValueError(f"`T_max` must be >= `T_min` = {rule.T_min} (and >= 1); got {T_max}")
+        return list(range(rule.T_min, T_max + 1))
+    horizons = list(range(rule.grid_step, T_max + 1, rule.grid_step))
+    if not horizons:
+        raise ValueError(f"`T_max` = {T_max} is below `grid_step` = {rule.grid_step}: no grid horizon to try.")
+    return horizons
+
+
+def _initial_controls(us_init, m: int) -> np.ndarray:
+    """``us_init`` as finite controls [T', m] (any T' >= 0); [0, m] when None."""
+    if us_init is None:
+        return np.zeros((0, m))
+    us = np.asarray(us_init, dtype=np.float64)
+    return check_controls(us, "us_init", T=us.shape[0] if us.ndim == 2 else 1, m=m)
+
+
+def _warm_controls(chain: _Chain, T: int) -> np.ndarray | None:
+    """The chain's controls padded (or cut) to T; None (the cold start) when it has none."""
+    return extend_controls(chain.us, T) if chain.us.shape[0] > 0 else None
+
+
+def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, *, options: Options,
+                   capacity: int) -> tuple[Solution, str]:
+    """x^T under the rule: (the Solution, ``"warm"`` or ``"cold"``: which start gave it)."""
+    if rule.warm == "cold":
+        return system.solve(T, None, options=options, capacity=capacity), "cold"
+    if chain.solution is not None:
+        sol = system.solve(T, options=options, capacity=capacity, extends=chain.solution)
+    else:
+        sol = system.solve(T, _warm_controls(chain, T), options=options, capacity=capacity)
+    if rule.restarts_at(T) and chain.us.shape[0] > 0:
+        cold = system.solve(T, None, options=options, capacity=capacity)
+        if cold.status is not Status.NON_FINITE and not (cold.total_cost >= sol.total_cost):
+            return cold, "cold"
+    return sol, "warm"
+
+
+def _next_row(system: System, rule: Rule, T: int, chain: _Chain, stored: dict, ckpt: _Checkpoint | None, *,
+              options: Options, capacity: int) -> tuple[HorizonRow, Solution | None, _Chain]:
+    """Horizon T, replayed from the checkpoint when stored, else solved under the rule (and stored).
+
+    Returns its row, its Solution (None when replayed) and the chain the next horizon starts from.
+    """
+    if T in stored:
+        row = stored[T]
+        return row, None, (_Chain(ckpt.us(T)) if row.finite else chain)
+    sol, start = _solve_horizon(system, rule, T, chain, options=options, capacity=capacity)
+    row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status, start)
+    if ckpt is not None:
+        ckpt.save(row, sol.us)
+    return row, sol, (_Chain(sol.us, sol) if row.finite else chain)
+
+
+def _resolve_hit(system: System, row: HorizonRow, chain: _Chain, *, options: Options, capacity: int) -> Solution:
+    """Re-solve a stored hit (a resumed sweep keeps rows and controls, not Solutions) from the
+    start that gave it: the cold start, or the chain as it stood before the hit."""
+    us0 = None if row.start == "cold" else _warm_controls(chain, row.T)
+    return system.solve(row.T, us0, options=options, capacity=capacity)
+
+
+def _result(system: System, rule: Rule, T_max: int, rows: list[HorizonRow], hit: Solution | None,
+            last: Solution) -> HorizonResult:
+    if hit is None:
+        return HorizonResult(None, None, last, tuple(rows), HorizonStatus.NOT_REACHED, rule, T_max, system.M,
+                             system.beta)
+    status = HorizonStatus.REACHED if hit.status is Status.CONVERGED else HorizonStatus.UNCONVERGED
+    return HorizonResult(hit.T, acocp_cost_of(hit, system.M), hit, tuple(rows), status, rule, T_max, system.M,
+                         system.beta)
+
+
+def first_hitting_time(
+    system: System,
+    T_max: int,
+    *,
+    rule: Rule = Rule(),
+    stop_at_hit: bool = True,
+    us_init=None,
+    options: Options | None = None,
+    checkpoint_dir=None,
+    progress: Progress | None = None,
+) -> HorizonResult:
+    """Solve AC-OCP (or D-ACOCP when ``system.beta < 1``) by the first-hitting-time search.
+
+    Args:
+      system: any :class:`~freehorizon.problem.System` (a JAX Problem, a MuJoCo system);
+        ``system.M`` defines Omega_M.
+      T_max: the largest horizon tried (>= the rule's first horizon).
+      rule: the :class:`~freehorizon.horizon.Rule` that defines x^T: exact scan or grid,
+        warm or cold starts, restarts.
+      stop_at_hit: stop at T*; False solves every horizon up to T_max (brute force, same rule).
+      us_init: initial controls [T', m] for the first horizon (padded with zeros or cut to it);
+        the cold start by default. Later horizons follow the rule; ``warm="cold"`` ignores it.
+      options: iLQR Options for every horizon.
+      checkpoint_dir: folder for per-T checkpoints (:mod:`freehorizon.horizon.checkpoint`); a
+        rerun with the same arguments resumes, one under another rule is refused.
+      progress: receives ``ProgressEvent("horizon", done, len(horizons), info, data=row)``
+        after each solved horizon.
+    """
+    if not isinstance(rule, Rule):
+        raise TypeError(f"`rule` must be a freehorizon.Rule; got {rule!r}")
+    horizons = _horizons(rule, T_max)
+    options = Options() if options is None else options
+    chain = _Chain(_initial_controls(us_init, system.control_dim))
+    buckets = system.capacities(horizons[-1])
+
+    def capacity_of(T: int) -> int:
+        return next(b for b in buckets if b >= T)
+
+    ckpt = None if checkpoint_dir is None else _Checkpoint(checkpoint_dir, sweep_settings(
+        system, rule, T_max, stop_at_hit=stop_at_hit, options=options, us_init=us_init))
+    stored = {} if ckpt is None else ckpt.rows()
+    rows: list[HorizonRow] = []
+    hit: Solution | None = None
+    hit_row, hit_chain, last = None, chain, None
+    for i, T in enumerate(horizons):
+        start_chain = chain
+        row, sol, chain = _next_row(system, rule, T, chain, stored, ckpt, options=options, capacity=capacity_of(T))
+        rows.append(row)
+        if sol is not None:
+            report(progress, "horizon", i + 1, len(horizons), f"T={T} phi={row.phi_T:.3g} J={row.J_T:.4g}", row)
+            last = sol
+        if hit_row is None and row.finite and row.phi_T <= system.M:
+            hit_row, hit_chain, hit = row, start_chain, sol
+            if stop_at_hit:
+                break
+    if hit_row is not None and hit is None:
+        hit = _resolve_hit(system, hit_row, hit_chain, options=options, capacity=capacity_of(hit_row.T))
+    if last is None:  # every row was replayed
+        T_last = rows[-1].T
+        last = hit if hit is not None else system.solve(
+            T_last, extend_controls(chain.us, T_last), options=options, capacity=capacity_of(T_last))
+    return _result(system, rule, T_max, rows, hit, last)
