@@ -19,6 +19,7 @@ import scipy.linalg  # noqa: E402
 import freehorizon as fh  # noqa: E402
 from freehorizon import certify, lqr  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
+from twins import perturbed  # noqa: E402
 
 
 # ----------------------------------------------------------------------------- the twin
@@ -130,12 +131,12 @@ def test_registered_systems_and_lqr_tail(name):
 
     problem = systems.make(name)
     ing = cartpole.cartpole_lqr(1.0) if name == "cartpole" else pendulum.pendulum_lqr(1.0)
-    assert problem.terminal_cost is ing.terminal_cost
+    np.testing.assert_array_equal(problem.terminal_cost.S, ing.terminal_cost.S)  # phi = the LQR cost-to-go
     assert np.all(np.abs(ing.closed_loop_eigenvalues) < 1)
     rng = np.random.default_rng(0)
     e = 1e-3 * rng.normal(size=problem.state_dim)
     x = ing.x_goal + e
-    _, _, costs = lqr.policy_rollout(problem, ing.policy, x, 400)
+    costs = fh.simulate(problem, ing.policy, 400, x0=x, jit=True).c
     phi = problem.phi(x)
     assert abs(costs.sum() - phi) <= 1e-2 * phi
 
@@ -167,10 +168,11 @@ WINDOW = 3
 def car_plan(request):
     case, T_min, T_expected = request.param
     problem = car(case)
-    result = fh.first_hitting_time(problem, T_MAX, T_min=T_min, warm="cold")
+    result = fh.first_hitting_time(problem, T_MAX, rule=fh.Rule(warm="cold", T_min=T_min))
     assert result.T_star == T_expected
     steps = (0, T_expected // 4, T_expected // 2, 3 * T_expected // 4, T_expected - 2)
-    samples = certify.fresh_values(problem, result, steps=steps, T_max=T_MAX, warm="cold", window=WINDOW)
+    samples = certify.fresh_values(problem, result, steps=steps, T_max=T_MAX, rule=fh.Rule(warm="cold"),
+                                   window=WINDOW)
     return problem, result, samples
 
 
@@ -190,8 +192,9 @@ def test_certificates_fail_on_a_perturbed_plan(car_plan):
     # A wrong first control: the plan's tail is no longer optimal from the new x_1, so the plan's
     # value V_0 exceeds the Bellman backup c_0 + J^M(x_1) by far more than the tolerance.
     problem, result, _ = car_plan
-    bad = certify.perturbed(result, problem, [0.2, 0.02])
-    bell = certify.bellman_certificate(problem, bad, steps=(0,), T_max=T_MAX, warm="cold", window=WINDOW)
+    bad = perturbed(result, problem, [0.2, 0.02])
+    bell = certify.bellman_certificate(problem, bad, steps=(0,), T_max=T_MAX, rule=fh.Rule(warm="cold"),
+                                       window=WINDOW)
     assert not bell.passed
     assert bell.residual[0] > 1e-3 * bell.V[0]
 
@@ -199,7 +202,7 @@ def test_certificates_fail_on_a_perturbed_plan(car_plan):
 def test_hitting_time_certificate_on_case2():
     # Lemma 2 under the cold rule on T = 32..60: the first hit T* = 39 is the cheapest feasible T
     # (docs/theory.md lists the margins).
-    rep = certify.hitting_time_certificate(car(2), T_MAX, T_min=32, warm="cold")
+    rep = certify.hitting_time_certificate(car(2), T_MAX, rule=fh.Rule(warm="cold", T_min=32))
     assert rep.T_star == 39 and rep.passed, rep.message
     assert abs(rep.J_star - 4.805) < 1e-3
 
@@ -208,7 +211,7 @@ def test_hitting_time_certificate_reports_a_failure():
     # A rule under which a later horizon is cheaper must be reported as a failure: M large enough
     # that the first hit is on the expensive early part of the case-1 sweep (T = 24, phi = 9.4,
     # J^M = 300.9) while later feasible horizons cost down to about 297.2 (running 287.2 + M).
-    rep = certify.hitting_time_certificate(car(1, M=10.0), 90, T_min=20, warm="cold")
+    rep = certify.hitting_time_certificate(car(1, M=10.0), 90, rule=fh.Rule(warm="cold", T_min=20))
     assert rep.T_star == 24
     assert not rep.passed and rep.J_best < rep.J_star - 1
 
@@ -220,8 +223,8 @@ def test_m_convergence_report_on_case2():
     # T = 32 (below the measured first hit 39 of the largest M; under the cold rule T*(M) only grows
     # as M shrinks, so the window loses no hit); the full sweep from T = 1 is the slow test.
     problem = car(2)
-    sweep = fh.first_hitting_time(problem, T_MAX, T_min=32, warm="cold", stop_at_hit=False)
-    rep = certify.m_convergence(problem, (0.1, 0.01, 0.001), T_max=T_MAX, T_ref=500, warm="cold", sweep=sweep)
+    sweep = fh.first_hitting_time(problem, T_MAX, rule=fh.Rule(warm="cold", T_min=32), stop_at_hit=False)
+    rep = certify.m_convergence(problem, (0.1, 0.01, 0.001), T_max=T_MAX, T_ref=500, sweep=sweep)
     assert rep.passed, rep.message
     assert rep.T_star[0] == 39
     assert list(rep.T_star) == sorted(rep.T_star)  # T*(M) is monotone in M under the cold rule
@@ -233,7 +236,7 @@ def test_m_convergence_report_on_case2():
 @pytest.mark.slow
 @pytest.mark.parametrize("case,T_expected", [(1, 77), (2, 39)])
 def test_full_certificates_on_the_car(case, T_expected):
-    cert = certify.certify(car(case), 150, warm="cold", every=10)
+    cert = certify.certify(car(case), 150, rule=fh.Rule(warm="cold"), every=10)
     assert cert.T_star == T_expected
     assert cert.bellman.passed, cert.bellman.message
     assert cert.clf.passed, cert.clf.message
