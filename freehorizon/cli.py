@@ -3,18 +3,38 @@
     freehorizon solve car --case 1 [--json] [--out DIR]
     freehorizon list
 
-Command groups live in ``freehorizon/commands/<area>.py``; each registers its commands on the
-Typer apps defined here (``solve_app``, ``experiment_app``, ``certify_app``).
+This module defines the apps (``app`` and its groups ``solve``, ``experiment``, ``certify``) and
+registers every command group explicitly: each ``freehorizon/commands/<area>.py`` exposes
+``register(solve=..., experiment=..., certify=...)`` and imports nothing from here. A
+``ValueError`` raised by the library (a bad argument; the message names it) is printed as one
+line, ``error: <message>``, on stderr with exit code 2, like click's own usage errors.
 """
 
 from __future__ import annotations
 
-import importlib
-import pkgutil
-
 import typer
+from typer.core import TyperGroup
 
-app = typer.Typer(add_completion=False, no_args_is_help=True, help="Free-final-time optimal control (AC-OCP).")
+import freehorizon
+from freehorizon import systems
+from freehorizon.commands import car, mpc, mujoco, theory
+
+BAD_ARGUMENT_EXIT = 2  # click's exit code for usage errors
+
+
+class _Commands(TyperGroup):
+    """The root group: a ValueError from any command becomes ``error: <message>`` and exit code 2."""
+
+    def invoke(self, ctx):
+        try:
+            return super().invoke(ctx)
+        except ValueError as exc:
+            typer.echo(f"error: {' '.join(str(exc).split())}", err=True)
+            raise typer.Exit(BAD_ARGUMENT_EXIT) from None
+
+
+app = typer.Typer(cls=_Commands, add_completion=False, no_args_is_help=True,
+                  help="Free-final-time optimal control (AC-OCP).")
 solve_app = typer.Typer(no_args_is_help=True, help="Solve AC-OCP for a system and write a results folder.")
 experiment_app = typer.Typer(no_args_is_help=True, help="Run one of the paper's experiments.")
 certify_app = typer.Typer(no_args_is_help=True, help="Check the paper's theory on a computed solution.")
@@ -30,8 +50,6 @@ def main(
 ) -> None:
     """Free-final-time optimal control (AC-OCP)."""
     if cache:
-        import freehorizon
-
         freehorizon.enable_compilation_cache()
 
 
@@ -43,17 +61,9 @@ app.add_typer(certify_app, name="certify")
 @app.command("list")
 def list_systems() -> None:
     """List the registered systems."""
-    from freehorizon import systems
-
     for name in systems.names():
         typer.echo(name)
 
 
-def _load_commands() -> None:
-    import freehorizon.commands as pkg
-
-    for info in sorted(pkgutil.iter_modules(pkg.__path__), key=lambda i: i.name):
-        importlib.import_module(f"freehorizon.commands.{info.name}")
-
-
-_load_commands()
+for _area in (car, mpc, mujoco, theory):
+    _area.register(solve=solve_app, experiment=experiment_app, certify=certify_app)

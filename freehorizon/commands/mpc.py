@@ -10,42 +10,15 @@ Progress goes to stderr, so ``--json`` prints exactly one JSON object on stdout.
 
 from __future__ import annotations
 
-import json
 import pathlib
-from contextlib import contextmanager
 
 import typer
 
-from freehorizon.cli import experiment_app
+from freehorizon.commands._common import comma_list, rich_progress, write_results, write_text
+from freehorizon.experiments import mpc as mpc_experiment
+from freehorizon.report.plots import mpc as mpc_plots
 
 
-@contextmanager
-def _progress(total: int):
-    from rich.console import Console
-    from rich.progress import BarColumn, Progress, TextColumn, TimeElapsedColumn
-
-    bar = Progress(TextColumn("{task.description}"), BarColumn(), TimeElapsedColumn(), console=Console(stderr=True))
-    with bar:
-        task = bar.add_task("starting", total=total)
-        first = [True]
-
-        def note(label: str) -> None:
-            if not first[0]:
-                bar.advance(task)
-            first[0] = False
-            bar.update(task, description=label)
-
-        yield note
-        bar.update(task, completed=total)
-
-
-def _write(out: pathlib.Path, name: str, text: str) -> str:
-    path = out / name
-    path.write_text(text)
-    return str(path)
-
-
-@experiment_app.command("mpc")
 def mpc_command(
     case: int = typer.Option(1, "--case", help="Car case 1 or 2 (paper Table I)."),
     steps: int = typer.Option(200, help="Run length; the grid goes up to it (paper: 200)."),
@@ -55,32 +28,18 @@ def mpc_command(
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/mpc-case<case>)."),
 ) -> None:
     """Paper Table II: ours vs MPC-N on the car; transfer times, costs vs T, solver time."""
-    from freehorizon.experiments import mpc as exp
-    from freehorizon.plots_mpc import plot_table2, plot_table2_paths, plot_table2_phi
-
-    Ns = tuple(int(v) for v in horizons.split(",") if v.strip())
-    with _progress(4 + len(Ns)) as note:
-        result = exp.table2(case, steps=steps, grid_step=grid_step, horizons=Ns, progress=note)
+    Ns = comma_list(horizons, int, "horizons")
+    with rich_progress(transient=json_out) as progress:
+        result = mpc_experiment.table2(case, steps=steps, grid_step=grid_step, horizons=Ns, progress=progress)
     out = pathlib.Path(out or f"results/mpc-case{case}")
     out.mkdir(parents=True, exist_ok=True)
-    payload = result.as_dict()
-    payload["files"] = [
-        _write(out, "table.md", exp.table2_markdown(result)),
-        _write(out, "table.csv", exp.table2_csv(result)),
-    ]
-    for name, fn in (("costs.png", plot_table2), ("phi_steps.png", plot_table2_phi), ("paths.png", plot_table2_paths)):
-        fn(result, out / name)
-        payload["files"].append(str(out / name))
-    payload["files"].append(str(out / "result.json"))
-    (out / "result.json").write_text(json.dumps(payload, indent=2))
-    if json_out:
-        typer.echo(json.dumps(payload))
-    else:
-        typer.echo(exp.table2_markdown(result))
-        typer.echo(f"wrote {out}")
+    markdown = mpc_experiment.table2_markdown(result)
+    files = [write_text(out / "table.md", markdown),
+             write_text(out / "table.csv", mpc_experiment.table2_csv(result)),
+             *mpc_plots.save_table2_figures(result, out)]
+    write_results(out, result, files, json_out, markdown)
 
 
-@experiment_app.command("disturbance")
 def disturbance_command(
     case: int = typer.Option(1, "--case", help="Car case 1 or 2."),
     trials: int = typer.Option(20, help="Seeded trials per noise level (>= 1)."),
@@ -93,27 +52,22 @@ def disturbance_command(
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/disturbance-case<case>)."),
 ) -> None:
     """Process noise on the plant: ours (with and without re-solve) vs MPC-N over seeded trials."""
-    from freehorizon.experiments import mpc as exp
-    from freehorizon.plots_mpc import plot_disturbance
-
-    Ns = tuple(int(v) for v in horizons.split(",") if v.strip())
-    lv = tuple(float(v) for v in levels.split(",") if v.strip())
-    with _progress(1 + len(lv) * trials * (2 + len(Ns))) as note:
-        result = exp.disturbance(
-            case, levels=lv, trials=trials, seed=seed, steps=steps, horizons=Ns, drift_tol=drift_tol, progress=note
-        )
+    Ns = comma_list(horizons, int, "horizons")
+    lv = comma_list(levels, float, "levels")
+    with rich_progress(transient=json_out) as progress:
+        result = mpc_experiment.disturbance(case, levels=lv, trials=trials, seed=seed, steps=steps, horizons=Ns,
+                                            drift_tol=drift_tol, progress=progress)
     out = pathlib.Path(out or f"results/disturbance-case{case}")
     out.mkdir(parents=True, exist_ok=True)
-    payload = result.as_dict()
-    payload["files"] = [
-        _write(out, "table.md", exp.disturbance_markdown(result)),
-        _write(out, "table.csv", exp.disturbance_csv(result)),
-    ]
-    plot_disturbance(result, out / "disturbance.png")
-    payload["files"] += [str(out / "disturbance.png"), str(out / "result.json")]
-    (out / "result.json").write_text(json.dumps(payload, indent=2))
-    if json_out:
-        typer.echo(json.dumps(payload))
-    else:
-        typer.echo(exp.disturbance_markdown(result))
-        typer.echo(f"wrote {out}")
+    markdown = mpc_experiment.disturbance_markdown(result)
+    files = [write_text(out / "table.md", markdown),
+             write_text(out / "table.csv", mpc_experiment.disturbance_csv(result)),
+             out / "disturbance.png"]
+    mpc_plots.plot_disturbance(result, out / "disturbance.png")
+    write_results(out, result, files, json_out, markdown)
+
+
+def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:
+    """Add ``experiment mpc`` and ``experiment disturbance`` to the command line's apps."""
+    experiment.command("mpc")(mpc_command)
+    experiment.command("disturbance")(disturbance_command)

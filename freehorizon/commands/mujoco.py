@@ -7,70 +7,48 @@ Each command is one call of :func:`freehorizon.experiments.mujoco.sweep` on the 
 system, then writes the results folder: ``result.json`` (tables, the plan), ``sweep.png`` (J_T
 and phi(x_T) against T), ``plan.gif`` with ``--video``, and per-T checkpoints (``grid/``,
 ``exact/``: a killed run, rerun with the same flags, resumes; rerun with only a larger
-``--t-max``, it extends the sweep). Progress (rich, with ETA) goes to
-stderr, so ``--json`` prints exactly one JSON object on stdout. Without OpenGL, ``--video``
-prints why and the rest of the run is unaffected.
+``--t-max``, it extends the sweep). Progress (rich, with ETA) goes to stderr, so ``--json``
+prints exactly one JSON object on stdout (without the plan's ``xs``/``us``, which
+``result.json`` keeps). Without OpenGL, ``--video`` prints why and the rest of the run is
+unaffected.
 """
 
 from __future__ import annotations
 
-import json
 from pathlib import Path
 
 import typer
 
-from freehorizon.cli import solve_app
+from freehorizon.commands._common import rich_progress, write_results
+from freehorizon.experiments.mujoco import SweepConfig, sweep
+from freehorizon.report.plots.mujoco import plot_sweep
+from freehorizon.report.serialize import to_jsonable
 
 
-def _run(system, config, out: Path, video: bool, as_json: bool, camera) -> None:
-    from rich.console import Console
-    from rich.progress import BarColumn, MofNCompleteColumn, Progress, TextColumn, TimeElapsedColumn, TimeRemainingColumn
-
-    from freehorizon.experiments import mujoco as exp
-
+def _run(system, config: SweepConfig, out: Path, video: bool, as_json: bool, camera: str) -> None:
     out.mkdir(parents=True, exist_ok=True)
-    err = Console(stderr=True)
-    n_grid = config.T_max // config.grid_step
-    with Progress(TextColumn("[bold]{task.description}"), BarColumn(), MofNCompleteColumn(),
-                  TextColumn("{task.fields[info]}"), TimeElapsedColumn(), TimeRemainingColumn(),
-                  console=err, transient=as_json) as bar:
-        tasks = {"grid": bar.add_task("grid pass", total=n_grid, info=""),
-                 "exact": bar.add_task("exact pass", total=config.grid_step if config.exact else 0, info="")}
-
-        def progress(name, T, row):
-            bar.advance(tasks[name])
-            bar.update(tasks[name], info=f"T={T} phi={row.phi_T:.3g} J={row.J_T:.4g}")
-
-        result = exp.sweep(system, config=config, out=out, progress=progress)
-    exp.plot_sweep(result, out / "sweep.png")
-    files = [str(out / "result.json"), str(out / "sweep.png")]
+    with rich_progress(transient=as_json) as progress:
+        result = sweep(system, config=config, out=out, progress=progress)
+    payload = to_jsonable(result)
+    plot_sweep(payload, out / "sweep.png")
+    files = [out / "sweep.png"]
     if video:
-        from freehorizon.video import NoGLError, render_plan
+        from freehorizon.report.video import NoGLError, render_plan  # needs mujoco's renderer and Pillow
 
         try:
-            files.append(str(render_plan(system, result["xs"], out / "plan.gif", camera=camera)))
+            files.append(render_plan(system, payload["xs"], out / "plan.gif", camera=camera))
         except NoGLError as exc:
-            err.print(f"[yellow]--video skipped:[/yellow] {exc}")
-    (out / "result.json").write_text(json.dumps(result))
-    summary = {k: v for k, v in result.items() if k not in ("xs", "us")}
-    summary["files"] = files
-    if as_json:
-        typer.echo(json.dumps(summary))
-        return
-    typer.echo(f"{result['name']} (control step {result['dt']:g} s): status {result['status']}")
-    typer.echo(f"  T* grid ({config.grid_step}-step)  {result['T_grid']}")
-    typer.echo(f"  T* (1-step)          {result['T_star']}")
-    typer.echo(f"  J^M                  {result['J_M']}")
-    typer.echo(f"  results              {out}/  ({result['seconds']:.0f} s)")
+            typer.echo(f"--video skipped: {exc}", err=True)
+    summary = "\n".join([
+        f"{payload['name']} (control step {payload['dt']:g} s): status {payload['status']}",
+        f"  T* grid ({config.grid_step}-step)  {payload['T_grid']}",
+        f"  T* (1-step)          {payload['T_star']}",
+        f"  J^M                  {payload['J_M']}",
+        f"  seconds              {payload['seconds']:.0f}",
+    ])
+    write_results(out, payload, files, as_json, summary, stdout_omits=("xs", "us"))
 
 
-def _config(grid_step, t_max, max_iter, exact):
-    from freehorizon.experiments.mujoco import SweepConfig
-
-    return SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
-
-
-@solve_app.command("fish")
 def solve_fish(
     case: int = typer.Option(1, "--case", help="1: torso (y, z) = (0.5, 0.25), upright; 2: (-0.2, -0.1), yawed 240 deg."),
     substeps: int = typer.Option(5, "--substeps", help="Physics steps (0.004 s) per control step."),
@@ -85,14 +63,13 @@ def solve_fish(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ) -> None:
     """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
-    from freehorizon.systems.fish import fish
+    from freehorizon.systems.fish import fish  # imports mujoco, an optional dependency
 
     system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding)
-    _run(system, _config(grid_step, t_max, max_iter, exact), Path(out or f"results/fish-case{case}"), video, as_json,
-         "tracking_x")
+    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
+    _run(system, config, Path(out or f"results/fish-case{case}"), video, as_json, "tracking_x")
 
 
-@solve_app.command("swimmer")
 def solve_swimmer(
     links: int = typer.Option(6, "--links", help="3 or 6 links."),
     substeps: int = typer.Option(10, "--substeps", help="Physics steps (0.002 s) per control step."),
@@ -107,8 +84,14 @@ def solve_swimmer(
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ) -> None:
     """AC-OCP on dm_control's swimmer: the nose to the target; write a results folder."""
-    from freehorizon.systems.swimmer import swimmer
+    from freehorizon.systems.swimmer import swimmer  # imports mujoco, an optional dependency
 
     system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding)
-    _run(system, _config(grid_step, t_max, max_iter, exact), Path(out or f"results/swimmer{links}"), video, as_json,
-         "tracking1")
+    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
+    _run(system, config, Path(out or f"results/swimmer{links}"), video, as_json, "tracking1")
+
+
+def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:
+    """Add ``solve fish`` and ``solve swimmer`` to the command line's apps."""
+    solve.command("fish")(solve_fish)
+    solve.command("swimmer")(solve_swimmer)

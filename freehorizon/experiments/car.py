@@ -2,21 +2,21 @@
 
 ``run(case)`` returns a frozen :class:`CarExperiment`: the exact first-hitting-time search
 (1-step resolution), the paper's 10-step grid sweep continued to ``T_max`` (the curves past
-T*), and the infinite-horizon reference (horizon 500, no terminal cost). ``save`` writes a
-results folder: ``result.json``, ``trajectory.csv`` and the figures.
+T*), and the infinite-horizon reference (horizon 500, no terminal cost). ``as_dict()`` is the
+summary that ``result.json`` holds; ``trajectory_csv`` is the plan at T* as CSV; the figures are
+:mod:`freehorizon.report.plots.car`.
 """
 
 from __future__ import annotations
 
 import csv
 import dataclasses
-import json
+import io
 import time
-from pathlib import Path
-from typing import Callable
 
-from freehorizon.horizon import HorizonResult, first_hitting_time, reference_solve
+from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
 from freehorizon.ilqr import Options, Solution
+from freehorizon.progress import Progress, report
 from freehorizon.systems.car import car
 
 
@@ -29,7 +29,8 @@ class CarExperiment:
     reference: Solution
     seconds: dict
 
-    def summary(self) -> dict:
+    def as_dict(self) -> dict:
+        """The summary written to ``result.json`` (plain values; ``to_jsonable`` converts the rest)."""
         e = self.exact
         return {
             "system": "car",
@@ -38,13 +39,13 @@ class CarExperiment:
             "T_star_grid": self.T_star_grid,
             "J_M": e.J_M,
             "phi_T_star": e.phi_T_star,
-            "status": e.status.value,
+            "status": e.status,
             "J_reference": self.reference.total_cost,
             "reference_T": self.reference.T,
             "M": e.M,
             "T_max": e.T_max,
-            "per_T": e.per_T(),
-            "per_T_grid": self.grid.per_T(),
+            "per_T": e.table,
+            "per_T_grid": self.grid.table,
             "seconds": self.seconds,
         }
 
@@ -56,16 +57,21 @@ def run(
     grid_step: int = 10,
     reference_T: int = 500,
     options: Options | None = None,
-    progress: Callable | None = None,
+    progress: Progress | None = None,
 ) -> CarExperiment:
+    """The exact search (events of stage "horizon"), the grid sweep ("grid sweep") and the reference."""
     problem = car(case)
     t0 = time.perf_counter()
     exact = first_hitting_time(problem, T_max, options=options, progress=progress)
     t1 = time.perf_counter()
-    grid = first_hitting_time(problem, T_max, mode="grid", grid_step=grid_step, stop_at_hit=False, options=options)
+    report(progress, "grid sweep", 0, 1, f"T = {grid_step}, {2 * grid_step}, ... <= {T_max}")
+    grid = first_hitting_time(problem, T_max, rule=Rule(grid_step=grid_step), stop_at_hit=False, options=options)
     t2 = time.perf_counter()
+    report(progress, "grid sweep", 1, 1, f"T* on the grid: {grid.T_star}")
+    report(progress, "reference", 0, 1, f"T = {reference_T}, phi = 0")
     reference = reference_solve(problem, reference_T, options=options)
     t3 = time.perf_counter()
+    report(progress, "reference", 1, 1, f"J = {reference.total_cost:.6g}")
     return CarExperiment(
         case=case,
         exact=exact,
@@ -76,24 +82,13 @@ def run(
     )
 
 
-def save(exp: CarExperiment, out: Path) -> dict:
-    """Write result.json, trajectory.csv and the figures into ``out``; return the summary."""
-    from freehorizon import plots
-
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    summary = exp.summary()
-    (out / "result.json").write_text(json.dumps(summary, indent=1))
+def trajectory_csv(exp: CarExperiment) -> str:
+    """The plan at T*: one row per k = 0..T*, columns k, p_x, p_y, theta, v, a, delta (u empty at k = T*)."""
     sol = exp.exact.solution
-    with open(out / "trajectory.csv", "w", newline="") as fh:
-        w = csv.writer(fh)
-        w.writerow(["k", "p_x", "p_y", "theta", "v", "a", "delta"])
-        for k in range(sol.T + 1):
-            u = sol.us[k] if k < sol.T else ["", ""]
-            w.writerow([k, *sol.xs[k], *u])
-    plots.cost_vs_T(exp.exact.table, exp.grid.table, exp.reference.total_cost, out / "total_cost.png",
-                    title=f"Car case {exp.case}: total cost vs T")
-    plots.terminal_cost_vs_T(exp.exact.table, exp.grid.table, exp.exact.M, out / "terminal_cost.png",
-                             title=f"Car case {exp.case}: terminal cost vs T")
-    plots.car_path(sol.xs, exp.reference.xs, out / "path.png", title=f"Car case {exp.case}: path (T* = {sol.T})")
-    return summary
+    text = io.StringIO(newline="")
+    w = csv.writer(text)
+    w.writerow(["k", "p_x", "p_y", "theta", "v", "a", "delta"])
+    for k in range(sol.T + 1):
+        u = sol.us[k] if k < sol.T else ["", ""]
+        w.writerow([k, *sol.xs[k], *u])
+    return text.getvalue()

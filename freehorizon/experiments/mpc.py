@@ -9,10 +9,10 @@ with the first entry time into Omega_M = {phi <= M} at 1-step resolution and on 
 paper's transfer time), the time it *settles* (enters and never leaves again within the run),
 and the solver time spent until entry. Policies:
 
-* ``ours``: the paper's procedure, ``first_hitting_time(problem, steps, mode="grid")`` (T* on
+* ``ours``: the paper's procedure, ``first_hitting_time(problem, steps, rule=Rule(grid_step=10))`` (T* on
   the 10-step grid), run as :class:`~freehorizon.policy.Policy` (plan + feedback gains, then the
   car's brake-to-stop terminal policy).
-* ``ours-exact``: T* at 1-step resolution, ``first_hitting_time(problem, T_max, T_min=10)``
+* ``ours-exact``: T* at 1-step resolution, ``first_hitting_time(problem, T_max, rule=Rule(T_min=10))``
   (the search starts at T = 10: a warm chain from T = 1 lands on a worse branch on case 1).
 * ``MPC-N`` for N in ``horizons``: :func:`freehorizon.mpc.run_mpc`, every step solved to convergence.
 * ``ours+MPC-20 after T*`` (not in the paper): the ``ours`` plan, then MPC-20 instead of braking.
@@ -31,14 +31,17 @@ steps after entry spent in Omega_M, and solver seconds.
 from __future__ import annotations
 
 import dataclasses
+import itertools
 import time
 from typing import Callable
 
 import numpy as np
 
-from freehorizon.horizon import first_hitting_time, reference_solve
+from freehorizon.horizon import Rule, first_hitting_time, reference_solve
 from freehorizon.mpc import MPC, run_mpc
-from freehorizon.policy import Policy, Resolve, Trajectory, simulate
+from freehorizon.policy import Policy, Resolve
+from freehorizon.progress import Progress, report
+from freehorizon.simulate import Trajectory, simulate
 from freehorizon.systems import car as car_system
 
 # Paper, Table II: transfer time into Omega_M (steps, on the 10-step grid).
@@ -46,13 +49,6 @@ PAPER_TRANSFER_TIMES = {
     1: {"ours": 80, "MPC-20": 70, "MPC-40": 130, "MPC-80": 130},
     2: {"ours": 40, "MPC-20": 60, "MPC-40": 90, "MPC-80": 90},
 }
-
-
-def default_config() -> dict:
-    """Defaults of :func:`table2` (documented ranges in its docstring)."""
-    return dict(
-        steps=200, grid_step=10, horizons=(20, 40, 80), T_max_exact=150, T_min_exact=10, reference_T=500, terminal_mpc=20
-    )
 
 
 @dataclasses.dataclass(frozen=True)
@@ -78,9 +74,6 @@ class PolicyRow:
     compile_seconds: float
     paper_transfer: int | None
 
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
 
 @dataclasses.dataclass(frozen=True)
 class Table2Result:
@@ -92,13 +85,18 @@ class Table2Result:
     trajectories: dict  # name -> Trajectory (not serialized)
 
     def as_dict(self) -> dict:
-        return dict(
-            case=self.case,
-            grid=list(self.grid),
-            M=self.M,
-            reference_cost=self.reference_cost,
-            rows=[r.as_dict() for r in self.rows],
-        )
+        """What result.json holds: everything but the trajectories."""
+        return dict(case=self.case, grid=self.grid, M=self.M, reference_cost=self.reference_cost, rows=self.rows)
+
+
+def _counter(progress: Progress | None, stage: str, total: int) -> Callable[[str], None]:
+    """``note(info)``: one ProgressEvent of ``stage`` as each unit of work starts (done = units before it)."""
+    done = itertools.count()
+
+    def note(info: str) -> None:
+        report(progress, stage, next(done), total, info)
+
+    return note
 
 
 def settle_time(traj: Trajectory) -> int | None:
@@ -148,7 +146,7 @@ def table2(
     T_min_exact: int = 10,
     reference_T: int = 500,
     terminal_mpc: int | None = 20,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> Table2Result:
     """Reproduce Table II and Fig. 4 for car case 1 or 2 (module docstring).
 
@@ -156,8 +154,8 @@ def table2(
     horizons: MPC horizons N (paper: 20, 40, 80). T_max_exact, T_min_exact: the 1-step search
     range. reference_T: the infinite-horizon reference horizon (paper: 500). terminal_mpc: if not
     None, one more row, ``ours`` with MPC-``terminal_mpc`` as the terminal policy after T* (not in
-    the paper: it shows what replanning inside Omega_M buys over braking). progress: called with a
-    label before each policy.
+    the paper: it shows what replanning inside Omega_M buys over braking). progress: one event
+    (stage "table II") as each policy starts, one as the reference starts, one at the end.
     """
     if case not in PAPER_TRANSFER_TIMES:
         raise ValueError(f"`case` must be 1 or 2; got {case!r}")
@@ -166,12 +164,12 @@ def table2(
     problem = car_system.car(case)
     paper = PAPER_TRANSFER_TIMES[case]
     grid = tuple(range(grid_step, steps + 1, grid_step))
-    note = progress or (lambda label: None)
+    note = _counter(progress, "table II", 2 + len(horizons) + (terminal_mpc is not None) + 1)
     rows, trajs = [], {}
 
     searches = (
-        ("ours", lambda: first_hitting_time(problem, steps, mode="grid", grid_step=grid_step)),
-        ("ours-exact", lambda: first_hitting_time(problem, T_max_exact, T_min=T_min_exact)),
+        ("ours", lambda: first_hitting_time(problem, steps, rule=Rule(grid_step=grid_step))),
+        ("ours-exact", lambda: first_hitting_time(problem, T_max_exact, rule=Rule(T_min=T_min_exact))),
     )
     plans = {}
     for name, search in searches:
@@ -206,6 +204,7 @@ def table2(
         )
     note("reference")
     reference = reference_solve(problem, reference_T)
+    note("done")
     return Table2Result(case, grid, tuple(rows), reference.total_cost, problem.M, trajs)
 
 
@@ -276,9 +275,6 @@ class DisturbanceRow:
     resolves: float
     resolve_failures: float
 
-    def as_dict(self) -> dict:
-        return dataclasses.asdict(self)
-
 
 @dataclasses.dataclass(frozen=True)
 class DisturbanceResult:
@@ -293,16 +289,9 @@ class DisturbanceResult:
     samples: dict  # (level, policy) -> dict of per-trial arrays (cost, entry, in_set, seconds)
 
     def as_dict(self) -> dict:
-        return dict(
-            case=self.case,
-            levels=list(self.levels),
-            noise_scale=list(self.noise_scale),
-            trials=self.trials,
-            seed=self.seed,
-            steps=self.steps,
-            nominal_cost=self.nominal_cost,
-            rows=[r.as_dict() for r in self.rows],
-        )
+        """What result.json holds: everything but the per-trial samples."""
+        return dict(case=self.case, levels=self.levels, noise_scale=self.noise_scale, trials=self.trials,
+                    seed=self.seed, steps=self.steps, nominal_cost=self.nominal_cost, rows=self.rows)
 
 
 def disturbance(
@@ -316,7 +305,7 @@ def disturbance(
     noise_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0),
     drift_tol: float = 0.1,
     max_resolves: int = 5,
-    progress: Callable[[str], None] | None = None,
+    progress: Progress | None = None,
 ) -> DisturbanceResult:
     """Process-noise experiment on car case 1 or 2 (module docstring).
 
@@ -324,7 +313,7 @@ def disturbance(
     about 0.01 m and 0.1 m/s wide, so 1e-3 .. 1e-2 spans "mostly inside" to "mostly outside".
     trials: >= 1 (the issue asks for >= 20; tests use 1-2). seed: the trial draws are
     ``default_rng([seed, level index, trial])``. drift_tol, max_resolves: the re-solve rule of
-    ``ours-resolve`` (``Resolve(drift_tol=..., mode="grid", T_max=steps)``, sharing the plan's
+    ``ours-resolve`` (``Resolve(drift_tol=..., rule=Rule(grid_step=10), T_max=steps)``, sharing the plan's
     compiled program).
     """
     if trials < 1:
@@ -334,10 +323,10 @@ def disturbance(
     scale = np.asarray(noise_scale, dtype=np.float64)
     if scale.shape != (n,):
         raise ValueError(f"`noise_scale` must have {n} entries; got {scale.shape}")
-    note = progress or (lambda label: None)
+    note = _counter(progress, "disturbance", 1 + len(levels) * trials * (2 + len(horizons)))
     note("plan")
-    plan = first_hitting_time(problem, steps, mode="grid")
-    rule = Resolve(on_exit=True, drift_tol=drift_tol, T_max=steps, mode="grid", max_resolves=max_resolves)
+    plan = first_hitting_time(problem, steps, rule=Rule(grid_step=10))
+    rule = Resolve(on_exit=True, drift_tol=drift_tol, T_max=steps, rule=Rule(grid_step=10), max_resolves=max_resolves)
     policies: dict[str, Callable[[], Callable]] = {
         "ours": lambda: Policy.from_horizon(problem, plan),
         "ours-resolve": lambda: Policy.from_horizon(problem, plan, resolve=rule),
@@ -393,6 +382,7 @@ def disturbance(
                     resolve_failures=float(np.mean(arr["failures"])),
                 )
             )
+    note("done")
     return DisturbanceResult(
         case, tuple(float(v) for v in levels), tuple(float(s) for s in scale), trials, seed, steps,
         plan.J_M, tuple(rows), samples,
@@ -420,7 +410,7 @@ def disturbance_markdown(result: DisturbanceResult) -> str:
 
 
 def disturbance_csv(result: DisturbanceResult) -> str:
-    rows = [r.as_dict() for r in result.rows]
+    rows = [dataclasses.asdict(r) for r in result.rows]
     keys = list(rows[0])
     out = [",".join(keys)]
     for r in rows:

@@ -15,38 +15,25 @@
 3. :func:`discount_experiment` (Section IV, final remark): for each beta, which car starts on a
    grid around the target reach Omega_M within T_max under D-ACOCP, and when.
 
-Each returns a frozen dataclass with ``as_dict()`` (JSON-ready); plots are free functions below.
+Each returns a frozen dataclass (written by ``freehorizon.report.serialize.to_jsonable``) and
+reports progress as :class:`freehorizon.progress.ProgressEvent` s; the figures are
+:mod:`freehorizon.report.plots.theory`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import math
-from typing import Callable, Sequence
+from typing import Sequence
 
 import numpy as np
 
-from freehorizon.costs import zero_terminal_cost
-from freehorizon.horizon import first_hitting_time, reference_solve
+from freehorizon._checks import check_int
+from freehorizon.certify import MConvergenceReport, m_convergence
+from freehorizon.horizon import Rule, acocp_cost, first_hitting_time, reference_problem, reference_solve
 from freehorizon.ilqr import Options, solve
 from freehorizon.problem import Problem
-
-
-def _jsonable(obj):
-    if dataclasses.is_dataclass(obj):
-        return {k: _jsonable(v) for k, v in dataclasses.asdict(obj).items()}
-    if isinstance(obj, dict):
-        return {str(k): _jsonable(v) for k, v in obj.items()}
-    if isinstance(obj, (list, tuple)):
-        return [_jsonable(v) for v in obj]
-    if isinstance(obj, np.ndarray):
-        return _jsonable(obj.tolist())
-    if isinstance(obj, (np.floating, float)):
-        v = float(obj)
-        return v if math.isfinite(v) else None
-    if isinstance(obj, np.integer):
-        return int(obj)
-    return obj
+from freehorizon.progress import Progress, report
+from freehorizon.systems.car import TARGET, car
 
 
 # ----------------------------------------------------------------------------- 1. LQR-terminal sweeps
@@ -91,9 +78,6 @@ class LQRSweep:
     T_hit: int | None
     M: float
 
-    def as_dict(self) -> dict:
-        return _jsonable(self)
-
 
 def lqr_sweep(
     problem: Problem,
@@ -105,7 +89,7 @@ def lqr_sweep(
     match_rtol: float = 1e-3,
     capacity: int | None = None,
     options: Options | None = None,
-    progress: Callable[[int], None] | None = None,
+    progress: Progress | None = None,
 ) -> LQRSweep:
     """Sweep T with phi = ``lqr.terminal_cost`` (``problem`` must use it) and score transfer + LQR tail.
 
@@ -116,7 +100,7 @@ def lqr_sweep(
       T_ref: the reference horizon (phi = 0). tail_steps: the length of the LQR tail (>= 1).
       match_rtol: "reaches the long-horizon cost" means total <= (1 + match_rtol) J_ref.
     """
-    from freehorizon.lqr import policy_rollout
+    from freehorizon.simulate import simulate
 
     Ts = tuple(sorted(int(t) for t in Ts))
     if not Ts or Ts[0] < 1:
@@ -125,7 +109,8 @@ def lqr_sweep(
     rows, best, tails = [], None, {}
     for T in Ts:
         sol = solve(problem, T, options=options, capacity=capacity)
-        _, us_tail, costs = policy_rollout(problem, lqr.policy, sol.xs[-1], tail_steps)
+        run = simulate(problem, lqr.policy, tail_steps, x0=sol.xs[-1], jit=True)
+        us_tail, costs = run.us, run.c
         beta_T = problem.beta**T
         tail = float(beta_T * np.sum(problem.beta ** np.arange(tail_steps) * costs))
         total = sol.running_cost + tail
@@ -135,8 +120,7 @@ def lqr_sweep(
         tails[T] = (sol.us, us_tail)
         if np.isfinite(total) and (best is None or total < best[1]):
             best = (T, total)
-        if progress is not None:
-            progress(T)
+        report(progress, "lqr sweep", len(rows), len(Ts), f"T={T} total={total:.6g}")
     ref_cold = reference_solve(problem, T_ref, options=options)
     J_ref_warm = float("inf")
     if best is not None:
@@ -144,7 +128,7 @@ def lqr_sweep(
         us_init = np.concatenate([us_plan, us_tail])[:T_ref]
         if us_init.shape[0] < T_ref:
             us_init = np.concatenate([us_init, np.zeros((T_ref - us_init.shape[0], problem.control_dim))])
-        zero_phi = ref_cold_problem(problem)
+        zero_phi = reference_problem(problem)
         J_ref_warm = solve(zero_phi, T_ref, us_init, options=options).total_cost
     # The swing-up branch is the infinite-horizon candidate: the zero-control reference may stay near
     # the hanging equilibrium, whose cost grows without bound with the horizon.
@@ -153,11 +137,6 @@ def lqr_sweep(
     T_hit = next((r.T for r in rows if r.phi_T <= problem.M), None)
     return LQRSweep(problem.name, tuple(map(float, problem.x0)), tuple(rows), T_ref, ref_cold.total_cost, J_ref_warm,
                     J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M)
-
-
-def ref_cold_problem(problem: Problem) -> Problem:
-    """``problem`` with phi = 0 (the reference's FH-OCP); the zero callable is shared (one compile)."""
-    return problem.replace(terminal_cost=zero_terminal_cost)
 
 
 def system_sweep(name: str, **kwargs) -> LQRSweep:
@@ -172,72 +151,27 @@ def system_sweep(name: str, **kwargs) -> LQRSweep:
     return lqr_sweep(problem, lqr, **kwargs)
 
 
-def plot_lqr_sweep(sweeps: Sequence[LQRSweep], path) -> None:
-    """Total / transfer / tail cost against T, one panel per sweep, the reference dashed."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, axes = plt.subplots(1, len(sweeps), figsize=(4.5 * len(sweeps), 3.5), squeeze=False)
-    for ax, sw in zip(axes[0], sweeps):
-        T = [r.T for r in sw.rows]
-        ax.plot(T, [r.total for r in sw.rows], "o-", label="transfer + LQR tail")
-        ax.plot(T, [r.transfer for r in sw.rows], "s--", ms=3, label="transfer")
-        ax.axhline(sw.J_ref, color="k", ls=":", label=f"T={sw.T_ref}, phi=0 (best start)")
-        if np.isfinite(sw.J_ref_cold) and sw.J_ref_cold != sw.J_ref:
-            ax.axhline(sw.J_ref_cold, color="r", ls=":", label=f"T={sw.T_ref}, phi=0 (zero start)")
-        ax.set_yscale("log")
-        ax.set_xlabel("T (steps)")
-        ax.set_title(f"{sw.system}")
-        ax.legend(fontsize=7)
-    axes[0][0].set_ylabel("cost")
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
-
-
 # ----------------------------------------------------------------------------- 2. M -> 0
 
 
 DEFAULT_MS = (1.0, 0.3, 0.1, 0.03, 0.01, 0.003, 0.001, 0.0003)
 
 
+@dataclasses.dataclass(frozen=True)
+class MConvergenceExperiment:
+    """Theorem 1 on the car cases: ``cases[case]`` is that case's :class:`~freehorizon.certify.MConvergenceReport`."""
+
+    cases: dict[int, MConvergenceReport]
+
+
 def m_convergence_experiment(cases: Sequence[int] = (1, 2), *, Ms: Sequence[float] = DEFAULT_MS, T_max: int = 150,
-                             T_ref: int = 500, warm: str = "cold", rtol: float = 1e-2, progress=None) -> dict:
-    """Theorem 1 on the car: {case: :class:`freehorizon.certify.MConvergenceReport`}."""
-    from freehorizon.certify import m_convergence
-    from freehorizon.systems.car import car
-
-    return {int(c): m_convergence(car(int(c)), Ms, T_max=T_max, T_ref=T_ref, warm=warm, rtol=rtol, progress=progress)
-            for c in cases}
-
-
-def plot_m_convergence(reports: dict, path) -> None:
-    """|J^M(x0) - J*| against M (log-log) per case, and T*(M)."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    fig, (ax1, ax2) = plt.subplots(1, 2, figsize=(9, 3.5))
-    for case, rep in reports.items():
-        M = [m for m, g in zip(rep.M, rep.gap) if g is not None]
-        g = [abs(x) for x in rep.gap if x is not None]
-        ax1.loglog(M, g, "o-", label=f"case {case} (J* = {rep.J_ref:.5g})")
-        ax2.semilogx(M, [t for t in rep.T_star if t is not None], "o-", label=f"case {case}")
-    ax1.loglog(rep.M, rep.M, "k:", label="gap = M")
-    ax1.set_xlabel("M")
-    ax1.set_ylabel("|J^M(x0) - J*|")
-    ax1.invert_xaxis()
-    ax1.legend(fontsize=7)
-    ax2.set_xlabel("M")
-    ax2.set_ylabel("T*(M) (steps)")
-    ax2.invert_xaxis()
-    ax2.legend(fontsize=7)
-    fig.tight_layout()
-    fig.savefig(path, dpi=120)
-    plt.close(fig)
+                             T_ref: int = 500, rule: Rule = Rule(warm="cold"), rtol: float = 1e-2,
+                             progress: Progress | None = None) -> MConvergenceExperiment:
+    """Theorem 1 on the car: :func:`freehorizon.certify.m_convergence` per case under ``rule``
+    (default: every horizon from zero controls); its events go to ``progress``."""
+    return MConvergenceExperiment({
+        int(c): m_convergence(car(int(c)), Ms, T_max=T_max, T_ref=T_ref, rule=rule, rtol=rtol, progress=progress)
+        for c in cases})
 
 
 # ----------------------------------------------------------------------------- 3. the discount
@@ -267,9 +201,6 @@ class DiscountResult:
     reached: dict
     n_starts: int
 
-    def as_dict(self) -> dict:
-        return _jsonable(self)
-
 
 def discount_experiment(
     betas: Sequence[float] = DEFAULT_BETAS,
@@ -281,7 +212,7 @@ def discount_experiment(
     T_max: int = 120,
     grid_step: int = 10,
     options: Options | None = None,
-    progress: Callable[[float, int], None] | None = None,
+    progress: Progress | None = None,
 ) -> DiscountResult:
     """For each beta, run D-ACOCP from every start of an ``n_grid`` x ``n_grid`` grid around the car target.
 
@@ -289,13 +220,11 @@ def discount_experiment(
       betas: discounts in (0, 1]. n_grid: points per axis (>= 2; cost grows as n_grid^2 len(betas)).
       extent: the grid spans offsets in [-extent, extent] metres on both axes.
       heading, speed: theta and v of every start (default: at rest, facing +x).
-      T_max, grid_step: the search is :func:`first_hitting_time` with ``mode="grid"`` (the paper's
-        10-step grid, each horizon warm-started from the previous grid solution), T <= T_max.
+      T_max, grid_step: the search is :func:`first_hitting_time` under ``Rule(grid_step=grid_step)``
+        (the paper's 10-step grid, each horizon warm-started from the previous grid solution), T <= T_max.
+      progress: one event (stage "discount") per finished row of starts.
     """
-    from freehorizon.systems.car import TARGET, car
-
-    if not isinstance(n_grid, (int, np.integer)) or n_grid < 2:
-        raise ValueError(f"`n_grid` must be an integer >= 2; got {n_grid!r}")
+    n_grid = check_int(n_grid, "n_grid", min=2)
     betas = tuple(float(b) for b in betas)
     offsets = tuple(float(v) for v in np.linspace(-extent, extent, n_grid))
     T_star, J_M, reached = {}, {}, {}
@@ -307,42 +236,14 @@ def discount_experiment(
                 x0 = np.array([TARGET[0] + dx, TARGET[1] + dy, heading, speed])
                 p = car(x0=x0, beta=beta)
                 if p.in_terminal_set(x0):
-                    row_T.append(0), row_J.append(max(p.phi(x0), p.M))
+                    row_T.append(0), row_J.append(acocp_cost(0.0, p.phi(x0), 0, p.beta, p.M))
                     continue
-                r = first_hitting_time(p, T_max, mode="grid", grid_step=grid_step, options=options)
+                r = first_hitting_time(p, T_max, rule=Rule(grid_step=grid_step), options=options)
                 row_T.append(r.T_star), row_J.append(r.J_M)
             Tm.append(row_T), Jm.append(row_J)
-            if progress is not None:
-                progress(beta, len(Tm))
+            report(progress, "discount", len(T_star) * n_grid + len(Tm), len(betas) * n_grid,
+                   f"beta={beta:g} row {len(Tm)}/{n_grid}")
         T_star[beta], J_M[beta] = Tm, Jm
         reached[beta] = int(sum(t is not None for row in Tm for t in row))
     return DiscountResult(betas, offsets, float(heading), float(speed), int(T_max), int(grid_step), T_star, J_M,
                           reached, n_grid * n_grid)
-
-
-def plot_discount(result: DiscountResult, path) -> None:
-    """One panel per beta: the grid T* of each start (colour), crosses where Omega_M is not reached."""
-    import matplotlib
-
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    nb = len(result.betas)
-    fig, axes = plt.subplots(1, nb, figsize=(3.2 * nb, 3.4), squeeze=False)
-    off = np.asarray(result.offsets)
-    vmax = result.T_max
-    im = None
-    for ax, beta in zip(axes[0], result.betas):
-        T = np.array([[np.nan if t is None else t for t in row] for row in result.T_star[beta]], dtype=float)
-        h = 0.5 * (off[1] - off[0])
-        im = ax.imshow(T, origin="lower", extent=(off[0] - h, off[-1] + h, off[0] - h, off[-1] + h), vmin=0, vmax=vmax,
-                       cmap="viridis", interpolation="nearest")
-        ii, jj = np.where(np.isnan(T))
-        ax.plot(off[jj], off[ii], "rx", ms=6)
-        ax.plot(0, 0, "w*", ms=8)
-        ax.set_title(f"beta={beta:g}: {result.reached[beta]}/{result.n_starts} reach")
-        ax.set_xlabel("dx (m)")
-    axes[0][0].set_ylabel("dy (m)")
-    fig.colorbar(im, ax=axes[0].tolist(), shrink=0.8, label="T* (steps; x = not reached)")
-    fig.savefig(path, dpi=120, bbox_inches="tight")
-    plt.close(fig)

@@ -2,7 +2,7 @@
 
 mujoco picks its OpenGL backend when it is first imported, so this module (imported before any
 other part of the package touches mujoco) sets ``MUJOCO_GL=egl`` (headless) unless the user chose
-one: rendering (:mod:`freehorizon.video`) then works without a display, and dm_control does not
+one: rendering (:mod:`freehorizon.report.video`) then works without a display, and dm_control does not
 warn about a missing GLFW display.
 """
 

@@ -1,20 +1,18 @@
-"""Figures for the MPC comparison (paper Fig. 4) and the disturbance experiment.
+"""Figures of the MPC comparison (paper Fig. 4) and the disturbance experiment.
 
-Free functions over result data (:mod:`freehorizon.experiments.mpc`); matplotlib is imported
-inside each, with the non-interactive Agg backend, so the library never depends on plotting.
-Each returns the Figure and saves it when ``path`` is given.
+Free functions over the results of :mod:`freehorizon.experiments.mpc` (``Table2Result``,
+``DisturbanceResult``). :func:`save_table2_figures` writes the three Table II figures of a results
+folder.
 """
 
 from __future__ import annotations
 
+from pathlib import Path
 
-def _pyplot():
-    import matplotlib
+import numpy as np
 
-    matplotlib.use("Agg")
-    import matplotlib.pyplot as plt
-
-    return plt
+from freehorizon.report.plots import _finish, _pyplot
+from freehorizon.systems.car import TARGET
 
 
 def plot_table2(result, path=None):
@@ -46,9 +44,7 @@ def plot_table2(result, path=None):
     for ax in (ax_j, ax_phi):
         ax.grid(alpha=0.3)
     fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
 
 
 def plot_table2_paths(result, path=None):
@@ -57,7 +53,7 @@ def plot_table2_paths(result, path=None):
     fig, ax = plt.subplots(figsize=(5.5, 5))
     for name, traj in result.trajectories.items():
         ax.plot(traj.xs[:, 0], traj.xs[:, 1], label=name, lw=2.0 if name.startswith("ours") else 1.2)
-    ax.plot([10.0], [5.0], "k*", ms=12, label="target")
+    ax.plot([TARGET[0]], [TARGET[1]], "k*", ms=12, label="target")
     ax.set_xlabel("p_x (m)")
     ax.set_ylabel("p_y (m)")
     ax.set_aspect("equal", adjustable="datalim")
@@ -65,9 +61,7 @@ def plot_table2_paths(result, path=None):
     ax.legend(fontsize=8)
     ax.grid(alpha=0.3)
     fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
 
 
 def plot_table2_phi(result, path=None):
@@ -87,9 +81,7 @@ def plot_table2_phi(result, path=None):
     ax.set_title(f"Car case {result.case}: terminal cost along each run")
     ax.legend(fontsize=8, ncol=2)
     fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
 
 
 def plot_disturbance(result, path=None):
@@ -111,8 +103,6 @@ def plot_disturbance(result, path=None):
         ax.legend(fontsize=8)
         ax.grid(alpha=0.3)
         ax = axes[1, j]
-        import numpy as np
-
         means = [float(np.nanmean(f)) if np.any(np.isfinite(f)) else 0.0 for f in fracs]
         ax.bar(range(1, len(policies) + 1), [100 * m for m in means])
         ax.set_xticks(range(1, len(policies) + 1), policies, rotation=20, fontsize=8)
@@ -121,6 +111,13 @@ def plot_disturbance(result, path=None):
         ax.grid(alpha=0.3, axis="y")
     fig.suptitle(f"Car case {result.case}: {result.trials} seeded trials per level")
     fig.tight_layout()
-    if path is not None:
-        fig.savefig(path, dpi=120)
-    return fig
+    return _finish(fig, path)
+
+
+def save_table2_figures(result, out: Path) -> list[Path]:
+    """costs.png, phi_steps.png and paths.png of a Table2Result in ``out``; returns their paths."""
+    out = Path(out)
+    files = [out / "costs.png", out / "phi_steps.png", out / "paths.png"]
+    for fn, path in zip((plot_table2, plot_table2_phi, plot_table2_paths), files):
+        fn(result, path)
+    return files
