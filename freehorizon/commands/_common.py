@@ -28,7 +28,8 @@ T = TypeVar("T")
 def rich_progress(*, transient: bool = False) -> Iterator[Progress]:
     """Yield a :class:`~freehorizon.progress.Progress` that draws one rich bar per event stage on stderr.
 
-    A stage's bar appears at its first event; each event sets the bar's completed count to
+    The display starts at the first event (a call that fails on its arguments prints no bar), and
+    a stage's bar appears at its first event; each event sets the bar's completed count to
     ``event.done``, its total to ``event.total`` (when given; None keeps an indeterminate bar)
     and its info column to ``event.info``. ``transient``: erase the bars on exit (``--json``).
     """
@@ -42,12 +43,17 @@ def rich_progress(*, transient: bool = False) -> Iterator[Progress]:
     tasks: dict[str, int] = {}
 
     def progress(event: ProgressEvent) -> None:
+        if not tasks:
+            bars.start()
         if event.stage not in tasks:
             tasks[event.stage] = bars.add_task(event.stage, total=event.total, info="")
         bars.update(tasks[event.stage], completed=event.done, total=event.total, info=event.info)
 
-    with bars:
+    try:
         yield progress
+    finally:
+        if tasks:
+            bars.stop()
 
 
 def write_results(out: Path, payload: object, files: Sequence[str | Path], json_out: bool, summary: str, *,
