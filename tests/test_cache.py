@@ -3,6 +3,7 @@
 import jax
 
 import freehorizon as fh
+from freehorizon import ilqr
 from freehorizon.systems.car import car
 
 
@@ -18,10 +19,13 @@ def test_cache_writes_compiled_programs(tmp_path, monkeypatch):
         assert path == str(tmp_path / "jax")
         assert jax.config.jax_compilation_cache_dir == path
         options = fh.Options(max_iter=7)  # a program no other test compiles
+        traced = ilqr.compile_count()
         a = fh.solve(car(1), 12, options=options, capacity=16)
+        assert ilqr.compile_count() == traced + 1
         entries = list((tmp_path / "jax").iterdir())
         assert entries, "the compiled program was not written to the cache"
         b = fh.solve(car(1), 12, options=options, capacity=16)
+        assert ilqr.compile_count() == traced + 1  # the program is reused in memory
         assert (a.us == b.us).all() and a.total_cost == b.total_cost
     finally:
         jax.config.update("jax_compilation_cache_dir", before)

@@ -103,6 +103,8 @@ def test_options_are_validated():
         fh.Options(armijo=1.0)
     with pytest.raises(TypeError):
         fh.Options(tolerance=1e-3)  # unknown keyword
+    with pytest.raises(TypeError):
+        fh.Options(50)  # every field is keyword-only
 
 
 def test_reused_curvature_reaches_the_same_optimum():

@@ -11,7 +11,7 @@ the phase):
 
 Each piece is a pure function of (carry, the step's results, options). JAX systems run the
 step inside one ``lax.while_loop``; a backend that is not traceable (MuJoCo) runs the same
-step from Python with NumPy bookkeeping (``_numpy``).
+step from Python with NumPy bookkeeping (``_array_module``).
 """
 
 from __future__ import annotations
@@ -86,7 +86,7 @@ class _Step(NamedTuple):
     rel: Any  # relative decrease (J_old - J) / |J_old|; 0 when not accepted
 
 
-def _numpy(traceable: bool):
+def _array_module(traceable: bool):
     """The array module of the iteration's bookkeeping: jax.numpy inside a compiled loop, NumPy
     for a backend driven from Python (MuJoCo), where every eager jax.numpy call is a dispatch
     and a copy (about 1 ms each on the fish's arrays)."""
@@ -127,7 +127,7 @@ def _line_search(backend: Backend, options: Options, x0, carry: _Carry, bw: Back
     Accepts the largest alpha whose true decrease is positive and at least ``armijo`` times the
     model's prediction ``-(alpha d1 + alpha^2 d2 / 2)``; ``found`` is False when none is.
     """
-    xp = _numpy(backend.traceable)
+    xp = _array_module(backend.traceable)
     B = backend.batch
     n_batches = -(-len(options.alphas) // B)
     padded = list(options.alphas) + [options.alphas[-1]] * (n_batches * B - len(options.alphas))
@@ -239,7 +239,7 @@ def _record(trace: Trace, i, *, J, mu, alpha, expected, accepted, ddp, curvature
 def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) -> _Carry:
     """The carry at the initial guess: its rollout, derivatives (stages k < ``start`` from
     ``D0``: a continuation) and an empty trace; NON_FINITE when the rollout is not finite."""
-    xp = _numpy(backend.traceable)
+    xp = _array_module(backend.traceable)
     N = options.max_iter
     first = backend.rollout(x0, us0, T, beta)
     J0 = first.running + beta**T * first.phi
@@ -275,7 +275,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
     stages k < ``start`` are reused, not recomputed (the same values: the same (x, u)).
     """
     traceable = backend.traceable
-    xp = _numpy(traceable)
+    xp = _array_module(traceable)
     # The DDP phase only where the backend has second derivatives: for one without (MuJoCo) the
     # phase would change nothing but turn a failed step into an identical retry before mu grows.
     ddp_available = bool(options.second_order and backend.second_order)
@@ -283,7 +283,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
     def step(carry: _Carry) -> _Carry:
         bw = backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked)
         if not traceable:
-            bw = BackwardPass(*jax.device_get(tuple(bw)))  # NumPy from here on (see _numpy)
+            bw = BackwardPass(*jax.device_get(tuple(bw)))  # NumPy from here on (see _array_module)
         stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + xp.abs(carry.J)))
         ls = _line_search(backend, options, x0, carry, bw, T, beta, ~stationary)
         new = _accept(xp, carry, bw, ls, stationary)

@@ -1,7 +1,7 @@
 """Solver settings (:class:`Options`) and the fixed thresholds of the iteration, named.
 
-The constants are the rules the iteration applies that are not worth a setting; each says
-what it means where it is used.
+The constants are fixed rules of the iteration, not settings; the docstrings of the pieces that
+use them (:mod:`freehorizon.ilqr.iterate`, :mod:`freehorizon.ilqr.riccati`) give the reasons.
 """
 
 from __future__ import annotations
@@ -10,20 +10,13 @@ import dataclasses
 
 from freehorizon._checks import check_int, check_scalar
 
-# In the DDP phase the kept curvature has gone stale (convergence only linear) when a step
-# lowers J by more than this fraction of what the step before it did: recompute it.
-CURVATURE_STALE_RATIO = 0.1
-# Floor of |J| in the relative decrease (J_old - J_new) / max(|J_old|, .): no division by 0.
-REL_DECREASE_FLOOR = 1e-300
-# The line search resumes this many batches above the last accepted one (after a failure: at
-# the first batch), so a solver crawling at small alphas does not retry every larger alpha.
-RESUME_BATCHES_ABOVE = 1
-# Largest control dimension m whose Quu + mu I is solved by an unrolled Cholesky in scalar
-# operations (per-op cost dominates at this size on a CPU); larger m uses LAPACK.
-UNROLLED_CHOLESKY_MAX_M = 4
+CURVATURE_STALE_RATIO = 0.1  # kept DDP curvature is stale once a step gains > this x the step before
+REL_DECREASE_FLOOR = 1e-300  # floor of |J| in the relative decrease (J_old - J) / |J_old|
+RESUME_BATCHES_ABOVE = 1  # the line search restarts this many batches above the last accepted one
+UNROLLED_CHOLESKY_MAX_M = 4  # largest m whose Quu + mu I is solved by an unrolled Cholesky
 
 
-@dataclasses.dataclass(frozen=True)
+@dataclasses.dataclass(frozen=True, kw_only=True)
 class Options:
     """Solver settings; every field is keyword-only and validated.
 
