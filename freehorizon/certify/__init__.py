@@ -46,18 +46,10 @@ Rule that produced its numbers.
   level: anything above is a real counterexample under the rule, not round-off).
 """
 
-from freehorizon.certify.reports import (
-    BellmanReport,
-    CLFReport,
-    HittingTimeReport,
-    MConvergenceReport,
-    bellman_certificate,
-    clf_certificate,
-    hitting_time_certificate,
-    m_convergence,
-)
+from freehorizon.certify.reports import (BellmanReport, CLFReport, HittingTimeReport, MConvergenceReport,
+                                         bellman_certificate, clf_certificate, hitting_time_certificate, m_convergence)
 from freehorizon.certify.suite import Certificates, certify
-from freehorizon.certify.values import FreshValue, ValueSamples, default_steps, fresh_values, plan_values
+from freehorizon.certify.values import FreshSearch, FreshValue, ValueSamples, default_steps, fresh_values, plan_values
 
 __all__ = [
     "certify",
@@ -73,6 +65,7 @@ __all__ = [
     "fresh_values",
     "plan_values",
     "default_steps",
+    "FreshSearch",
     "FreshValue",
     "ValueSamples",
 ]

@@ -7,7 +7,7 @@ from typing import Sequence
 
 import numpy as np
 
-from freehorizon.certify.values import COLD, ValueSamples, fresh_values
+from freehorizon.certify.values import COLD, FreshSearch, ValueSamples, fresh_values
 from freehorizon.horizon import HorizonResult, Rule, acocp_cost, first_hitting_time, reference_solve
 from freehorizon.ilqr import Options
 from freehorizon.problem import Problem
@@ -19,6 +19,7 @@ class BellmanReport:
     """Lemma 3 along the plan. residual[i] = V_k - (c_k + beta J^M_fresh(xs[k+1])) for k = steps[i].
 
     passed: every |residual| <= rtol * V_k (and every fresh search reached Omega_M).
+    search: how the fresh searches ran.
     """
 
     steps: tuple[int, ...]
@@ -29,9 +30,7 @@ class BellmanReport:
     fresh_T_star: tuple[int | None, ...]
     rtol: float
     passed: bool
-    rule: Rule
-    window: int | None
-    T_max: int
+    search: FreshSearch
 
     @property
     def max_relative(self) -> float:
@@ -43,8 +42,8 @@ class BellmanReport:
             return f"Bellman equation holds at {len(self.steps)} steps (max relative residual {self.max_relative:.2e})."
         return (
             f"Bellman residual above rtol = {self.rtol:g} (max relative {self.max_relative:.3g}): either the plan "
-            "is not optimal (e.g. a perturbed control) or the fresh searches find another branch under the rule "
-            f"{self.rule}; compare fresh_T_star with T* - k - 1."
+            "is not optimal (e.g. a perturbed control) or the fresh searches find another branch under "
+            f"{self.search}; compare fresh_T_star with T* - k - 1."
         )
 
 
@@ -70,7 +69,7 @@ def bellman_certificate(problem: Problem, result: HorizonResult, *, samples: Val
         Ts.append(fv.T_star)
         ok = ok and abs(r) <= rtol * abs(Vk)
     return BellmanReport(samples.steps, tuple(V), tuple(backup), tuple(res), tuple(rel), tuple(Ts), rtol, bool(ok),
-                         samples.rule, samples.window, samples.T_max)
+                         samples.search)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -79,6 +78,7 @@ class CLFReport:
 
     points: the plan steps of the values (0, then k + 1); decrease[i] = values[i] - values[i+1].
     passed: every decrease > -rtol * values[i] (strict up to round-off) and every search reached.
+    search: how the fresh searches ran.
     """
 
     points: tuple[int, ...]
@@ -86,9 +86,7 @@ class CLFReport:
     decrease: tuple[float, ...]
     rtol: float
     passed: bool
-    rule: Rule
-    window: int | None
-    T_max: int
+    search: FreshSearch
 
     @property
     def message(self) -> str:
@@ -96,7 +94,7 @@ class CLFReport:
             return f"J^M decreases strictly along the closed loop (smallest decrease {min(self.decrease, default=0):.4g})."
         return (
             "J^M does not decrease along the closed loop at some step: the plan is not the AC-OCP optimum, or "
-            f"(beta < 1) the discounted value is not a Lyapunov function there. Rule: {self.rule}."
+            f"(beta < 1) the discounted value is not a Lyapunov function there. Searches: {self.search}."
         )
 
 
@@ -108,8 +106,7 @@ def clf_certificate(problem: Problem, result: HorizonResult, *, samples: ValueSa
     values = [float(result.J_M)] + [float("inf") if fv.J_M is None else fv.J_M for fv in samples.fresh]
     dec = [values[i] - values[i + 1] for i in range(len(values) - 1)]
     ok = bool(np.all(np.isfinite(values))) and all(d > -rtol * abs(values[i]) for i, d in enumerate(dec))
-    return CLFReport(tuple(points), tuple(values), tuple(dec), rtol, bool(ok), samples.rule, samples.window,
-                     samples.T_max)
+    return CLFReport(tuple(points), tuple(values), tuple(dec), rtol, bool(ok), samples.search)
 
 
 @dataclasses.dataclass(frozen=True)

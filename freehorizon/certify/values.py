@@ -47,21 +47,28 @@ class FreshValue:
 
 
 @dataclasses.dataclass(frozen=True)
+class FreshSearch:
+    """How the fresh searches ran: from xs[k+1], ``rule`` with T_min = max(1, T* - k - 1 - window)
+    (T_min = 1 when ``window`` is None; ``rule.T_min`` is stored as 1), every one up to ``T_max``."""
+
+    rule: Rule
+    window: int | None
+    T_max: int
+
+
+@dataclasses.dataclass(frozen=True)
 class ValueSamples:
     """Fresh AC-OCP values at xs[k+1] for the sampled steps k, with the rule that produced them.
 
     steps [S]; V [T*+1] the plan values; c [T*] the stage costs; fresh: one FreshValue per step
-    (for x = xs[k+1]); rule, window, T_max: the fresh searches' rule (its T_min replaced as
-    :func:`fresh_values` says), window and largest horizon.
+    (for x = xs[k+1]); search: how the fresh searches ran.
     """
 
     steps: tuple[int, ...]
     V: tuple[float, ...]
     c: tuple[float, ...]
     fresh: tuple[FreshValue, ...]
-    rule: Rule
-    window: int | None
-    T_max: int
+    search: FreshSearch
     T_star: int
     beta: float
 
@@ -113,8 +120,8 @@ def fresh_values(
                                options=options)
         fresh.append(FreshValue(k, r.T_star, r.J_M, tuple(float(v) for v in x_next)))
         report(progress, "certify: fresh", len(fresh), len(steps), f"k={k} T*={r.T_star}", fresh[-1])
-    return ValueSamples(steps, tuple(V), tuple(c), tuple(fresh), dataclasses.replace(rule, T_min=1), window, T_max,
-                        T_star, problem.beta)
+    search = FreshSearch(dataclasses.replace(rule, T_min=1), window, T_max)
+    return ValueSamples(steps, tuple(V), tuple(c), tuple(fresh), search, T_star, problem.beta)
 
 
 def _check_exact(rule: Rule) -> None:
