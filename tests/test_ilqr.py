@@ -5,7 +5,6 @@ import pytest
 
 import freehorizon as fh
 from freehorizon import ilqr
-from freehorizon.horizon import capacities
 from linear_quadratic import random_lq, riccati
 from objective import total_cost
 
@@ -73,7 +72,7 @@ def test_sweep_compiles_one_program():
     res = fh.first_hitting_time(problem, 70, stop_at_hit=False)
     assert len(res.table) == 70
     assert ilqr.compile_count() - before <= 1  # 70 horizons, one program (padded to T_max = 70)
-    assert capacities(70) == [16, 64, 70]  # the buckets of duck-typed systems (MuJoCo)
+    assert problem.capacities(70) == [70]  # MuJoCo's ladder 16, 64, 70: tests/test_mujoco.py
 
 
 def test_line_search_never_increases_the_cost(car1_solution):

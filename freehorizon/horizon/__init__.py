@@ -9,7 +9,7 @@ By Lemma 2 the optimal T is the first hitting time T* = min {T : phi(x^T_T) <= M
 the FH-OCP solution at horizon T (:func:`freehorizon.ilqr.solve`) under a :class:`Rule` for
 initializing every horizon. So the search is over T.
 
-    rule.py        Rule (what defines x^T, and so T*), extend_controls, capacities
+    rule.py        Rule (what defines x^T, and so T*), extend_controls
     search.py      first_hitting_time
     result.py      HorizonResult, HorizonRow, HorizonStatus
     checkpoint.py  per-T checkpoints of a sweep (resume, extend T_max, refuse another rule)
@@ -20,7 +20,7 @@ initializing every horizon. So the search is over T.
 from freehorizon.horizon.objective import acocp_cost, acocp_cost_of
 from freehorizon.horizon.reference import reference_problem, reference_solve
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
-from freehorizon.horizon.rule import Rule, capacities, extend_controls
+from freehorizon.horizon.rule import Rule, extend_controls
 from freehorizon.horizon.search import first_hitting_time
 
 __all__ = [
@@ -34,5 +34,4 @@ __all__ = [
     "acocp_cost",
     "acocp_cost_of",
     "extend_controls",
-    "capacities",
 ]

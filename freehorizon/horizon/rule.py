@@ -88,16 +88,3 @@ def extend_controls(us: np.ndarray, T: int) -> np.ndarray:
     out[:n] = us[:n]
     return out
 
-
-def capacities(T_max: int, *, smallest: int = 16, factor: int = 4) -> list[int]:
-    """The capacity ladder 16, 64, 256, ... capped at T_max.
-
-    A system without padded-stage skipping (MuJoCo) runs each T on the smallest capacity >= T,
-    so short horizons do not pay for T_max stages (at most ``factor`` x wasted work) and a sweep
-    uses O(log T_max) backends, not T_max.
-    """
-    out, c = [], smallest
-    while c < T_max:
-        out.append(c)
-        c *= factor
-    return out + [T_max]
