@@ -3,7 +3,7 @@
     freehorizon experiment mpc --case 1 [--json] [--out DIR]
     freehorizon experiment disturbance [--case 1] [--trials 20] [--levels 0.001,0.003] [--json] [--out DIR]
 
-Each maps 1:1 onto :func:`freehorizon.experiments.mpc.table2` / :func:`~freehorizon.experiments.mpc.disturbance`
+Each maps 1:1 onto :func:`freehorizon.experiments.mpc.table2` / :func:`~freehorizon.experiments.disturbance.disturbance`
 and writes a results folder: ``table.md``, ``table.csv``, figures (PNG) and ``result.json``.
 Progress goes to stderr, so ``--json`` prints exactly one JSON object on stdout.
 """
@@ -15,6 +15,7 @@ import pathlib
 import typer
 
 from freehorizon.commands._common import comma_list, rich_progress, write_results, write_text
+from freehorizon.experiments import disturbance as disturbance_experiment
 from freehorizon.experiments import mpc as mpc_experiment
 from freehorizon.report.plots import mpc as mpc_plots
 
@@ -55,13 +56,13 @@ def disturbance_command(
     Ns = comma_list(horizons, int, "horizons")
     lv = comma_list(levels, float, "levels")
     with rich_progress(transient=json_out) as progress:
-        result = mpc_experiment.disturbance(case, levels=lv, trials=trials, seed=seed, steps=steps, horizons=Ns,
-                                            drift_tol=drift_tol, progress=progress)
+        result = disturbance_experiment.disturbance(case, levels=lv, trials=trials, seed=seed, steps=steps,
+                                                    horizons=Ns, drift_tol=drift_tol, progress=progress)
     out = pathlib.Path(out or f"results/disturbance-case{case}")
     out.mkdir(parents=True, exist_ok=True)
-    markdown = mpc_experiment.disturbance_markdown(result)
+    markdown = disturbance_experiment.disturbance_markdown(result)
     files = [write_text(out / "table.md", markdown),
-             write_text(out / "table.csv", mpc_experiment.disturbance_csv(result)),
+             write_text(out / "table.csv", disturbance_experiment.disturbance_csv(result)),
              out / "disturbance.png"]
     mpc_plots.plot_disturbance(result, out / "disturbance.png")
     write_results(out, result, files, json_out, markdown)

@@ -1,4 +1,4 @@
-"""The paper's Table II (free final time vs MPC-N on the car) and a disturbance experiment.
+"""The paper's Table II: free final time vs MPC-N on the car.
 
 Table II (:func:`table2`), for car case 1 or 2: each policy is run on the plant for ``steps``
 steps (default 200) and scored, for T on the grid ``grid_step, 2 grid_step, ..., steps``, by
@@ -20,27 +20,23 @@ and the solver time spent until entry. Policies:
 The reference is ``reference_solve(problem, 500)`` (horizon 500, phi = 0), as in the paper.
 Solver times exclude compilation, which is timed apart (``compile_seconds``): each AC-OCP search is
 run twice and the second run is timed; MPC compiles in :meth:`~freehorizon.mpc.MPC.warmup`.
-
-The disturbance experiment (:func:`disturbance`) adds seeded process noise to the plant,
-``x_{k+1} = f(x_k, u_k) + w_k``, ``w_k ~ N(0, diag(level * noise_scale)^2)``, the same draws for
-every policy in a trial, and compares ours (plan + feedback), ours with event-triggered re-solve
-(:class:`~freehorizon.policy.Resolve`) and MPC-N: cost J(steps), entry time, the fraction of the
-steps after entry spent in Omega_M, and solver seconds.
+The same car under process noise is :mod:`freehorizon.experiments.disturbance`.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import itertools
 import time
 from typing import Callable
 
 import numpy as np
 
-from freehorizon.horizon import Rule, first_hitting_time, reference_solve
+from freehorizon.experiments._common import counter
+from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
 from freehorizon.mpc import MPC, run_mpc
-from freehorizon.policy import Policy, Resolve
-from freehorizon.progress import Progress, report
+from freehorizon.policy import Policy
+from freehorizon.problem import Problem
+from freehorizon.progress import Progress
 from freehorizon.simulate import Trajectory, simulate
 from freehorizon.systems import car as car_system
 
@@ -89,16 +85,6 @@ class Table2Result:
         return dict(case=self.case, grid=self.grid, M=self.M, reference_cost=self.reference_cost, rows=self.rows)
 
 
-def _counter(progress: Progress | None, stage: str, total: int) -> Callable[[str], None]:
-    """``note(info)``: one ProgressEvent of ``stage`` as each unit of work starts (done = units before it)."""
-    done = itertools.count()
-
-    def note(info: str) -> None:
-        report(progress, stage, next(done), total, info)
-
-    return note
-
-
 def settle_time(traj: Trajectory) -> int | None:
     """The first T after which phi(x_t) <= M for every t >= T in the run (None if the run ends outside)."""
     inside = traj.phi <= traj.M
@@ -106,16 +92,6 @@ def settle_time(traj: Trajectory) -> int | None:
         return None
     outside = np.flatnonzero(~inside)
     return 0 if outside.size == 0 else int(outside[-1] + 1)
-
-
-def _timed_search(search: Callable):
-    t0 = time.perf_counter()
-    search()
-    first = time.perf_counter() - t0
-    t0 = time.perf_counter()
-    result = search()
-    seconds = time.perf_counter() - t0
-    return result, seconds, max(first - seconds, 0.0)
 
 
 def _row(name, traj: Trajectory, grid, *, T_plan, search_seconds, compile_seconds, paper) -> PolicyRow:
@@ -164,48 +140,67 @@ def table2(
     problem = car_system.car(case)
     paper = PAPER_TRANSFER_TIMES[case]
     grid = tuple(range(grid_step, steps + 1, grid_step))
-    note = _counter(progress, "table II", 2 + len(horizons) + (terminal_mpc is not None) + 1)
-    rows, trajs = [], {}
-
-    searches = (
-        ("ours", lambda: first_hitting_time(problem, steps, rule=Rule(grid_step=grid_step))),
-        ("ours-exact", lambda: first_hitting_time(problem, T_max_exact, rule=Rule(T_min=T_min_exact))),
-    )
-    plans = {}
-    for name, search in searches:
+    note = counter(progress, "table II", 2 + len(horizons) + (terminal_mpc is not None) + 1)
+    searches = {
+        "ours": lambda: first_hitting_time(problem, steps, rule=Rule(grid_step=grid_step)),
+        "ours-exact": lambda: first_hitting_time(problem, T_max_exact, rule=Rule(T_min=T_min_exact)),
+    }
+    runs, plans = [], {}
+    for name, search in searches.items():
         note(name)
-        result, seconds, compile_s = _timed_search(search)
-        plans[name] = (result, seconds)
-        traj = simulate(problem, Policy.from_horizon(problem, result), steps)
-        trajs[name] = traj
-        rows.append(
-            _row(name, traj, grid, T_plan=result.T_star, search_seconds=seconds, compile_seconds=compile_s,
-                 paper=paper.get(name))
-        )
+        plans[name] = _timed_search(search)
+        runs.append(_plan_run(problem, name, plans[name], grid, steps, paper=paper.get(name)))
     for N in horizons:
-        name = f"MPC-{N}"
-        note(name)
-        res = run_mpc(problem, N, steps)
-        trajs[name] = res.trajectory
-        rows.append(
-            _row(name, res.trajectory, grid, T_plan=None, search_seconds=0.0,
-                 compile_seconds=res.compile_seconds, paper=paper.get(name))
-        )
+        note(f"MPC-{N}")
+        runs.append(_mpc_run(problem, N, grid, steps, paper=paper.get(f"MPC-{N}")))
     if terminal_mpc is not None:
-        name = f"ours+MPC-{terminal_mpc} after T*"
-        note(name)
-        result, seconds = plans["ours"]
-        terminal = MPC(problem, terminal_mpc)
-        compile_s = terminal.warmup(result.solution.xs[-1])
-        traj = simulate(problem, Policy.from_horizon(problem, result, terminal=terminal), steps)
-        trajs[name] = traj
-        rows.append(
-            _row(name, traj, grid, T_plan=result.T_star, search_seconds=seconds, compile_seconds=compile_s, paper=None)
-        )
+        note(f"ours+MPC-{terminal_mpc} after T*")
+        runs.append(_terminal_mpc_run(problem, plans["ours"], terminal_mpc, grid, steps))
     note("reference")
     reference = reference_solve(problem, reference_T)
     note("done")
-    return Table2Result(case, grid, tuple(rows), reference.total_cost, problem.M, trajs)
+    rows = tuple(row for row, _ in runs)
+    trajectories = {row.name: traj for row, traj in runs}
+    return Table2Result(case, grid, rows, reference.total_cost, problem.M, trajectories)
+
+
+def _plan_run(problem: Problem, name: str, plan, grid, steps: int, *, paper) -> tuple[PolicyRow, Trajectory]:
+    """An AC-OCP plan ``plan = (result, search seconds, compile seconds)`` run as a Policy (then the brake)."""
+    result, seconds, compile_s = plan
+    traj = simulate(problem, Policy.from_horizon(problem, result), steps)
+    row = _row(name, traj, grid, T_plan=result.T_star, search_seconds=seconds, compile_seconds=compile_s,
+               paper=paper)
+    return row, traj
+
+
+def _mpc_run(problem: Problem, N: int, grid, steps: int, *, paper) -> tuple[PolicyRow, Trajectory]:
+    """MPC-N on the plant, every step solved to convergence."""
+    res = run_mpc(problem, N, steps)
+    row = _row(f"MPC-{N}", res.trajectory, grid, T_plan=None, search_seconds=0.0,
+               compile_seconds=res.compile_seconds, paper=paper)
+    return row, res.trajectory
+
+
+def _terminal_mpc_run(problem: Problem, plan, N: int, grid, steps: int) -> tuple[PolicyRow, Trajectory]:
+    """The ``ours`` plan, then MPC-N as the terminal policy after T* instead of the brake."""
+    result, seconds, _ = plan
+    terminal = MPC(problem, N)
+    compile_s = terminal.warmup(result.solution.xs[-1])
+    traj = simulate(problem, Policy.from_horizon(problem, result, terminal=terminal), steps)
+    row = _row(f"ours+MPC-{N} after T*", traj, grid, T_plan=result.T_star, search_seconds=seconds,
+               compile_seconds=compile_s, paper=None)
+    return row, traj
+
+
+def _timed_search(search: Callable[[], HorizonResult]) -> tuple[HorizonResult, float, float]:
+    """(result, seconds of the second run, compile seconds = first run - second run, >= 0)."""
+    t0 = time.perf_counter()
+    search()
+    first = time.perf_counter() - t0
+    t0 = time.perf_counter()
+    result = search()
+    seconds = time.perf_counter() - t0
+    return result, seconds, max(first - seconds, 0.0)
 
 
 def _fmt(v, spec=".2f", none="never") -> str:
@@ -246,173 +241,4 @@ def table2_csv(result: Table2Result) -> str:
                 f"{r.name},{T},{r.costs[i]:.9g},{r.terminal[i]:.9g},{_fmt(r.entry)},{_fmt(r.entry_grid)},"
                 f"{_fmt(r.settle)},{_fmt(r.paper_transfer)},{r.seconds_to_entry:.4f},{r.seconds_total:.4f}"
             )
-    return "\n".join(out) + "\n"
-
-
-# ----------------------------------------------------------------------------- disturbance
-
-
-@dataclasses.dataclass(frozen=True)
-class DisturbanceRow:
-    """Summary over trials of one (noise level, policy): means and standard deviations.
-
-    reached: trials that entered Omega_M. entry_mean: mean entry step over those. in_set: mean
-    fraction of the steps after entry with phi <= M. resolves / resolve_failures: mean re-solves
-    per trial and mean re-solves that did not reach Omega_M (ours-resolve only).
-    """
-
-    level: float
-    policy: str
-    trials: int
-    cost_mean: float
-    cost_std: float
-    reached: int
-    entry_mean: float | None
-    entry_std: float | None
-    in_set_mean: float | None
-    final_phi_median: float
-    seconds_mean: float
-    resolves: float
-    resolve_failures: float
-
-
-@dataclasses.dataclass(frozen=True)
-class DisturbanceResult:
-    case: int
-    levels: tuple[float, ...]
-    noise_scale: tuple[float, ...]
-    trials: int
-    seed: int
-    steps: int
-    nominal_cost: float
-    rows: tuple[DisturbanceRow, ...]
-    samples: dict  # (level, policy) -> dict of per-trial arrays (cost, entry, in_set, seconds)
-
-    def as_dict(self) -> dict:
-        """What result.json holds: everything but the per-trial samples."""
-        return dict(case=self.case, levels=self.levels, noise_scale=self.noise_scale, trials=self.trials,
-                    seed=self.seed, steps=self.steps, nominal_cost=self.nominal_cost, rows=self.rows)
-
-
-def disturbance(
-    case: int = 1,
-    *,
-    levels: tuple[float, ...] = (1e-3, 3e-3),
-    trials: int = 20,
-    seed: int = 0,
-    steps: int = 200,
-    horizons: tuple[int, ...] = (20, 40, 80),
-    noise_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0),
-    drift_tol: float = 0.1,
-    max_resolves: int = 5,
-    progress: Progress | None = None,
-) -> DisturbanceResult:
-    """Process-noise experiment on car case 1 or 2 (module docstring).
-
-    levels: noise standard deviations per step (m, m, rad, m/s times ``noise_scale``); Omega_M is
-    about 0.01 m and 0.1 m/s wide, so 1e-3 .. 1e-2 spans "mostly inside" to "mostly outside".
-    trials: >= 1 (the issue asks for >= 20; tests use 1-2). seed: the trial draws are
-    ``default_rng([seed, level index, trial])``. drift_tol, max_resolves: the re-solve rule of
-    ``ours-resolve`` (``Resolve(drift_tol=..., rule=Rule(grid_step=10), T_max=steps)``, sharing the plan's
-    compiled program).
-    """
-    if trials < 1:
-        raise ValueError(f"`trials` must be >= 1; got {trials}")
-    problem = car_system.car(case)
-    n = problem.state_dim
-    scale = np.asarray(noise_scale, dtype=np.float64)
-    if scale.shape != (n,):
-        raise ValueError(f"`noise_scale` must have {n} entries; got {scale.shape}")
-    note = _counter(progress, "disturbance", 1 + len(levels) * trials * (2 + len(horizons)))
-    note("plan")
-    plan = first_hitting_time(problem, steps, rule=Rule(grid_step=10))
-    rule = Resolve(on_exit=True, drift_tol=drift_tol, T_max=steps, rule=Rule(grid_step=10), max_resolves=max_resolves)
-    policies: dict[str, Callable[[], Callable]] = {
-        "ours": lambda: Policy.from_horizon(problem, plan),
-        "ours-resolve": lambda: Policy.from_horizon(problem, plan, resolve=rule),
-    }
-    samples: dict = {}
-    rows = []
-    for li, level in enumerate(levels):
-        per: dict[str, dict[str, list]] = {}
-        for trial in range(trials):
-            rng = np.random.default_rng([seed, li, trial])
-            ws = float(level) * scale * rng.standard_normal((steps, n))
-            runs = []
-            for name, make in policies.items():
-                note(f"level {level:g} trial {trial + 1}/{trials} {name}")
-                pol = make()
-                traj = simulate(problem, pol, steps, ws=ws)
-                events = pol.events
-                runs.append((name, traj, len(events), sum(e.T_star is None for e in events)))
-            for N in horizons:
-                note(f"level {level:g} trial {trial + 1}/{trials} MPC-{N}")
-                runs.append((f"MPC-{N}", run_mpc(problem, N, steps, ws=ws).trajectory, 0, 0))
-            for name, traj, n_res, n_fail in runs:
-                d = per.setdefault(name, dict(cost=[], entry=[], in_set=[], seconds=[], final_phi=[], resolves=[], failures=[]))
-                entry = traj.entry_time()
-                d["cost"].append(traj.cost_to(traj.steps))
-                d["entry"].append(np.nan if entry is None else entry)
-                frac = traj.fraction_in_set_after(entry)
-                d["in_set"].append(np.nan if frac is None else frac)
-                d["seconds"].append(traj.seconds_until(None))
-                d["final_phi"].append(float(traj.phi[-1]))
-                d["resolves"].append(n_res)
-                d["failures"].append(n_fail)
-        for name, d in per.items():
-            arr = {k: np.asarray(v, dtype=np.float64) for k, v in d.items()}
-            samples[(float(level), name)] = arr
-            reached = int(np.sum(np.isfinite(arr["entry"])))
-            entries = arr["entry"][np.isfinite(arr["entry"])]
-            fracs = arr["in_set"][np.isfinite(arr["in_set"])]
-            rows.append(
-                DisturbanceRow(
-                    level=float(level),
-                    policy=name,
-                    trials=trials,
-                    cost_mean=float(np.mean(arr["cost"])),
-                    cost_std=float(np.std(arr["cost"])),
-                    reached=reached,
-                    entry_mean=float(np.mean(entries)) if entries.size else None,
-                    entry_std=float(np.std(entries)) if entries.size else None,
-                    in_set_mean=float(np.mean(fracs)) if fracs.size else None,
-                    final_phi_median=float(np.median(arr["final_phi"])),
-                    seconds_mean=float(np.mean(arr["seconds"])),
-                    resolves=float(np.mean(arr["resolves"])),
-                    resolve_failures=float(np.mean(arr["failures"])),
-                )
-            )
-    note("done")
-    return DisturbanceResult(
-        case, tuple(float(v) for v in levels), tuple(float(s) for s in scale), trials, seed, steps,
-        plan.J_M, tuple(rows), samples,
-    )
-
-
-def disturbance_markdown(result: DisturbanceResult) -> str:
-    lines = [
-        f"Car case {result.case}, {result.trials} trials per level, {result.steps} steps, seed {result.seed}; "
-        f"noise w_k ~ N(0, (level * {list(result.noise_scale)})^2) per step; noise-free J^M = {result.nominal_cost:.3f}",
-        "",
-        f"| level | policy | J({result.steps}) mean +- std | reached | entry mean +- std | in Omega_M after entry | "
-        "median final phi | solver s / trial | re-solves / trial (failed) |",
-        "|---|---|---|---|---|---|---|---|---|",
-    ]
-    for r in result.rows:
-        entry = "never" if r.entry_mean is None else f"{r.entry_mean:.1f} +- {r.entry_std:.1f}"
-        in_set = "-" if r.in_set_mean is None else f"{100 * r.in_set_mean:.0f} %"
-        res = f"{r.resolves:.1f} ({r.resolve_failures:.1f})" if r.policy == "ours-resolve" else "-"
-        lines.append(
-            f"| {r.level:g} | {r.policy} | {r.cost_mean:.3f} +- {r.cost_std:.3f} | {r.reached}/{r.trials} | {entry} | "
-            f"{in_set} | {r.final_phi_median:.3g} | {r.seconds_mean:.2f} | {res} |"
-        )
-    return "\n".join(lines) + "\n"
-
-
-def disturbance_csv(result: DisturbanceResult) -> str:
-    rows = [dataclasses.asdict(r) for r in result.rows]
-    keys = list(rows[0])
-    out = [",".join(keys)]
-    for r in rows:
-        out.append(",".join("" if r[k] is None else str(r[k]) for k in keys))
     return "\n".join(out) + "\n"

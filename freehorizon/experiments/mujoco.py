@@ -197,48 +197,57 @@ def diagnose_step(system, T: int, *, iterations: int = 8, alphas=(1.0, 0.5, 0.25
     bw = ilqr.backward_pass(D, float(mu), 1.0, T)
     K, k, d1, d2 = np.asarray(bw.K), np.asarray(bw.k), float(bw.d1), float(bw.d2)
     fx, fu = np.asarray(D.fx), np.asarray(D.fu)
-    n = system.tangent_dim
+    J0 = _rollout_cost(b.rollout(system.x0, us, T, 1.0))
+    rows = [_alpha_row(system, b, xs, us, K, k, fx, fu, float(a), J0=J0, d1=d1, d2=d2) for a in alphas]
+    curvature = _step_curvature(system, b, D, us, K, k, J0=J0, d1=d1, h=h)
+    slope = system.sigma.slope(us)
+    return dict(
+        name=getattr(system, "name", "system"), T=T, iterations=iterations, mu=float(mu), J=J0, d1=d1, d2=d2,
+        rows=rows, curvature=curvature, max_abs_k=float(np.abs(k).max()), max_abs_K=float(np.abs(K).max()),
+        controls=dict(max_abs_u=float(np.abs(us).max()), frac_slope_below_half=float((slope < 0.5).mean()),
+                      median_slope=float(np.median(slope))),
+    )
 
-    J_of = _rollout_cost
-    def linear_trial(a):  # the policy u = us + a k + K dx on the linear model: dx [T+1, n], du [T, m]
-        dx, du = np.zeros((T + 1, n)), np.zeros_like(us)
-        for i in range(T):
-            du[i] = a * k[i] + K[i] @ dx[i]
-            dx[i + 1] = fx[i] @ dx[i] + fu[i] @ du[i]
-        return dx, du
 
-    J0 = J_of(b.rollout(system.x0, us, T, 1.0))
-    rows = []
-    for a in alphas:
-        ls = b.line_search(system.x0, xs, us, K, k, np.array([a]), T, 1.0)
-        xa, ua = np.asarray(ls.xs[0]), np.asarray(ls.us[0])
-        dx = np.stack([system.difference(xs[i], xa[i]) for i in range(T + 1)])
-        du = ua[:T] - us
-        dxl, _ = linear_trial(a)
-        one = _one_step_error(dx, du, fx, fu)
-        scale = max(float(np.linalg.norm(dx, axis=1).max()), 1e-300)
-        Ja = J_of(ls)
-        rows.append(dict(alpha=float(a), decrease=J0 - Ja, predicted=-(a * d1 + 0.5 * a * a * d2),
-                         lin_error=float(np.linalg.norm(dx - dxl, axis=1).max() / scale), one_step=one,
-                         max_du=float(np.abs(du).max())))
-    # curvature along the full step's linear-model control change
-    dx, du = linear_trial(1.0)
+def _linear_trial(K, k, fx, fu, a: float, T: int) -> tuple[np.ndarray, np.ndarray]:
+    """The policy u = us + a k + K dx on the linear model dx_{k+1} = A dx_k + B du_k from dx_0 = 0,
+    over the first T stages of K [>=T, m, n]: dx [T+1, n], du [T, m]."""
+    m, n = K.shape[1:]
+    dx, du = np.zeros((T + 1, n)), np.zeros((T, m))
+    for i in range(T):
+        du[i] = a * k[i] + K[i] @ dx[i]
+        dx[i + 1] = fx[i] @ dx[i] + fu[i] @ du[i]
+    return dx, du
+
+
+def _alpha_row(system, b, xs, us, K, k, fx, fu, a: float, *, J0: float, d1: float, d2: float) -> dict:
+    """One row of :func:`diagnose_step`: the closed-loop trial at step ``a`` against the model's prediction."""
+    T = us.shape[0]
+    ls = b.line_search(system.x0, xs, us, K, k, np.array([a]), T, 1.0)
+    xa, ua = np.asarray(ls.xs[0]), np.asarray(ls.us[0])
+    dx = np.stack([system.difference(xs[i], xa[i]) for i in range(T + 1)])
+    du = ua[:T] - us
+    dxl, _ = _linear_trial(K, k, fx, fu, a, T)
+    scale = max(float(np.linalg.norm(dx, axis=1).max()), 1e-300)
+    return dict(alpha=a, decrease=J0 - _rollout_cost(ls), predicted=-(a * d1 + 0.5 * a * a * d2),
+                lin_error=float(np.linalg.norm(dx - dxl, axis=1).max() / scale),
+                one_step=_one_step_error(dx, du, fx, fu), max_du=float(np.abs(du).max()))
+
+
+def _step_curvature(system, b, D, us, K, k, *, J0: float, d1: float, h: float) -> dict:
+    """Curvature of J along the full step's (alpha = 1) linear-model control change du: true (second
+    difference, step h), Gauss-Newton (the model's), linear in ctrl, and alpha_star = -d1 / true."""
+    T = us.shape[0]
+    dx, du = _linear_trial(K, k, np.asarray(D.fx), np.asarray(D.fu), 1.0, T)
     cxx, cuu, pxx = np.asarray(D.cxx)[:T], np.asarray(D.cuu)[:T], np.asarray(D.pxx)
     gn = float(np.einsum("ti,tij,tj->", dx[:T], cxx, dx[:T]) + np.einsum("ti,tij,tj->", du, cuu, du) + dx[T] @ pxx @ dx[T])
 
     def J_u(t):
-        return J_of(b.rollout(system.x0, us + t * du, T, 1.0))
+        return _rollout_cost(b.rollout(system.x0, us + t * du, T, 1.0))
 
     true = (J_u(h) - 2 * J0 + J_u(-h)) / h**2
     linear_ctrl = _ctrl_linear_curvature(system, us, du, T, h)
-    slope = system.sigma.slope(us)
-    return dict(
-        name=getattr(system, "name", "system"), T=T, iterations=iterations, mu=float(mu), J=J0, d1=d1, d2=d2,
-        rows=rows, curvature=dict(true=true, gauss_newton=gn, linear_ctrl=linear_ctrl, alpha_star=-d1 / true),
-        max_abs_k=float(np.abs(k).max()), max_abs_K=float(np.abs(K).max()),
-        controls=dict(max_abs_u=float(np.abs(us).max()), frac_slope_below_half=float((slope < 0.5).mean()),
-                      median_slope=float(np.median(slope))),
-    )
+    return dict(true=true, gauss_newton=gn, linear_ctrl=linear_ctrl, alpha_star=-d1 / true)
 
 
 def _rollout_cost(rollout) -> float:

@@ -1,7 +1,7 @@
 """Figures as free functions over result data, one module per area.
 
     car     the car experiment: J_T and phi(x_T) against T, the path     (experiments.car)
-    mpc     Table II / Fig. 4 and the disturbance experiment             (experiments.mpc)
+    mpc     Table II / Fig. 4 and the disturbance experiment             (experiments.mpc, .disturbance)
     theory  LQR-terminal sweeps, M -> 0, the discount's region           (experiments.theory)
     mujoco  the fish / swimmer sweep: J_T and phi(x_T) against T         (experiments.mujoco)
 

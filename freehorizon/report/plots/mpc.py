@@ -1,7 +1,7 @@
 """Figures of the MPC comparison (paper Fig. 4) and the disturbance experiment.
 
-Free functions over the results of :mod:`freehorizon.experiments.mpc` (``Table2Result``,
-``DisturbanceResult``). :func:`save_table2_figures` writes the three Table II figures of a results
+Free functions over the results of :mod:`freehorizon.experiments.mpc` (``Table2Result``) and
+:mod:`freehorizon.experiments.disturbance` (``DisturbanceResult``). :func:`save_table2_figures` writes the three Table II figures of a results
 folder.
 """
 
