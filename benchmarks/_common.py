@@ -25,6 +25,8 @@ import time
 from pathlib import Path
 from typing import Callable, Sequence
 
+from freehorizon.report.serialize import to_jsonable
+
 RESULTS = Path(__file__).resolve().parent / "RESULTS.md"
 ROOT = Path(__file__).resolve().parent.parent
 
@@ -201,7 +203,8 @@ def report(
 
 def run_with_json(json_out: bool, call: Callable[[], object]):
     """``call()``; with ``json_out`` its printed tables go to stderr and its result's ``as_dict()``
-    is printed as the one JSON object on stdout (each benchmark's ``--json``)."""
+    is printed as the one JSON object on stdout (each benchmark's ``--json``), through
+    :func:`freehorizon.report.serialize.to_jsonable` (enums by name, arrays as lists, inf/NaN as null)."""
     if not json_out:
         return call()
     real, sys.stdout = sys.stdout, sys.stderr
@@ -209,7 +212,7 @@ def run_with_json(json_out: bool, call: Callable[[], object]):
         res = call()
     finally:
         sys.stdout = real
-    print(json.dumps(res.as_dict()))
+    print(json.dumps(to_jsonable(res.as_dict())))
     return res
 
 

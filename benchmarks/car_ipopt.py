@@ -5,8 +5,8 @@ The problem (freehorizon's ``car(1)``; paper Section V), on the same discretized
     minimize over xs [T+1, 4], us [T, 2]   sum_{k<T} 0.5 e_k'Q e_k + 0.5 u_k'R u_k + 0.5 e_T'S e_T
     subject to   xs[k+1] = F(xs[k], us[k])   (100 forward-Euler substeps of 0.001 s, u held)
                  xs[0] = x0,   e_k = xs[k] - (10, 5, 0, 0)
-    IPOPT only:  |delta_k| <= 1 rad  (shared/SOLVER_NOTES.md: unbounded, IPOPT winds the
-                 steering through periods of tan; the bound is inactive at the physical optimum)
+    IPOPT only:  |delta_k| <= 1 rad  (without a steering bound IPOPT winds the steering through
+                 periods of tan; the bound |delta| <= 1 rad is inactive at the optimum)
 
 IPOPT gets the exact Hessian of the Lagrangian from CasADi's AD, the NLP built once
 (``build_s``, reported apart, like our compile time); each timed solve starts from the same
