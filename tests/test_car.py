@@ -11,6 +11,7 @@ import freehorizon as fh
 from freehorizon.horizon import acocp_cost, acocp_cost_of
 from freehorizon.systems.car import CASES, car, car_dynamics, car_running_cost
 from objective import total_cost
+from twins import central_jacobian
 
 
 def test_car_jacobians_equal_central_differences():
@@ -20,18 +21,12 @@ def test_car_jacobians_equal_central_differences():
         x = jnp.asarray(CASES[1] + rng.normal(size=4))
         u = jnp.asarray(rng.normal(size=2) * 0.3)
         fx, fu = jax.jacfwd(f, argnums=(0, 1))(x, u)
-        h = 1e-6
         # central differences have truncation error ~ h^2 |f'''| and round-off ~ eps |f| / h;
         # with |f| ~ 10 and eps = 2.2e-16 both are below 1e-8 at h = 1e-6 (relative to |J| ~ 1..10)
         tol = 1e-7 * max(1.0, float(np.max(np.abs(fx))))
-        for i in range(4):
-            e = jnp.zeros(4).at[i].set(h)
-            fd = (f(x + e, u) - f(x - e, u)) / (2 * h)
-            np.testing.assert_allclose(fx[:, i], fd, atol=tol)
-        for j in range(2):
-            e = jnp.zeros(2).at[j].set(h)
-            fd = (f(x, u + e) - f(x, u - e)) / (2 * h)
-            np.testing.assert_allclose(fu[:, j], fd, atol=tol * max(1.0, float(np.max(np.abs(fu)))))
+        A_fd, B_fd = central_jacobian(f, x, u, h=1e-6)
+        np.testing.assert_allclose(fx, A_fd, atol=tol)
+        np.testing.assert_allclose(fu, B_fd, atol=tol * max(1.0, float(np.max(np.abs(fu)))))
 
 
 def test_plan_at_T_star_is_stationary(car1_search):

@@ -5,8 +5,8 @@ import pytest
 
 import freehorizon as fh
 from freehorizon import ilqr
-from linear_quadratic import random_lq, riccati
 from objective import total_cost
+from twins import random_lq, riccati
 
 
 def rel(a, b):

@@ -26,24 +26,9 @@ from freehorizon.problem import System
 from freehorizon.systems.fish import fish
 from freehorizon.systems.mujoco import (InitialGuess, MujocoSystem, PointTerm, QuadraticCost, Squash, StateTerm,
                                         difference, difference_into, load_model)
+from twins import central_jacobian
 
 EPS = 1e-6
-
-
-def _twin_linearization(s: MujocoSystem, x, u, eps=EPS):
-    """Slow and obvious: centered differences of f through mj_step, in the tangent space."""
-    n, m = s.tangent_dim, s.control_dim
-    x1 = s.step(x, u)
-    A, B = np.zeros((n, n)), np.zeros((n, m))
-    for j in range(n):
-        e = np.zeros(n)
-        e[j] = eps
-        A[:, j] = (s.difference(x1, s.step(s.integrate(x, e), u)) - s.difference(x1, s.step(s.integrate(x, -e), u))) / (2 * eps)
-    for j in range(m):
-        e = np.zeros(m)
-        e[j] = eps
-        B[:, j] = (s.difference(x1, s.step(x, u + e)) - s.difference(x1, s.step(x, u - e))) / (2 * eps)
-    return A, B
 
 
 def _fish_state(s, rng):
@@ -60,7 +45,8 @@ def test_fish_linearization_equals_twin(substeps):
     x, u = _fish_state(s, rng), 0.5 * rng.standard_normal(s.control_dim)
     assert abs(np.linalg.norm(x[3:7]) - 1) < 1e-12 and abs(x[3]) < 0.99  # a real rotation
     A, B = s.linearize(x, u)
-    A_t, B_t = _twin_linearization(s, x, u)
+    # the twin: centered differences of f through mj_step, in the tangent space
+    A_t, B_t = central_jacobian(s.step, x, u, difference=s.difference, integrate=s.integrate, h=EPS)
     assert np.abs(A - A_t).max() <= 1e-6 * np.abs(A).max()
     assert np.abs(B - B_t).max() <= 1e-6 * np.abs(B).max()
     # and the backend's per-stage derivatives are the same numbers

@@ -12,6 +12,7 @@ import pytest
 
 from freehorizon import systems
 from freehorizon.problem import Problem, System
+from twins import central_jacobian
 
 NAMES = systems.names()
 
@@ -63,18 +64,7 @@ def test_derivatives_match_central_differences(system):
     A, B = s.linearize(x, u)
     n, m = s.tangent_dim, s.control_dim
     assert A.shape == (n, n) and B.shape[1] == m
-    h = 1e-6
-    A_fd = np.empty((n, n))
-    B_fd = np.empty((n, m))
-    y = s.step(x, u)
-    for i in range(n):
-        e = np.zeros(n)
-        e[i] = h
-        A_fd[:, i] = (s.difference(y, s.step(s.integrate(x, e), u)) - s.difference(y, s.step(s.integrate(x, -e), u))) / (2 * h)
-    for j in range(m):
-        e = np.zeros(m)
-        e[j] = h
-        B_fd[:, j] = (s.difference(y, s.step(x, u + e)) - s.difference(y, s.step(x, u - e))) / (2 * h)
+    A_fd, B_fd = central_jacobian(s.step, x, u, difference=s.difference, integrate=s.integrate, h=1e-6)
     scale = max(1.0, np.abs(A_fd).max(), np.abs(B_fd).max())
     # central differences: error ~ h^2 f''' + eps |f| / h ~ 1e-10 relative for h = 1e-6. A JAX
     # Problem's own derivatives are autodiff (exact): 1e-7. The MuJoCo systems' are forward

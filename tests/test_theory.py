@@ -1,67 +1,22 @@
 """The paper's theory as measured facts: D-ACOCP's discount, LQR terminal ingredients, certificates.
 
-Known answers: a numpy discounted Riccati twin (below, written from the textbook recursion, not
-from the solver), the DARE (scipy), the PBH test, the Bellman equation of AC-OCP.
+Known answers: a numpy discounted Riccati twin (``twins.riccati``, written from the textbook
+recursion, not from the solver), the DARE (scipy), the PBH test, the Bellman equation of AC-OCP.
 All random problems are seeded.
 """
 
 from __future__ import annotations
 
-import jax
+import numpy as np
+import pytest
+import scipy.linalg
 
-jax.config.update("jax_enable_x64", True)
+import freehorizon as fh
+from freehorizon import certify, lqr
+from freehorizon.systems.car import car
+from twins import perturbed, random_lq, riccati
 
-import jax.numpy as jnp  # noqa: E402
-import numpy as np  # noqa: E402
-import pytest  # noqa: E402
-import scipy.linalg  # noqa: E402
-
-import freehorizon as fh  # noqa: E402
-from freehorizon import certify, lqr  # noqa: E402
-from freehorizon.systems.car import car  # noqa: E402
-from twins import perturbed  # noqa: E402
-
-
-# ----------------------------------------------------------------------------- the twin
-
-
-def lq_problem(seed: int, *, unstable: bool, beta: float, n: int = 4, m: int = 2):
-    rng = np.random.default_rng(seed)
-    A = rng.normal(size=(n, n))
-    A = A / max(abs(np.linalg.eigvals(A))) * (1.25 if unstable else 0.85)
-    B = rng.normal(size=(n, m))
-    L = rng.normal(size=(n, n))
-    Q = L @ L.T / n + 0.1 * np.eye(n)
-    L = rng.normal(size=(m, m))
-    R = L @ L.T / m + 0.5 * np.eye(m)
-    L = rng.normal(size=(n, n))
-    S = L @ L.T + np.eye(n)
-    x0 = 2.0 * rng.normal(size=n)
-    Aj, Bj = jnp.asarray(A), jnp.asarray(B)
-    problem = fh.Problem(lambda x, u: Aj @ x + Bj @ u, fh.quadratic_running_cost(Q, R, np.zeros(n)),
-                         fh.quadratic_terminal_cost(S, np.zeros(n)), x0, control_dim=m, M=1e-3, beta=beta,
-                         name=f"lq-{seed}")
-    return problem, (A, B, Q, R, S, x0)
-
-
-def discounted_riccati(A, B, Q, R, S, x0, T, beta):
-    """min sum_{k<T} beta^k 0.5 (x'Qx + u'Ru) + beta^T 0.5 x_T'S x_T by the backward recursion.
-
-    Current-value form: P_T = S, P_k = Q + beta A'P A - beta^2 A'P B (R + beta B'P B)^-1 B'P A.
-    Returns us [T, m], xs [T+1, n] and the optimal cost 0.5 x0'P_0 x0.
-    """
-    n, m = B.shape
-    P = S.copy()
-    Ks = np.zeros((T, m, n))
-    for k in reversed(range(T)):
-        Ks[k] = np.linalg.solve(R + beta * B.T @ P @ B, beta * B.T @ P @ A)
-        P = Q + beta * A.T @ P @ A - beta * A.T @ P @ B @ Ks[k]
-        P = 0.5 * (P + P.T)
-    xs, us = [np.asarray(x0, float)], []
-    for k in range(T):
-        us.append(-Ks[k] @ xs[-1])
-        xs.append(A @ xs[-1] + B @ us[-1])
-    return np.array(us), np.array(xs), 0.5 * x0 @ P @ x0
+# ----------------------------------------------------------------------------- D-ACOCP against the twin
 
 
 @pytest.mark.parametrize("unstable", [False, True])
@@ -69,10 +24,10 @@ def test_discounted_ilqr_equals_riccati_twin(unstable):
     # iLQR on an LQ problem is one Newton step; the only error is round-off in the sweep and the
     # rollout, far below 1e-8 relative (the acceptance bound). beta is traced, so problem.replace(beta=)
     # reuses the compiled program.
-    base, (A, B, Q, R, S, x0) = lq_problem(3 + int(unstable), unstable=unstable, beta=1.0)
+    base, (A, B, Q, R, S, x0) = random_lq(3 + int(unstable), unstable=unstable, beta=1.0)
     for beta, T in ((0.9, 25), (0.97, 25), (0.97, 7), (1.0, 25)):
         sol = fh.solve(base.replace(beta=beta), T, capacity=25)
-        us, xs, J = discounted_riccati(A, B, Q, R, S, x0, T, beta)
+        us, xs, _, _, J = riccati(A, B, Q, R, S, x0, T, beta)  # J: the value function 0.5 x0'P_0 x0
         assert sol.converged, sol.message
         assert abs(sol.total_cost - J) <= 1e-8 * abs(J), (beta, T)
         np.testing.assert_allclose(sol.us, us, rtol=1e-8, atol=1e-8 * np.max(np.abs(us)))
@@ -87,7 +42,7 @@ def test_dare_terminal_cost_gives_infinite_horizon_lqr_at_every_T(beta):
     # phi = x'Px with P the (discounted) DARE solution is the exact infinite-horizon cost-to-go of
     # the LQ problem, so FH-OCP with it has value x0'P x0 and the stationary control u = -K x at
     # every T (Bellman: P is a fixed point of the Riccati recursion). 1e-8 relative: round-off.
-    problem, (A, B, Q, R, S, x0) = lq_problem(7, unstable=True, beta=beta)
+    problem, (A, B, Q, R, S, x0) = random_lq(7, unstable=True, beta=beta)
     ing = lqr.lqr_terminal(problem, np.zeros(4), np.zeros(2))
     # The costs are 0.5 e'Qe + 0.5 u'Ru, so lqr's Q, R (half the Hessians) are Q / 2, R / 2.
     np.testing.assert_allclose(ing.Q, 0.5 * Q, atol=1e-12)

@@ -1,15 +1,123 @@
-"""Test twins: small independent re-implementations and deliberately wrong inputs for the tests."""
+"""Test twins: small independent re-implementations and deliberately wrong inputs for the tests.
+
+    random_lq(seed, *, unstable, beta)      a seeded random LQ problem and its matrices
+    riccati(A, B, Q, R, S, x0, T, beta)     its discounted solution by the textbook recursion
+    central_jacobian(step, x, u, ...)       A, B of a step by central differences in the tangent space
+    perturbed(result, problem, du0)         a plan with a wrong first control, re-rolled
+"""
 
 from __future__ import annotations
 
 import dataclasses
+from typing import Callable, NamedTuple
 
 import jax
 import jax.numpy as jnp
 import numpy as np
 
+import freehorizon as fh
 from freehorizon.horizon import HorizonResult, acocp_cost
 from freehorizon.problem import Problem
+from freehorizon.systems.linear import linear_dynamics
+
+
+def random_lq(seed: int, n: int = 4, m: int = 2, *, unstable: bool, beta: float = 1.0, M: float = 1e-3):
+    """A seeded LQ problem x_{k+1} = A x + B u with costs 0.5 x'Qx + 0.5 u'Ru, phi = 0.5 x'Sx.
+
+    A has spectral radius 1.3 (``unstable``) or 0.8; Q, R, S are positive definite. Returns the
+    Problem and (A, B, Q, R, S, x0).
+    """
+    rng = np.random.default_rng(seed)
+    A = rng.normal(size=(n, n))
+    rho = max(abs(np.linalg.eigvals(A)))
+    A = A / rho * (1.3 if unstable else 0.8)
+    B = rng.normal(size=(n, m))
+    Lq = rng.normal(size=(n, n))
+    Q = Lq @ Lq.T / n + 0.1 * np.eye(n)
+    Lr = rng.normal(size=(m, m))
+    R = Lr @ Lr.T / m + 0.5 * np.eye(m)
+    Ls = rng.normal(size=(n, n))
+    S = Ls @ Ls.T + np.eye(n)
+    x0 = rng.normal(size=n) * 3
+    problem = fh.Problem(
+        linear_dynamics(A, B),
+        fh.quadratic_running_cost(Q, R, np.zeros(n)),
+        fh.quadratic_terminal_cost(S, np.zeros(n)),
+        x0,
+        control_dim=m,
+        M=M,
+        beta=beta,
+        name=f"lq-{seed}",
+    )
+    return problem, (A, B, Q, R, S, x0)
+
+
+class RiccatiSolution(NamedTuple):
+    us: np.ndarray  # [T, m]
+    xs: np.ndarray  # [T+1, n]
+    K: np.ndarray  # [T, m, n], u_k = K_k x_k
+    J: float  # the cost of (xs, us), summed along the rollout
+    V0: float  # the value function at x0, 0.5 x0'P_0 x0
+
+
+def riccati(A, B, Q, R, S, x0, T: int, beta: float = 1.0) -> RiccatiSolution:
+    """min sum_{k<T} beta^k 0.5 (x'Qx + u'Ru) + beta^T 0.5 x_T'S x_T by the textbook backward recursion.
+
+    Current-value form, P_T = S:  K_k = -(R + beta B'P B)^-1 beta B'P A,
+    P_k = Q + K_k'R K_k + beta (A + B K_k)' P (A + B K_k)  (the Joseph form, symmetric by construction).
+    """
+    n, m = B.shape
+    P = S.copy()
+    K = np.zeros((T, m, n))
+    for k in reversed(range(T)):
+        H = R + beta * B.T @ P @ B
+        K[k] = -np.linalg.solve(H, beta * B.T @ P @ A)
+        Acl = A + B @ K[k]
+        P = Q + K[k].T @ R @ K[k] + beta * Acl.T @ P @ Acl
+    xs = np.zeros((T + 1, n))
+    us = np.zeros((T, m))
+    xs[0] = x0
+    J = 0.0
+    for k in range(T):
+        us[k] = K[k] @ xs[k]
+        J += beta**k * 0.5 * (xs[k] @ Q @ xs[k] + us[k] @ R @ us[k])
+        xs[k + 1] = A @ xs[k] + B @ us[k]
+    J += beta**T * 0.5 * xs[T] @ S @ xs[T]
+    return RiccatiSolution(us, xs, K, J, 0.5 * x0 @ P @ x0)
+
+
+def _euclidean_difference(a, b):
+    return b - a
+
+
+def _euclidean_integrate(x, e):
+    return x + e
+
+
+def central_jacobian(step: Callable, x, u, *, difference: Callable = _euclidean_difference,
+                     integrate: Callable = _euclidean_integrate, h: float) -> tuple[np.ndarray, np.ndarray]:
+    """A [n, n], B [n, m] of y = step(x, u) by central differences with step h, in the tangent space:
+
+        A[:, i] = (difference(y, step(integrate(x, h e_i), u)) - difference(y, step(integrate(x, -h e_i), u))) / 2h
+        B[:, j] = (difference(y, step(x, u + h e_j)) - difference(y, step(x, u - h e_j))) / 2h
+
+    ``difference(a, b)`` is the tangent vector from a to b and ``integrate(x, e)`` moves x along e
+    (defaults: b - a and x + e, a Euclidean state). n is the tangent dimension, m = len(u).
+    """
+    x, u = np.asarray(x, dtype=np.float64), np.asarray(u, dtype=np.float64)
+    y = step(x, u)
+    n, m = np.asarray(difference(y, y)).shape[0], u.shape[0]
+    A, B = np.zeros((n, n)), np.zeros((n, m))
+    for i in range(n):
+        e = np.zeros(n)
+        e[i] = h
+        A[:, i] = (np.asarray(difference(y, step(integrate(x, e), u)))
+                   - np.asarray(difference(y, step(integrate(x, -e), u)))) / (2 * h)
+    for j in range(m):
+        e = np.zeros(m)
+        e[j] = h
+        B[:, j] = (np.asarray(difference(y, step(x, u + e))) - np.asarray(difference(y, step(x, u - e)))) / (2 * h)
+    return A, B
 
 
 def perturbed(result: HorizonResult, problem: Problem, du0) -> HorizonResult:
