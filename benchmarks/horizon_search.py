@@ -6,8 +6,8 @@ Both sides use the same solver and the same compiled program (padded to T_max; i
 padded stages of a short horizon in blocks), compiled before timing (compile time reported
 apart). Brute force solves every T from zero controls and takes the smallest T with
 phi(x_T) <= M; the exact search is
-``first_hitting_time`` with its default rule (warm start from T-1 plus cold restarts every
-10 steps), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
+``first_hitting_time`` with the zero-only rule (warm start from T-1 plus cold restarts every
+10 steps, ``Rule(starts=ZERO_ONLY, system_starts=False)``), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
 
 Where the exact search's time goes (second table): its solves split into the warm chain and the
 cold restarts (wall time and iterations of each, from one run through a timing wrapper), and a
@@ -34,6 +34,10 @@ from benchmarks._common import RESULTS, markdown_table, measure, report  # noqa:
 from freehorizon.systems.car import car  # noqa: E402
 
 GOAL_RATIO = 20.0
+# Both sides under the cold start alone: the benchmark times the scan, not the restart starts
+# (what more starts cost is benchmarks/local_optima.py's table).
+EXACT_RULE = fh.Rule(starts=fh.ZERO_ONLY, system_starts=False)
+BRUTE_RULE = fh.Rule(warm="cold", starts=fh.ZERO_ONLY, system_starts=False)
 
 
 class TimedProblem:
@@ -43,6 +47,7 @@ class TimedProblem:
     def __init__(self, problem: fh.Problem):
         self.problem = problem
         self.M, self.beta, self.control_dim, self.name = problem.M, problem.beta, problem.control_dim, problem.name
+        self.starts, self.stage_costs = problem.starts, problem.stage_costs
         self.calls: list[tuple[int, str, float, int]] = []  # (T, "warm" | "cold", seconds, iterations)
 
     def capacities(self, T_max):
@@ -94,17 +99,17 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     exact_times, brute_times = [], []
     for _ in range(repeats):
         t = time.perf_counter()
-        exact = fh.first_hitting_time(problem, t_max)
+        exact = fh.first_hitting_time(problem, t_max, rule=EXACT_RULE)
         exact_times.append(time.perf_counter() - t)
     # The split into warm chain and cold restarts comes from one more run of the same search
     # through a timing wrapper.
     timed = TimedProblem(problem)
     t = time.perf_counter()
-    fh.first_hitting_time(timed, t_max)
+    fh.first_hitting_time(timed, t_max, rule=EXACT_RULE)
     split_s = time.perf_counter() - t
     for _ in range(repeats):
         t = time.perf_counter()
-        brute = fh.first_hitting_time(problem, t_max, rule=fh.Rule(warm="cold"), stop_at_hit=False)
+        brute = fh.first_hitting_time(problem, t_max, rule=BRUTE_RULE, stop_at_hit=False)
         brute_times.append(time.perf_counter() - t)
     exact_s, brute_s = statistics.median(exact_times), statistics.median(brute_times)
     warm = [c for c in timed.calls if c[1] == "warm"]

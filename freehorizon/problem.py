@@ -47,6 +47,7 @@ class System(Protocol):
       difference(x_ref, x)    x (-) x_ref [tangent_dim]   (a Problem: x - x_ref)
       integrate(x, dx)        x (+) dx [state_dim]        (a Problem: x + dx)
       linearize(x, u)         (A [tangent_dim, tangent_dim], B [tangent_dim, control_dim])
+      stage_costs(xs, us)     (c(xs[k], us[k]) [T], phi(xs[k]) [T+1]) along a plan
       capacities(T_max)       the padded horizons a sweep up to T_max compiles or allocates
       solve(T, us_init, ...)  FH-OCP at horizon T by the one iLQR -> ilqr.Solution
     """
@@ -55,6 +56,7 @@ class System(Protocol):
     M: float
     beta: float
     name: str
+    starts: tuple  # the system's own initial guesses for restart horizons (may be empty)
 
     @property
     def state_dim(self) -> int: ...
@@ -69,6 +71,7 @@ class System(Protocol):
     def difference(self, x_ref, x) -> np.ndarray: ...
     def integrate(self, x, dx) -> np.ndarray: ...
     def linearize(self, x, u) -> tuple[np.ndarray, np.ndarray]: ...
+    def stage_costs(self, xs, us) -> tuple[np.ndarray, np.ndarray]: ...
     def capacities(self, T_max: int) -> list[int]: ...
     def replace(self, **changes) -> "System": ...
     def solve(self, T: int, us_init=None, *, options: "Options | None" = None, capacity: int | None = None,
@@ -91,6 +94,9 @@ class Problem:
       terminal_policy: ``u = terminal_policy(x, k)``, a policy that keeps x in Omega_M after the
         plan ends (the system's own, e.g. the car's brake); None: the LQR policy at the goal
         (:func:`freehorizon.policy.lqr_terminal_policy`).
+      starts: the system's own initial guesses for the restart horizons of a search
+        (:mod:`freehorizon.horizon.starts` values, e.g. the car's hard steers); a Rule tries
+        them after its own starts (``Rule(system_starts=False)`` leaves them out).
 
     Construction evaluates f, c and phi once at ``(x0, 0)`` and raises a ``ValueError`` that
     names the argument when a shape is wrong or a value is not finite.
@@ -106,6 +112,7 @@ class Problem:
     beta: float = 1.0
     name: str = "problem"
     terminal_policy: Callable | None = None
+    starts: tuple = ()
 
     def __post_init__(self):
         for fname in ("dynamics", "running_cost", "terminal_cost"):
@@ -113,6 +120,9 @@ class Problem:
                 raise TypeError(f"`{fname}` must be callable; got {getattr(self, fname)!r}")
         if self.terminal_policy is not None and not callable(self.terminal_policy):
             raise TypeError(f"`terminal_policy` must be callable u = pi(x, k) or None; got {self.terminal_policy!r}")
+        if not isinstance(self.starts, (tuple, list)):
+            raise TypeError(f"`starts` must be a tuple of starts (freehorizon.horizon.starts); got {self.starts!r}")
+        object.__setattr__(self, "starts", tuple(self.starts))
         x0 = as_vector(self.x0, "x0")
         object.__setattr__(self, "x0", x0)
         object.__setattr__(self, "control_dim", check_int(self.control_dim, "control_dim"))
@@ -190,6 +200,13 @@ class Problem:
         """(A [n, n], B [n, m]) = (df/dx, df/du) at (x, u), by JAX autodiff."""
         A, B = jax.jacfwd(self.dynamics, argnums=(0, 1))(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64))
         return np.asarray(A), np.asarray(B)
+
+    def stage_costs(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        """(c(xs[k], us[k]) for k < T [T], phi(xs[k]) for k <= T [T+1]) along xs [T+1, n], us [T, m]."""
+        xs, us = jnp.asarray(xs, jnp.float64), jnp.asarray(us, jnp.float64)
+        c = jax.vmap(self.running_cost)(xs[:-1], us)
+        phi = jax.vmap(self.terminal_cost)(xs)
+        return np.asarray(c), np.asarray(phi)
 
     def capacities(self, T_max: int) -> list[int]:
         """One padded program serves every horizon up to T_max (it skips padded stages itself)."""

@@ -21,7 +21,8 @@ one compiled program.
 
 **Rules.** x^T (and so T* and J^M) is defined only with the rule that initializes each horizon
 (see :mod:`freehorizon.horizon.rule`). The certificates take a :class:`~freehorizon.horizon.Rule`
-(default ``Rule(warm="cold")``: every horizon from zero controls) and each report records the
+(default ``COLD = Rule(warm="cold", starts=ZERO_ONLY, system_starts=False)``: every horizon
+from zero controls alone) and each report records the
 Rule that produced its numbers.
 
     values.py   plan_values, fresh_values (the fresh searches from xs[k+1])
@@ -49,9 +50,10 @@ Rule that produced its numbers.
 from freehorizon.certify.reports import (BellmanReport, CLFReport, HittingTimeReport, MConvergenceReport,
                                          bellman_certificate, clf_certificate, hitting_time_certificate, m_convergence)
 from freehorizon.certify.suite import Certificates, certify
-from freehorizon.certify.values import FreshSearch, FreshValue, ValueSamples, default_steps, fresh_values, plan_values
+from freehorizon.certify.values import COLD, FreshSearch, FreshValue, ValueSamples, default_steps, fresh_values, plan_values
 
 __all__ = [
+    "COLD",
     "certify",
     "Certificates",
     "bellman_certificate",

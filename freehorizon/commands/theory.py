@@ -14,6 +14,7 @@ Each maps 1:1 onto one library call (:func:`freehorizon.experiments.theory.syste
 
 from __future__ import annotations
 
+import dataclasses
 import pathlib
 import time
 
@@ -22,7 +23,6 @@ import typer
 from freehorizon import certify as certificates
 from freehorizon.commands._common import comma_list, rich_progress, write_results
 from freehorizon.experiments import theory as theory_experiment
-from freehorizon.horizon import Rule
 from freehorizon.report.plots import theory as theory_plots
 from freehorizon.report.serialize import to_jsonable
 from freehorizon.systems.car import car
@@ -82,7 +82,7 @@ def certify_car(
     """Bellman residual, CLF decrease, Lemma 2 and M -> 0 on the car's AC-OCP solution."""
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        cert = certificates.certify(car(case), t_max, rule=Rule(warm=warm, T_min=t_min), every=every, window=window,
+        cert = certificates.certify(car(case), t_max, rule=dataclasses.replace(certificates.COLD, warm=warm, T_min=t_min), every=every, window=window,
                        progress=progress)
     out = pathlib.Path(out or f"results/certify-car-case{case}")
     out.mkdir(parents=True, exist_ok=True)
@@ -137,7 +137,7 @@ def m_convergence_command(
     ms = comma_list(Ms, float, "Ms")
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        res = theory_experiment.m_convergence_experiment(cs, Ms=ms, T_max=t_max, T_ref=t_ref, rule=Rule(warm=warm),
+        res = theory_experiment.m_convergence_experiment(cs, Ms=ms, T_max=t_max, T_ref=t_ref, rule=dataclasses.replace(certificates.COLD, warm=warm),
                                                          progress=progress)
     out = pathlib.Path(out or "results/m-convergence")
     out.mkdir(parents=True, exist_ok=True)

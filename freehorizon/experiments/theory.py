@@ -28,7 +28,7 @@ from typing import Sequence
 import numpy as np
 
 from freehorizon._checks import check_int
-from freehorizon.certify import MConvergenceReport, m_convergence
+from freehorizon.certify import COLD, MConvergenceReport, m_convergence
 from freehorizon.horizon import Rule, acocp_cost, first_hitting_time, reference_problem, reference_solve
 from freehorizon.ilqr import Options, solve
 from freehorizon.problem import Problem
@@ -165,7 +165,7 @@ class MConvergenceExperiment:
 
 
 def m_convergence_experiment(cases: Sequence[int] = (1, 2), *, Ms: Sequence[float] = DEFAULT_MS, T_max: int = 150,
-                             T_ref: int = 500, rule: Rule = Rule(warm="cold"), rtol: float = 1e-2,
+                             T_ref: int = 500, rule: Rule = COLD, rtol: float = 1e-2,
                              progress: Progress | None = None) -> MConvergenceExperiment:
     """Theorem 1 on the car: :func:`freehorizon.certify.m_convergence` per case under ``rule``
     (default: every horizon from zero controls); its events go to ``progress``."""

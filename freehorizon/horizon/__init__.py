@@ -10,6 +10,8 @@ the FH-OCP solution at horizon T (:func:`freehorizon.ilqr.solve`) under a :class
 initializing every horizon. So the search is over T.
 
     rule.py        Rule (what defines x^T, and so T*), extend_controls
+    starts.py      the initial guesses of restart horizons: ZeroStart, ReferenceStart, ...
+    check.py       the consistency check: is a plan at hand cheaper than the answer?
     search.py      first_hitting_time
     result.py      HorizonResult, HorizonRow, HorizonStatus
     checkpoint.py  per-T checkpoints of a sweep (resume, extend T_max, refuse another rule)
@@ -17,14 +19,26 @@ initializing every horizon. So the search is over T.
     reference.py   reference_problem / reference_solve: the long-horizon reference with phi = 0
 """
 
+from freehorizon.horizon.check import Check, CheaperPlan, LocalHorizon
 from freehorizon.horizon.objective import acocp_cost, acocp_cost_of
 from freehorizon.horizon.reference import reference_problem, reference_solve
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
-from freehorizon.horizon.rule import Rule, extend_controls
+from freehorizon.horizon.rule import DEFAULT_STARTS, ZERO_ONLY, Rule, extend_controls
+from freehorizon.horizon.starts import ConstantStart, RandomStart, ReferenceStart, ZeroStart, corner_starts
 from freehorizon.horizon.search import first_hitting_time
 
 __all__ = [
     "Rule",
+    "ZERO_ONLY",
+    "DEFAULT_STARTS",
+    "ZeroStart",
+    "ReferenceStart",
+    "ConstantStart",
+    "RandomStart",
+    "corner_starts",
+    "Check",
+    "CheaperPlan",
+    "LocalHorizon",
     "first_hitting_time",
     "reference_solve",
     "reference_problem",

@@ -26,13 +26,21 @@ from freehorizon.horizon.rule import Rule
 from freehorizon.ilqr import Options
 
 
-def sweep_settings(system, rule: Rule, T_max: int, *, stop_at_hit: bool, options: Options, us_init) -> dict:
-    """The settings a stored sweep must match to be resumed (``T_max`` excepted)."""
-    return dict(
+def _digest(array) -> str | None:
+    return None if array is None else hashlib.sha256(np.ascontiguousarray(array, dtype=np.float64)).hexdigest()
+
+
+def sweep_settings(system, rule: Rule, T_max: int, *, stop_at_hit: bool, options: Options, us_init,
+                   reference=None) -> dict:
+    """The settings a stored sweep must match to be resumed (``T_max`` excepted), in their JSON form."""
+    settings = dict(
         rule=dataclasses.asdict(rule), T_max=T_max, stop_at_hit=stop_at_hit, M=system.M, beta=system.beta,
-        options=repr(options), name=system.name,
-        us_init=None if us_init is None else hashlib.sha256(np.ascontiguousarray(us_init, dtype=np.float64)).hexdigest(),
+        options=repr(options), name=system.name, us_init=_digest(us_init),
+        system_starts=[dataclasses.asdict(s) for s in system.starts] if rule.system_starts else [],
     )
+    if reference is not None:  # a given reference plan changes the reference start and the check
+        settings["reference"] = _digest(reference.us)
+    return json.loads(json.dumps(settings))
 
 
 def _without_T_max(settings: dict) -> dict:

@@ -10,6 +10,14 @@ from freehorizon.ilqr import Options, Solution
 from freehorizon.problem import Problem
 
 
+def has_reference(system) -> bool:
+    """Whether the reference is defined for ``system``: a JAX Problem, whose phi can be replaced by 0.
+
+    (A MuJoCo system's costs are compiled for its model; its reference is not defined here.)
+    """
+    return isinstance(system, Problem)
+
+
 def reference_problem(problem: Problem) -> Problem:
     """``problem`` with phi = 0 (the reference's FH-OCP); the zero callable is shared (one compile)."""
     return problem.replace(terminal_cost=zero_terminal_cost)

@@ -4,15 +4,20 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+from typing import TYPE_CHECKING
 
 from freehorizon.horizon.rule import Rule
 from freehorizon.ilqr import Solution, Status
+
+if TYPE_CHECKING:
+    from freehorizon.horizon.check import Check
 
 
 class HorizonStatus(enum.Enum):
     REACHED = "reached"
     NOT_REACHED = "not_reached"
     UNCONVERGED = "unconverged"
+    CHEAPER_FOUND = "cheaper_found"
 
     @property
     def message(self) -> str:
@@ -25,6 +30,11 @@ class HorizonStatus(enum.Enum):
             HorizonStatus.UNCONVERGED: (
                 "A hit was found but iLQR did not converge at T*: the hit is not certified. "
                 "Increase `Options.max_iter` or loosen `Options.rtol`."
+            ),
+            HorizonStatus.CHEAPER_FOUND: (
+                "A plan ending in Omega_M that is cheaper than the answer was found after the search "
+                "(result.check says which): the answer is a worse local optimum under this rule. Add "
+                "starts to the Rule (ReferenceStart(), corner_starts(...)) or use Rule(adopt_cheaper=True)."
             ),
         }[self]
 
@@ -65,6 +75,7 @@ class HorizonResult:
     T_star: first hitting time (None if not reached). J_M: sum_{k<T*} beta^k c + beta^T* max(phi, M)
     (None if not reached). solution: the FH-OCP Solution at T* (or at the last T solved when not
     reached). table: every horizon solved, in order. rule: the :class:`Rule` that defined x^T.
+    check: what the consistency check found (:mod:`freehorizon.horizon.check`).
     """
 
     T_star: int | None
@@ -76,6 +87,7 @@ class HorizonResult:
     T_max: int
     M: float
     beta: float
+    check: "Check | None" = None
 
     @property
     def phi_T_star(self) -> float | None:

@@ -8,14 +8,22 @@ take one and record it, and a checkpointed sweep refuses to resume under another
 
 The default rule (``warm="previous"``, ``restart_every=R``, exact scan from ``T_min``):
 
-    x^T = the better (lower J_T) of  iLQR from [us^(T-1), 0]  (the solution at T-1, one zero
+    x^T = the best (lowest J_T) of  iLQR from [us^(T-1), 0]  (the solution at T-1, one zero
           appended: the authors' warm start at a 1-step stride)  and, when T = T_min or
-          T is a multiple of R, iLQR from the system's cold start (zero controls).
+          T is a multiple of R, iLQR from each of the rule's ``starts``
+          (:mod:`freehorizon.horizon.starts`: the cold start, the reference plan cut to T, ...).
 
 The cold restarts matter: a pure warm chain from T = 1 follows the optimum of horizons too
 short to reach the goal (on car case 1 it lands on a branch that enters Omega_M at T = 36
 with J^M = 576, against 287 on the branch every cold solve finds). ``warm="cold"`` solves
 every T from the cold start (path-independent, slower).
+
+More starts make each restart horizon's optimum less dependent on one guess (iLQR is local:
+on random car starts the cold start alone can land on a branch whose J^M is tens of percent
+above the one another start finds), at the price of one solve per start and restart horizon.
+Whatever the starts, every x^T is still a *local* optimum: the rule fixes which one, so T* is
+deterministic; :mod:`freehorizon.horizon.check` compares the answer with the other plans the
+search has at hand and says when one of them is cheaper.
 
 ``grid_step=k`` is the paper's procedure: T = k, 2k, ... each warm-started from the previous
 grid solution padded with zeros, no restarts; T*_grid is the first grid T that hits.
@@ -27,9 +35,13 @@ import dataclasses
 
 import numpy as np
 
-from freehorizon._checks import check_choice, check_int
+from freehorizon._checks import check_choice, check_int, check_scalar
+from freehorizon.horizon.starts import ReferenceStart, Start, ZeroStart
 
 WARM_STARTS = ("previous", "cold")
+ZERO_ONLY = (ZeroStart(),)  # the authors' restarts: the cold start alone
+DEFAULT_STARTS = (ZeroStart(), ReferenceStart())  # chosen by benchmarks/local_optima.py
+CHECK_RTOL = 0.01  # the check counts a plan 1 % cheaper than the answer: below that, the same branch
 
 
 @dataclasses.dataclass(frozen=True)
@@ -45,12 +57,23 @@ class Rule:
         controls for a JAX Problem, the system's own seed for one that cannot leave u = 0);
         the search's ``us_init`` is ignored.
       restart_every: R >= 0. With ``warm="previous"`` on an exact scan, a horizon T with
-        T = T_min or T % R == 0 that has a warm start is also solved from the cold start, and
-        the cold solve replaces the warm one unless it is NON_FINITE or its J_T is not lower
-        (a tie keeps the warm solve). 0 turns restarts off. Unused on a grid.
+        T = T_min or T % R == 0 is also solved from each of ``starts``, in order; a solve
+        replaces the best so far unless it is NON_FINITE or its J_T is not lower (a tie keeps
+        the earlier one, the warm solve first). A start that gives the same controls as an
+        earlier one (the cold start at a first horizon that has no warm start) is not solved
+        again. 0 turns restarts off. Unused on a grid.
       T_min: the first horizon of an exact scan (>= 1). Unused on a grid.
       grid_step: None: the exact scan T = T_min, T_min + 1, ..., T_max. k >= 1: the grid
         T = k, 2k, ..., <= T_max.
+      starts: the initial guesses of each restart horizon (:mod:`freehorizon.horizon.starts`);
+        with ``warm="cold"`` every horizon is solved from each of them. Default: the cold start
+        and the reference plan cut to T (``DEFAULT_STARTS``); ``ZERO_ONLY`` is the authors' rule.
+      system_starts: also try the system's own starts (``system.starts``, e.g. the car's
+        hard steers), after ``starts``.
+      adopt_cheaper: when the check after the search (:mod:`freehorizon.horizon.check`) finds
+        a plan ending in Omega_M that is cheaper than the first hit, return that plan (its T,
+        re-solved from its controls) instead of reporting it with ``HorizonStatus.CHEAPER_FOUND``.
+      check_rtol: how much cheaper (relative) a plan at hand must be for the check to count it.
 
     A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
     horizon starts from the last finite solution. T* is the first searched T whose solve is
@@ -61,9 +84,25 @@ class Rule:
     restart_every: int = 10
     T_min: int = 1
     grid_step: int | None = None
+    starts: tuple = DEFAULT_STARTS
+    system_starts: bool = True
+    adopt_cheaper: bool = False
+    check_rtol: float = CHECK_RTOL
 
     def __post_init__(self):
         check_choice(self.warm, "warm", WARM_STARTS)
+        starts = tuple(self.starts) if isinstance(self.starts, (tuple, list)) else None
+        if not starts or not all(isinstance(s, Start) for s in starts):
+            raise ValueError(f"`starts` must be a non-empty tuple of starts (freehorizon.horizon.starts: ZeroStart(), "
+                             f"ReferenceStart(), ...); got {self.starts!r}")
+        object.__setattr__(self, "starts", starts)
+        for flag in ("system_starts", "adopt_cheaper"):
+            if not isinstance(getattr(self, flag), bool):
+                raise ValueError(f"`{flag}` must be True or False; got {getattr(self, flag)!r}")
+        rtol = check_scalar(self.check_rtol, "check_rtol")
+        if not 0.0 <= rtol < 1.0:
+            raise ValueError(f"`check_rtol` must lie in [0, 1); got {rtol}")
+        object.__setattr__(self, "check_rtol", rtol)
         object.__setattr__(self, "restart_every", check_int(self.restart_every, "restart_every", min=0))
         object.__setattr__(self, "T_min", check_int(self.T_min, "T_min"))
         if self.grid_step is not None:
@@ -78,6 +117,10 @@ class Rule:
         """Whether horizon T is also solved from the cold start (see ``restart_every``)."""
         return (self.exact and self.warm == "previous" and self.restart_every > 0
                 and (T == self.T_min or T % self.restart_every == 0))
+
+    def starts_for(self, system) -> tuple:
+        """The starts tried at a restart horizon of ``system``: the rule's, then the system's own."""
+        return self.starts + (tuple(system.starts) if self.system_starts else ())
 
 
 def extend_controls(us: np.ndarray, T: int) -> np.ndarray:

@@ -32,10 +32,12 @@ import dataclasses
 import numpy as np
 
 from freehorizon._checks import check_controls, check_int
+from freehorizon.horizon.check import Check, consistency_check
 from freehorizon.horizon.checkpoint import _Checkpoint, sweep_settings
 from freehorizon.horizon.objective import acocp_cost_of
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
 from freehorizon.horizon.rule import Rule, extend_controls
+from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Solution, Status
 from freehorizon.problem import System
 from freehorizon.progress import Progress, report
@@ -76,24 +78,65 @@ def _warm_controls(chain: _Chain, T: int) -> np.ndarray | None:
     return extend_controls(chain.us, T) if chain.us.shape[0] > 0 else None
 
 
-def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, *, options: Options,
-                   capacity: int) -> tuple[Solution, str]:
-    """x^T under the rule: (the Solution, ``"warm"`` or ``"cold"``: which start gave it)."""
-    if rule.warm == "cold":
-        return system.solve(T, None, options=options, capacity=capacity), "cold"
-    if chain.solution is not None:
-        sol = system.solve(T, options=options, capacity=capacity, extends=chain.solution)
-    else:
-        sol = system.solve(T, _warm_controls(chain, T), options=options, capacity=capacity)
-    if rule.restarts_at(T) and chain.us.shape[0] > 0:
-        cold = system.solve(T, None, options=options, capacity=capacity)
-        if cold.status is not Status.NON_FINITE and not (cold.total_cost >= sol.total_cost):
-            return cold, "cold"
-    return sol, "warm"
+@dataclasses.dataclass(frozen=True)
+class Candidate:
+    """A plan the search solved: its horizon, costs and which start gave it (kept for the check)."""
+
+    T: int
+    running: float
+    phi: float
+    total: float
+    start: str
+    finite: bool
+    us: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)  # kept when phi <= M
 
 
-def _next_row(system: System, rule: Rule, T: int, chain: _Chain, stored: dict, ckpt: _Checkpoint | None, *,
-              options: Options, capacity: int) -> tuple[HorizonRow, Solution | None, _Chain]:
+def _same_start(a: np.ndarray | None, b: np.ndarray | None) -> bool:
+    if a is None or b is None:
+        return a is None and b is None
+    return a.shape == b.shape and bool(np.array_equal(a, b))
+
+
+def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: StartContext, *, options: Options,
+                   capacity: int, seen: list[Candidate]) -> tuple[Solution, str]:
+    """x^T under the rule: (the Solution, the label of the start that gave it).
+
+    Every solve is appended to ``seen`` (the check compares the answer with them).
+    """
+    tried: list[np.ndarray | None] = []
+    best, best_label = None, ""
+    if rule.warm == "previous":
+        warm = _warm_controls(chain, T)
+        if chain.solution is not None:
+            best = system.solve(T, options=options, capacity=capacity, extends=chain.solution)
+        else:
+            best = system.solve(T, warm, options=options, capacity=capacity)
+        best_label = "warm"
+        tried.append(warm)
+        seen.append(_candidate(best, best_label, system.M))
+        if not rule.restarts_at(T):
+            return best, best_label
+    for start in rule.starts_for(system):
+        us0 = start.controls(system, T, context)
+        if any(_same_start(us0, u) for u in tried):
+            continue
+        tried.append(us0)
+        sol = system.solve(T, us0, options=options, capacity=capacity)
+        seen.append(_candidate(sol, start.label, system.M))
+        if best is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost)):
+            best, best_label = sol, start.label
+    return best, best_label
+
+
+def _candidate(sol: Solution, start: str, M: float) -> Candidate:
+    finite = sol.status is not Status.NON_FINITE
+    us = sol.us if finite and sol.terminal_cost <= M else None
+    return Candidate(sol.T, sol.running_cost, sol.terminal_cost, sol.total_cost, start, finite, us)
+
+
+def _next_row(system: System, rule: Rule, T: int, chain: _Chain, stored: dict, ckpt: _Checkpoint | None,
+              context: StartContext, seen: list[Candidate], *, options: Options,
+              capacity: int) -> tuple[HorizonRow, Solution | None, _Chain]:
     """Horizon T, replayed from the checkpoint when stored, else solved under the rule (and stored).
 
     Returns its row, its Solution (None when replayed) and the chain the next horizon starts from.
@@ -101,28 +144,59 @@ def _next_row(system: System, rule: Rule, T: int, chain: _Chain, stored: dict, c
     if T in stored:
         row = stored[T]
         return row, None, (_Chain(ckpt.us(T)) if row.finite else chain)
-    sol, start = _solve_horizon(system, rule, T, chain, options=options, capacity=capacity)
+    sol, start = _solve_horizon(system, rule, T, chain, context, options=options, capacity=capacity, seen=seen)
     row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status, start)
     if ckpt is not None:
         ckpt.save(row, sol.us)
     return row, sol, (_Chain(sol.us, sol) if row.finite else chain)
 
 
-def _resolve_hit(system: System, row: HorizonRow, chain: _Chain, *, options: Options, capacity: int) -> Solution:
+def _resolve_hit(system: System, rule: Rule, row: HorizonRow, chain: _Chain, context: StartContext, *,
+                 options: Options, capacity: int) -> Solution:
     """Re-solve a stored hit (a resumed sweep keeps rows and controls, not Solutions) from the
-    start that gave it: the cold start, or the chain as it stood before the hit."""
-    us0 = None if row.start == "cold" else _warm_controls(chain, row.T)
+    start that gave it: the chain as it stood before the hit, or the rule's start of that label."""
+    if row.start == "warm":
+        us0 = _warm_controls(chain, row.T)
+    else:
+        start = next(s for s in rule.starts_for(system) if s.label == row.start)
+        us0 = start.controls(system, row.T, context)
     return system.solve(row.T, us0, options=options, capacity=capacity)
 
 
+def _adopt(system: System, check: Check, bound: float, *, options: Options, capacity_of) -> tuple[Solution, Check] | None:
+    """The cheapest plan of the check, re-solved from its controls, if it still ends in Omega_M
+    below ``bound``; None when no plan qualifies (the result then reports them)."""
+    for plan in check.cheaper:
+        if plan.us is None:
+            continue
+        sol = system.solve(plan.T, plan.us, options=options, capacity=capacity_of(plan.T))
+        if sol.status is not Status.NON_FINITE and sol.terminal_cost <= system.M and acocp_cost_of(sol, system.M) < bound:
+            return sol, dataclasses.replace(check, adopted=plan)
+    return None
+
+
 def _result(system: System, rule: Rule, T_max: int, rows: list[HorizonRow], hit: Solution | None,
-            last: Solution) -> HorizonResult:
+            last: Solution, seen: list[Candidate], context: StartContext, *, options: Options,
+            capacity_of) -> HorizonResult:
+    """The HorizonResult of the search, after the consistency check (and the adoption it allows)."""
+    J_M = None if hit is None else acocp_cost_of(hit, system.M)
+    check = consistency_check(system, J_M, None if hit is None else hit.T, tuple(rows), seen, context.references,
+                              T_max=T_max, rtol=rule.check_rtol)
+    if check.cheaper and rule.adopt_cheaper:
+        adopted = _adopt(system, check, np.inf if J_M is None else J_M, options=options, capacity_of=capacity_of)
+        if adopted is not None:
+            hit, check = adopted
+            J_M = acocp_cost_of(hit, system.M)
     if hit is None:
-        return HorizonResult(None, None, last, tuple(rows), HorizonStatus.NOT_REACHED, rule, T_max, system.M,
-                             system.beta)
-    status = HorizonStatus.REACHED if hit.status is Status.CONVERGED else HorizonStatus.UNCONVERGED
-    return HorizonResult(hit.T, acocp_cost_of(hit, system.M), hit, tuple(rows), status, rule, T_max, system.M,
-                         system.beta)
+        status = HorizonStatus.CHEAPER_FOUND if check.cheaper else HorizonStatus.NOT_REACHED
+        return HorizonResult(None, None, last, tuple(rows), status, rule, T_max, system.M, system.beta, check)
+    if hit.status is not Status.CONVERGED:
+        status = HorizonStatus.UNCONVERGED
+    elif check.cheaper and check.adopted is None:
+        status = HorizonStatus.CHEAPER_FOUND
+    else:
+        status = HorizonStatus.REACHED
+    return HorizonResult(hit.T, J_M, hit, tuple(rows), status, rule, T_max, system.M, system.beta, check)
 
 
 def first_hitting_time(
@@ -132,6 +206,7 @@ def first_hitting_time(
     rule: Rule = Rule(),
     stop_at_hit: bool = True,
     us_init=None,
+    reference: Solution | None = None,
     options: Options | None = None,
     checkpoint_dir=None,
     progress: Progress | None = None,
@@ -147,6 +222,9 @@ def first_hitting_time(
       stop_at_hit: stop at T*; False solves every horizon up to T_max (brute force, same rule).
       us_init: initial controls [T', m] for the first horizon (padded with zeros or cut to it);
         the cold start by default. Later horizons follow the rule; ``warm="cold"`` ignores it.
+      reference: a reference Solution of this system (:func:`reference_solve`) the caller
+        already has: a ``ReferenceStart`` uses it instead of solving one, and the consistency
+        check compares the answer with its cuts (:mod:`freehorizon.horizon.check`).
       options: iLQR Options for every horizon.
       checkpoint_dir: folder for per-T checkpoints (:mod:`freehorizon.horizon.checkpoint`); a
         rerun with the same arguments resumes, one under another rule is refused.
@@ -164,14 +242,16 @@ def first_hitting_time(
         return next(b for b in buckets if b >= T)
 
     ckpt = None if checkpoint_dir is None else _Checkpoint(checkpoint_dir, sweep_settings(
-        system, rule, T_max, stop_at_hit=stop_at_hit, options=options, us_init=us_init))
+        system, rule, T_max, stop_at_hit=stop_at_hit, options=options, us_init=us_init, reference=reference))
     stored = {} if ckpt is None else ckpt.rows()
+    context, seen = StartContext(system, options, reference), []
     rows: list[HorizonRow] = []
     hit: Solution | None = None
     hit_row, hit_chain, last = None, chain, None
     for i, T in enumerate(horizons):
         start_chain = chain
-        row, sol, chain = _next_row(system, rule, T, chain, stored, ckpt, options=options, capacity=capacity_of(T))
+        row, sol, chain = _next_row(system, rule, T, chain, stored, ckpt, context, seen, options=options,
+                                    capacity=capacity_of(T))
         rows.append(row)
         if sol is not None:
             report(progress, "horizon", i + 1, len(horizons), f"T={T} phi={row.phi_T:.3g} J={row.J_T:.4g}", row)
@@ -181,9 +261,9 @@ def first_hitting_time(
             if stop_at_hit:
                 break
     if hit_row is not None and hit is None:
-        hit = _resolve_hit(system, hit_row, hit_chain, options=options, capacity=capacity_of(hit_row.T))
+        hit = _resolve_hit(system, rule, hit_row, hit_chain, context, options=options, capacity=capacity_of(hit_row.T))
     if last is None:  # every row was replayed
         T_last = rows[-1].T
         last = hit if hit is not None else system.solve(
             T_last, extend_controls(chain.us, T_last), options=options, capacity=capacity_of(T_last))
-    return _result(system, rule, T_max, rows, hit, last)
+    return _result(system, rule, T_max, rows, hit, last, seen, context, options=options, capacity_of=capacity_of)

@@ -30,6 +30,7 @@ import numpy as np
 
 from freehorizon._checks import check_int, check_scalar
 from freehorizon.costs import quadratic_running_cost, quadratic_terminal_cost
+from freehorizon.horizon.starts import corner_starts
 from freehorizon.integrators import euler
 from freehorizon.problem import Problem
 
@@ -41,6 +42,10 @@ Q = np.diag([0.3, 0.3, 0.0, 0.003])
 R = np.diag([1.0, 100.0])
 S = np.diag([2000.0, 2000.0, 0.0, 20.0])
 M = 0.1
+# The car's own restart starts: full acceleration or braking (2 m/s^2) with a hard steer (0.5 rad)
+# left or right for the first second. They pick the branch (turn which way, forward or reverse)
+# that the cold start alone can miss from starts facing away from the target.
+CORNER_STARTS = corner_starts((2.0, 0.5), 10)
 CASES = {
     1: np.array([6.0, -6.0, np.pi / 3, 10.0]),
     2: np.array([10.4626, 6.4612, 1.2644, -0.3284]),
@@ -109,4 +114,5 @@ def car(case: int = 1, *, x0=None, M: float = M, beta: float = 1.0) -> Problem:
         beta=beta,
         name=name,
         terminal_policy=car_terminal(),
+        starts=CORNER_STARTS,
     )

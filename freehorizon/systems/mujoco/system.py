@@ -145,6 +145,7 @@ class MujocoSystem:
     squash: bool = True
     initial_guess: InitialGuess = InitialGuess()
     name: str = "mujoco"
+    starts: tuple = ()  # the system's own initial guesses for a search's restart horizons
 
     def __post_init__(self):
         require_mujoco("MujocoSystem")
@@ -234,6 +235,12 @@ class MujocoSystem:
         set_state(self.model, d, np.asarray(x, float))
         mujoco.mj_kinematics(self.model, d)
         return self.compiled_terminal_cost.value(self.model, d, np.asarray(x, float), None)
+
+    def stage_costs(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
+        """(c(xs[k], us[k]) [T], phi(xs[k]) [T+1]) along a plan xs [T+1, nx], us [T, m]."""
+        xs, us = np.asarray(xs, float), np.asarray(us, float)
+        c = np.array([self.running(x, u) for x, u in zip(xs[:-1], us)])
+        return c, np.array([self.phi(x) for x in xs])
 
     def in_terminal_set(self, x) -> bool:
         """x in Omega_M = {phi(x) <= M}."""

@@ -1,0 +1,230 @@
+"""Local optima of the search on random car starts: which restart starts define a good T*.
+
+iLQR finds a local optimum per horizon, so T* and J^M depend on the starts a Rule tries at its
+restart horizons (freehorizon.horizon.starts). This benchmark draws seeded random starts of the
+paper's car (positions within ``--radius`` m of the target, any heading, speeds in -3..10) and
+runs ``first_hitting_time(car(x0=...), 150, rule=...)`` under each rule below, in one run:
+
+    zero-only        Rule(starts=ZERO_ONLY, system_starts=False): the cold start alone (the authors' restarts)
+    zero+reference   the cold start and the reference plan cut to T (the generic part of the default)
+    default          Rule(): the cold start, the reference plan, and the car's own starts (its four
+                     hard steers, systems.car.CORNER_STARTS)
+    default, adopt   Rule(adopt_cheaper=True): the same, and a cheaper plan the check finds is returned
+
+For each rule: the share of starts whose J^M is more than 1 % above the best J^M any rule found
+on that start, the largest such gap, how often its consistency check reported a cheaper plan,
+and its total search time (compilation apart: every program is compiled before timing). The
+peer, on the first ``--ipopt`` starts: CasADi + IPOPT (benchmarks/car_ipopt.py's NLP, |delta| <=
+1 rad) at the default rule's T*, from several guesses (zeros, freehorizon's plan, the reference
+cut, the four corners); goal: freehorizon's J_T within 1 % of, or below, the best IPOPT cost on
+at least 98 % of those starts.
+
+    python -m benchmarks.local_optima [--starts 200] [--ipopt 50] [--seed 0] [--no-append] [--json]
+"""
+
+from __future__ import annotations
+
+import argparse
+import dataclasses
+import sys
+import time
+from pathlib import Path
+
+if __package__ in (None, ""):
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+
+import numpy as np  # noqa: E402
+
+from benchmarks._common import RESULTS, markdown_table, report, run_with_json  # noqa: E402
+
+import freehorizon as fh  # noqa: E402
+from freehorizon.systems import car as carmod  # noqa: E402
+
+T_MAX = 150
+GAP = 0.01  # a J^M more than 1 % above the best is "on a worse branch"
+CAR_CORNERS = fh.corner_starts((2.0, 0.5), 10)
+RULES = {
+    "zero-only": fh.Rule(starts=fh.ZERO_ONLY, system_starts=False),
+    "zero+reference": fh.Rule(starts=(fh.ZeroStart(), fh.ReferenceStart()), system_starts=False),
+    "default": fh.Rule(),
+    "default, adopt": fh.Rule(adopt_cheaper=True),
+}
+
+
+def random_starts(count: int, seed: int, radius: float = 15.0) -> np.ndarray:
+    """[count, 4] starts: uniform in the disc of ``radius`` about the target, any heading, v in -3..10."""
+    rng = np.random.default_rng(seed)
+    r = radius * np.sqrt(rng.uniform(size=count))
+    a = rng.uniform(0.0, 2 * np.pi, size=count)
+    target = carmod.TARGET
+    return np.stack([target[0] + r * np.cos(a), target[1] + r * np.sin(a),
+                     rng.uniform(-np.pi, np.pi, size=count), rng.uniform(-3.0, 10.0, size=count)], axis=1)
+
+
+@dataclasses.dataclass(frozen=True)
+class StartResult:
+    x0: tuple[float, ...]
+    T_star: dict  # rule -> T* (None: not reached)
+    J_M: dict  # rule -> J^M (inf: not reached)
+    status: dict  # rule -> HorizonStatus name
+    seconds: dict  # rule -> search seconds
+
+
+@dataclasses.dataclass(frozen=True)
+class RuleSummary:
+    rule: str
+    worse_share: float  # share of starts with J^M > (1 + GAP) best
+    worst_gap: float  # largest J^M / best - 1
+    flagged: int  # starts whose check reported a cheaper plan (CHEAPER_FOUND)
+    not_reached: int
+    seconds: float
+    time_ratio: float  # seconds / zero-only seconds
+
+
+@dataclasses.dataclass(frozen=True)
+class IpoptRow:
+    x0: tuple[float, ...]
+    T: int
+    ours: float
+    ipopt_best: float
+    best_guess: str
+    within: bool
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalOptimaBenchmark:
+    starts: tuple[StartResult, ...]
+    rules: tuple[RuleSummary, ...]
+    zero_vs_default_share: float  # share of starts where the two rules' J^M differ by > 1 %
+    zero_vs_default_max: float  # largest relative difference between them
+    ipopt: tuple[IpoptRow, ...]
+    ipopt_share: float | None
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+def _search(x0, rule: fh.Rule):
+    problem = carmod.car(x0=x0)
+    t = time.perf_counter()
+    res = fh.first_hitting_time(problem, T_MAX, rule=rule)
+    return res, time.perf_counter() - t
+
+
+def _compile_all() -> None:
+    for rule in RULES.values():
+        _search(carmod.CASES[1], rule)
+
+
+def _summaries(starts: list[StartResult]) -> tuple[RuleSummary, ...]:
+    best = np.array([min(s.J_M.values()) for s in starts])
+    base_s = sum(s.seconds["zero-only"] for s in starts)
+    out = []
+    for name in RULES:
+        J = np.array([s.J_M[name] for s in starts])
+        gap = np.where(np.isfinite(J), J / best - 1.0, np.inf)
+        secs = sum(s.seconds[name] for s in starts)
+        out.append(RuleSummary(name, float(np.mean(gap > GAP)), float(np.max(gap)),
+                               sum(s.status[name] == "CHEAPER_FOUND" for s in starts),
+                               sum(s.T_star[name] is None for s in starts), secs, secs / base_s))
+    return tuple(out)
+
+
+def _ipopt_row(x0, T: int, us: np.ndarray, J_T: float) -> IpoptRow | None:
+    """IPOPT at horizon T from zeros, freehorizon's plan ``us``, the reference cut and the corners."""
+    from benchmarks.car_ipopt import IpoptCar
+
+    nlp = IpoptCar(T, x0)
+    problem = carmod.car(x0=x0)
+    ref = fh.reference_solve(problem, 500)
+    guesses = {"zeros": np.zeros((T, 2)), "freehorizon": us, "reference": ref.us[:T]}
+    for s in CAR_CORNERS:
+        guesses[s.label] = s.controls(problem, T, None)
+    costs = {}
+    for name, us in guesses.items():
+        r = nlp.solve(us)
+        if r["status"] in ("Solve_Succeeded", "Solved_To_Acceptable_Level"):
+            costs[name] = r["cost"]
+    if not costs:
+        return None
+    name = min(costs, key=costs.get)
+    return IpoptRow(tuple(x0), T, J_T, costs[name], name, bool(J_T <= (1 + GAP) * costs[name]))
+
+
+def run(count: int, ipopt: int, seed: int) -> LocalOptimaBenchmark:
+    _compile_all()
+    starts, ipopt_rows, plans = [], [], []
+    for i, x0 in enumerate(random_starts(count, seed)):
+        results = {name: _search(x0, rule) for name, rule in RULES.items()}
+        starts.append(StartResult(
+            tuple(float(v) for v in x0),
+            {n: r.T_star for n, (r, _) in results.items()},
+            {n: (r.J_M if r.J_M is not None else float("inf")) for n, (r, _) in results.items()},
+            {n: r.status.name for n, (r, _) in results.items()},
+            {n: s for n, (_, s) in results.items()},
+        ))
+        best = results["default"][0]
+        if i < ipopt and best.T_star is not None:
+            plans.append((x0, best.T_star, best.solution.us, best.solution.total_cost))
+        print(f"start {i + 1}/{count}: " + ", ".join(f"{n} J^M = {starts[-1].J_M[n]:.5g}" for n in RULES),
+              file=sys.stderr, flush=True)
+    try:
+        for j, plan in enumerate(plans):  # the peer after every search: its time stays out of theirs
+            row = _ipopt_row(*plan)
+            if row is not None:
+                ipopt_rows.append(row)
+            print(f"ipopt {j + 1}/{len(plans)}", file=sys.stderr, flush=True)
+    except ImportError:
+        ipopt_rows = []
+    zero = np.array([s.J_M["zero-only"] for s in starts])
+    default = np.array([s.J_M["default"] for s in starts])
+    diff = np.abs(zero - default) / np.minimum(zero, default)
+    diff = np.where(np.isfinite(diff), diff, np.inf)
+    share = float(np.mean([r.within for r in ipopt_rows])) if ipopt_rows else None
+    return LocalOptimaBenchmark(tuple(starts), _summaries(starts), float(np.mean(diff > GAP)), float(np.max(diff)),
+                                tuple(ipopt_rows), share)
+
+
+def main(argv=None, *, results: Path = RESULTS) -> LocalOptimaBenchmark:
+    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap.add_argument("--starts", type=int, default=200)
+    ap.add_argument("--ipopt", type=int, default=50, help="starts also solved by IPOPT at the default rule's T*")
+    ap.add_argument("--seed", type=int, default=0)
+    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
+    ap.add_argument("--json", action="store_true")
+    args = ap.parse_args(argv)
+    return run_with_json(args.json, lambda: _report(run(args.starts, args.ipopt, args.seed), args, results))
+
+
+def _report(res: LocalOptimaBenchmark, args, results: Path) -> LocalOptimaBenchmark:
+    table = markdown_table(
+        ["rule", "J^M > 1 % above the best rule", "largest gap", "check flagged", "not reached", "search s",
+         "time / zero-only"],
+        [[r.rule, f"{100 * r.worse_share:.1f} %", f"{100 * r.worst_gap:.1f} %", r.flagged, r.not_reached,
+          f"{r.seconds:.1f}", f"{r.time_ratio:.2f}x"] for r in res.rules],
+    )
+    notes = [
+        f"{len(res.starts)} seeded random car starts (seed {args.seed}; within 15 m of the target, any heading, "
+        f"v in -3..10), T_max = {T_MAX}. zero-only vs default: J^M differs by more than 1 % on "
+        f"{100 * res.zero_vs_default_share:.1f} % of starts, by at most {100 * res.zero_vs_default_max:.1f} %.",
+        "Search seconds exclude compilation; the default rule's time includes its reference solve (T = 500).",
+    ]
+    if res.ipopt_share is not None:
+        bad = [r for r in res.ipopt if not r.within]
+        notes.append(
+            f"IPOPT peer on {len(res.ipopt)} starts at the default rule's T* (best of zeros, freehorizon's plan, "
+            f"reference cut, 4 corners): freehorizon's J_T within 1 % of or below the best IPOPT cost on "
+            f"{100 * res.ipopt_share:.0f} % (goal >= 98 %: {'met' if res.ipopt_share >= 0.98 else 'MISSED'})."
+            + ("" if not bad else " Exceptions: " + "; ".join(
+                f"x0 = ({', '.join(f'{v:.2f}' for v in r.x0)}), T = {r.T}: ours {r.ours:.5g} vs IPOPT {r.ipopt_best:.5g}"
+                f" ({r.best_guess})" for r in bad))
+        )
+    else:
+        notes.append("IPOPT peer not run (casadi missing or --ipopt 0).")
+    report("Local optima: restart starts on random car starts", table, notes=notes, append=not args.no_append,
+           results=results)
+    return res
+
+
+if __name__ == "__main__":
+    main()
