@@ -10,6 +10,11 @@ program for every step), applies u_k = us[0], and warm-starts step k+1 with the 
 one and its last input repeated: ``us_init = [us[1], ..., us[N-1], us[N-1]]``. Step 0 starts
 from zero controls (the rule of the AC-OCP search, so both methods see the same start).
 
+With ``rule=`` (a :class:`~freehorizon.horizon.Rule`) MPC picks its local optimum the way the
+search does: at step 0 and every ``rule.restart_every`` steps it also solves from each of the
+rule's starts (``rule.starts_for(problem)``, from x_k) and keeps the lowest predicted cost,
+ties to the warm start. Without one (the paper's baseline) it only warm-starts.
+
 ``options`` are the iLQR :class:`~freehorizon.Options` of every step: the default solves each
 step to convergence, ``Options(max_iter=i)`` gives a fixed budget of i iterations per step. The
 plant is separate from the planning model: pass ``plant=`` (model mismatch) or ``ws=`` (additive
@@ -26,6 +31,8 @@ from typing import Callable
 import numpy as np
 
 from freehorizon._checks import as_vector, check_int
+from freehorizon.horizon import Rule
+from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Status, solve
 from freehorizon.problem import Problem
 from freehorizon.simulate import SimStatus, Trajectory, simulate
@@ -50,21 +57,25 @@ class MPC:
       N: the prediction horizon (>= 1).
       options: the iLQR :class:`~freehorizon.Options` of every step (default ``Options()``: to
         convergence, ``Options().max_iter`` iterations at most).
+      rule: restart starts as in the horizon search (module docstring); None: warm starts only.
 
     ``mpc.log`` holds one :class:`MPCStep` per call since the last :meth:`reset`. The controller
     ignores ``k`` except to record it: each call plans from the given state.
     """
 
-    def __init__(self, problem: Problem, N: int, *, options: Options | None = None):
+    def __init__(self, problem: Problem, N: int, *, options: Options | None = None, rule: Rule | None = None):
         if not isinstance(problem, Problem):
             raise TypeError(f"`problem` must be a freehorizon.Problem; got {type(problem).__name__}")
         N = check_int(N, "N")
         options = Options() if options is None else options
         if not isinstance(options, Options):
             raise TypeError(f"`options` must be a freehorizon.Options; got {type(options).__name__}")
+        if rule is not None and not isinstance(rule, Rule):
+            raise TypeError(f"`rule` must be a freehorizon.Rule or None; got {rule!r}")
         self.problem = problem
         self.N = N
         self.options = options
+        self.rule = rule
         self.reset()
 
     def reset(self) -> None:
@@ -78,9 +89,26 @@ class MPC:
         solve(self.problem, self.N, self._us_warm, options=self.options, x0=x)
         return time.perf_counter() - t0
 
+    def _restarts_at(self, step: int) -> bool:
+        rule = self.rule
+        return rule is not None and (step == 0 or (rule.restart_every > 0 and step % rule.restart_every == 0))
+
+    def _best_start(self, x, best):
+        """The lowest-cost solve among ``best`` (the warm start) and the rule's starts from x."""
+        here = self.problem.replace(x0=x)
+        context = StartContext(here, self.options)
+        for start in self.rule.starts_for(self.problem):
+            us0 = start.controls(here, self.N, context)
+            sol = solve(here, self.N, us0, options=self.options)
+            if sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost):
+                best = sol
+        return best
+
     def __call__(self, x, k: int) -> np.ndarray:
         t0 = time.perf_counter()
         sol = solve(self.problem, self.N, self._us_warm, options=self.options, x0=x)
+        if self._restarts_at(len(self.log)):
+            sol = self._best_start(np.asarray(x, dtype=np.float64), sol)
         seconds = time.perf_counter() - t0
         if sol.status is Status.NON_FINITE:
             # Nothing usable came back; keep the previous warm start and apply its first input.
@@ -144,10 +172,11 @@ def run_mpc(
     x0=None,
     ws=None,
     options: Options | None = None,
+    rule: Rule | None = None,
 ) -> MPCResult:
     """Run MPC-N on the plant for ``steps`` steps (arguments as :class:`MPC` and
     :func:`freehorizon.simulate.simulate`). Compilation is done and timed before the loop."""
-    controller = MPC(problem, N, options=options)
+    controller = MPC(problem, N, options=options, rule=rule)
     x_start = problem.x0 if x0 is None else as_vector(x0, "x0", size=problem.state_dim)
     compile_seconds = controller.warmup(x_start)
     traj = simulate(problem, controller, steps, plant=plant, x0=x_start, ws=ws)

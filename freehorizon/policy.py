@@ -72,14 +72,16 @@ class Resolve:
     when, within the plan, ||x - xs[k]||_2 exceeds it (None: never). T_max, rule, options:
     the re-solve is ``first_hitting_time(problem.replace(x0=x), T_max, rule=rule,
     options=options)`` (keep T_max equal to the original search's so the compiled program is
-    reused; ``Rule(grid_step=10)`` re-solves on the paper's grid). max_resolves: a cap on
+    reused; ``Rule(grid_step=10)`` re-solves on the paper's grid). ``rule=None`` re-solves under
+    the rule of the plan's own search (``Policy.from_horizon``: ``result.rule``; else ``Rule()``),
+    so the closed loop picks branches, starts and restarts exactly as the plan did. max_resolves: a cap on
     re-solves per run (None: no cap).
     """
 
     on_exit: bool = True
     drift_tol: float | None = None
     T_max: int = 150
-    rule: Rule = Rule()
+    rule: Rule | None = None
     options: Options | None = None
     max_resolves: int | None = None
 
@@ -87,8 +89,8 @@ class Resolve:
         if self.drift_tol is not None:
             check_scalar(self.drift_tol, "drift_tol", positive=True)
         check_int(self.T_max, "T_max")
-        if not isinstance(self.rule, Rule):
-            raise TypeError(f"`rule` must be a freehorizon.horizon.Rule; got {self.rule!r}")
+        if self.rule is not None and not isinstance(self.rule, Rule):
+            raise TypeError(f"`rule` must be a freehorizon.horizon.Rule or None; got {self.rule!r}")
         if self.options is not None and not isinstance(self.options, Options):
             raise TypeError(f"`options` must be a freehorizon.Options or None; got {self.options!r}")
         if self.max_resolves is not None:
@@ -117,6 +119,8 @@ class Policy:
       resolve: a :class:`Resolve` rule, or None for no re-solve (then the policy is a pure
         function of (x, k)).
       feedback: False drops the gains (u = us[k], open loop).
+      rule: the :class:`~freehorizon.horizon.Rule` the plan was found under (``from_horizon``
+        passes ``result.rule``): re-solves use it when ``resolve.rule`` is None.
 
     ``policy.events`` lists the re-solves since the last :meth:`reset`.
     """
@@ -129,6 +133,7 @@ class Policy:
         terminal: Callable | None = None,
         resolve: Resolve | None = None,
         feedback: bool = True,
+        rule: Rule | None = None,
     ):
         if not isinstance(problem, Problem):
             raise TypeError(f"`problem` must be a freehorizon.Problem; got {type(problem).__name__}")
@@ -144,6 +149,9 @@ class Policy:
         if not callable(self.terminal):
             raise TypeError(f"`terminal` must be callable u = terminal(x, k); got {terminal!r}")
         self.resolve = resolve
+        if rule is not None and not isinstance(rule, Rule):
+            raise TypeError(f"`rule` must be a freehorizon.horizon.Rule or None; got {rule!r}")
+        self.rule = Rule() if rule is None else rule
         self.feedback = bool(feedback)
         self.reset()
 
@@ -152,7 +160,7 @@ class Policy:
         """The policy of an AC-OCP result; raises if the search did not reach Omega_M."""
         if result.T_star is None:
             raise ValueError(f"`result` did not reach Omega_M ({result.message}); there is no plan to follow.")
-        return cls(problem, result.solution, **kwargs)
+        return cls(problem, result.solution, **dict(dict(rule=result.rule), **kwargs))
 
     @property
     def T_star(self) -> int:
@@ -194,7 +202,8 @@ class Policy:
         if reason is None:
             return
         t0 = time.perf_counter()
-        result = first_hitting_time(self.problem.replace(x0=x), when.T_max, rule=when.rule, options=when.options)
+        rule = self.rule if when.rule is None else when.rule
+        result = first_hitting_time(self.problem.replace(x0=x), when.T_max, rule=rule, options=when.options)
         seconds = time.perf_counter() - t0
         self.events.append(ResolveEvent(k, reason, result.T_star, result.status, seconds))
         # Not reached within T_max: follow the last horizon tried anyway (logged as not reached).

@@ -129,3 +129,16 @@ def test_checkpoint_refuses_other_starts(tmp_path):
     with pytest.raises(ValueError, match="`checkpoint_dir`"):
         fh.first_hitting_time(problem, 12, rule=dataclasses.replace(ZERO_ONLY, system_starts=True),
                               checkpoint_dir=tmp_path)
+
+
+def test_closed_loop_uses_the_same_rule(bad_searches):
+    """MPC with the rule's starts leaves the bad start on the cheaper branch the search found;
+    a re-solving Policy built from the search re-solves under the search's own rule."""
+    problem, zero, default = bad_searches
+    plain = fh.run_mpc(problem, 60, 60)
+    ruled = fh.run_mpc(problem, 60, 60, rule=fh.Rule(starts=fh.ZERO_ONLY))  # cold start + the car's corners
+    assert ruled.steps[0].predicted_cost < 0.9 * plain.steps[0].predicted_cost
+    assert ruled.trajectory.cost_to(60) < plain.trajectory.cost_to(60)
+    policy = fh.Policy.from_horizon(problem, default, resolve=fh.policy.Resolve(drift_tol=1e-9, T_max=150,
+                                                                               max_resolves=1))
+    assert policy.rule == default.rule
