@@ -69,9 +69,13 @@ def test_one_compilation_across_a_sweep():
 def test_sweep_compiles_one_program():
     problem, _ = random_lq(5, unstable=True)
     before = ilqr.compile_count()
-    res = fh.first_hitting_time(problem, 70, stop_at_hit=False)
+    zero_only = fh.Rule(starts=fh.ZERO_ONLY, system_starts=False)
+    res = fh.first_hitting_time(problem, 70, rule=zero_only, stop_at_hit=False)
     assert len(res.table) == 70
     assert ilqr.compile_count() - before <= 1  # 70 horizons, one program (padded to T_max = 70)
+    # the default rule's reference start adds one program, the reference's (T = 500), and no other
+    fh.first_hitting_time(problem.replace(x0=2 * problem.x0), 70, stop_at_hit=False)
+    assert ilqr.compile_count() - before <= 2
     assert problem.capacities(70) == [70]  # MuJoCo's ladder 16, 64, 70: tests/test_mujoco.py
 
 

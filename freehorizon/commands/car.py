@@ -41,6 +41,7 @@ def solve_car(
         f"  J^M               {e.J_M}",
         f"  phi(x_T*)         {e.phi_T_star}",
         f"  J reference       {result.reference.total_cost}  (T = {result.reference.T}, no terminal cost)",
+        f"  check             {e.check.message}",
         f"  seconds           {payload['seconds']['total_with_compile']:.1f} (compilation included)",
     ])
     write_results(out, payload, files, as_json, summary)

@@ -40,6 +40,7 @@ class CarExperiment:
             "J_M": e.J_M,
             "phi_T_star": e.phi_T_star,
             "status": e.status,
+            "check": e.check.message,
             "J_reference": self.reference.total_cost,
             "reference_T": self.reference.T,
             "M": e.M,
@@ -62,23 +63,25 @@ def run(
     """The exact search (events of stage "horizon"), the grid sweep ("grid sweep") and the reference."""
     problem = car(case)
     t0 = time.perf_counter()
-    exact = first_hitting_time(problem, T_max, options=options, progress=progress)
-    t1 = time.perf_counter()
-    report(progress, "grid sweep", 0, 1, f"T = {grid_step}, {2 * grid_step}, ... <= {T_max}")
-    grid = first_hitting_time(problem, T_max, rule=Rule(grid_step=grid_step), stop_at_hit=False, options=options)
-    t2 = time.perf_counter()
-    report(progress, "grid sweep", 1, 1, f"T* on the grid: {grid.T_star}")
     report(progress, "reference", 0, 1, f"T = {reference_T}, phi = 0")
     reference = reference_solve(problem, reference_T, options=options)
-    t3 = time.perf_counter()
     report(progress, "reference", 1, 1, f"J = {reference.total_cost:.6g}")
+    t1 = time.perf_counter()
+    # The searches share the reference: the rule's reference start and the check use it.
+    exact = first_hitting_time(problem, T_max, reference=reference, options=options, progress=progress)
+    t2 = time.perf_counter()
+    report(progress, "grid sweep", 0, 1, f"T = {grid_step}, {2 * grid_step}, ... <= {T_max}")
+    grid = first_hitting_time(problem, T_max, rule=Rule(grid_step=grid_step), stop_at_hit=False,
+                              reference=reference, options=options)
+    t3 = time.perf_counter()
+    report(progress, "grid sweep", 1, 1, f"T* on the grid: {grid.T_star}")
     return CarExperiment(
         case=case,
         exact=exact,
         grid=grid,
         T_star_grid=grid.T_star,
         reference=reference,
-        seconds={"exact_search": t1 - t0, "grid_sweep": t2 - t1, "reference": t3 - t2},
+        seconds={"reference": t1 - t0, "exact_search": t2 - t1, "grid_sweep": t3 - t2},
     )
 
 

@@ -199,6 +199,11 @@ def _result(system: System, rule: Rule, T_max: int, rows: list[HorizonRow], hit:
     return HorizonResult(hit.T, J_M, hit, tuple(rows), status, rule, T_max, system.M, system.beta, check)
 
 
+def _capacity_lookup(buckets: list[int]):
+    """T -> the smallest of the system's capacities >= T (each horizon runs in that program)."""
+    return lambda T: next(b for b in buckets if b >= T)
+
+
 def first_hitting_time(
     system: System,
     T_max: int,
@@ -236,11 +241,7 @@ def first_hitting_time(
     horizons = _horizons(rule, T_max)
     options = Options() if options is None else options
     chain = _Chain(_initial_controls(us_init, system.control_dim))
-    buckets = system.capacities(horizons[-1])
-
-    def capacity_of(T: int) -> int:
-        return next(b for b in buckets if b >= T)
-
+    capacity_of = _capacity_lookup(system.capacities(horizons[-1]))
     ckpt = None if checkpoint_dir is None else _Checkpoint(checkpoint_dir, sweep_settings(
         system, rule, T_max, stop_at_hit=stop_at_hit, options=options, us_init=us_init, reference=reference))
     stored = {} if ckpt is None else ckpt.rows()
@@ -262,8 +263,7 @@ def first_hitting_time(
                 break
     if hit_row is not None and hit is None:
         hit = _resolve_hit(system, rule, hit_row, hit_chain, context, options=options, capacity=capacity_of(hit_row.T))
-    if last is None:  # every row was replayed
-        T_last = rows[-1].T
+    if last is None:  # every row was replayed: the result needs a Solution
         last = hit if hit is not None else system.solve(
-            T_last, extend_controls(chain.us, T_last), options=options, capacity=capacity_of(T_last))
+            rows[-1].T, extend_controls(chain.us, rows[-1].T), options=options, capacity=capacity_of(rows[-1].T))
     return _result(system, rule, T_max, rows, hit, last, seen, context, options=options, capacity_of=capacity_of)
