@@ -11,8 +11,7 @@ Three ways to get it, timed in one run:
   * one CasADi + IPOPT solve of the FH-OCP at the fixed horizon T* (IPOPT cannot choose T: it
     needs T* given), from us = 0, |delta| <= 1 rad (see benchmarks/car_ipopt.py).
   * brute force with our own solver: every T = 1..T_max solved cold (us = 0), in one program
-    (``first_hitting_time(..., rule=Rule(warm="cold", starts=ZERO_ONLY, system_starts=False),
-    stop_at_hit=False)``), then the first T that hits. The AC-OCP row runs the default Rule (its
+    (``first_hitting_time(..., rule=replace(AUTHORS_RULE, warm="cold"), stop_at_hit=False)``), then the first T that hits. The AC-OCP row runs the default Rule (its
     restart horizons also try the reference plan and the car's hard steers).
 
     python -m benchmarks.acocp_vs_ipopt [--T-max 150] [--repeats 3] [--no-append] [--json]
@@ -90,7 +89,7 @@ def run(
     bf_times = []
     for _ in range(max(1, brute_repeats)):
         t0 = time.perf_counter()
-        bf = fh.first_hitting_time(problem, T_max, rule=fh.Rule(warm="cold", starts=fh.ZERO_ONLY, system_starts=False),
+        bf = fh.first_hitting_time(problem, T_max, rule=dataclasses.replace(fh.AUTHORS_RULE, warm="cold"),
                                    stop_at_hit=False, options=options)
         bf_times.append(time.perf_counter() - t0)
     t_bf = Timing(bf_times[0], statistics.median(bf_times), min(bf_times), max(bf_times), tuple(bf_times))

@@ -7,7 +7,7 @@ padded stages of a short horizon in blocks), compiled before timing (compile tim
 apart). Brute force solves every T from zero controls and takes the smallest T with
 phi(x_T) <= M; the exact search is
 ``first_hitting_time`` with the zero-only rule (warm start from T-1 plus cold restarts every
-10 steps, ``Rule(starts=ZERO_ONLY, system_starts=False)``), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
+10 steps: ``AUTHORS_RULE``), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
 
 Where the exact search's time goes (second table): its solves split into the warm chain and the
 cold restarts (wall time and iterations of each, from one run through a timing wrapper), and a
@@ -36,8 +36,8 @@ from freehorizon.systems.car import car  # noqa: E402
 GOAL_RATIO = 20.0
 # Both sides under the cold start alone: the benchmark times the scan, not the restart starts
 # (what more starts cost is benchmarks/local_optima.py's table).
-EXACT_RULE = fh.Rule(starts=fh.ZERO_ONLY, system_starts=False)
-BRUTE_RULE = fh.Rule(warm="cold", starts=fh.ZERO_ONLY, system_starts=False)
+EXACT_RULE = fh.AUTHORS_RULE
+BRUTE_RULE = dataclasses.replace(fh.AUTHORS_RULE, warm="cold")
 
 
 class TimedProblem:

@@ -69,8 +69,7 @@ def test_one_compilation_across_a_sweep():
 def test_sweep_compiles_one_program():
     problem, _ = random_lq(5, unstable=True)
     before = ilqr.compile_count()
-    zero_only = fh.Rule(starts=fh.ZERO_ONLY, system_starts=False)
-    res = fh.first_hitting_time(problem, 70, rule=zero_only, stop_at_hit=False)
+    res = fh.first_hitting_time(problem, 70, rule=fh.AUTHORS_RULE, stop_at_hit=False)
     assert len(res.table) == 70
     assert ilqr.compile_count() - before <= 1  # 70 horizons, one program (padded to T_max = 70)
     # the default rule's reference start adds one program, the reference's (T = 500), and no other

@@ -16,7 +16,7 @@ from freehorizon.horizon.search import Candidate
 from freehorizon.systems.car import CORNER_STARTS, car
 
 BAD = np.array([16.65, 0.94, 2.73, -2.56])  # behind the target, facing away from it, reversing
-ZERO_ONLY = fh.Rule(starts=fh.ZERO_ONLY, system_starts=False)
+ZERO_ONLY = fh.AUTHORS_RULE
 
 
 @pytest.fixture(scope="module")
@@ -40,7 +40,7 @@ def test_default_rule_finds_the_cheaper_branch(bad_searches):
 
 
 def test_zero_only_rule_is_the_authors_rule_bit_for_bit():
-    """Rule(starts=ZERO_ONLY, system_starts=False) solves what the warm chain plus cold restarts solve."""
+    """AUTHORS_RULE solves what the warm chain plus cold restarts solve."""
     problem = car(2)
     res = fh.first_hitting_time(problem, 60, rule=ZERO_ONLY)
     assert res.T_star == 39

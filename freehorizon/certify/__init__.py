@@ -21,8 +21,7 @@ one compiled program.
 
 **Rules.** x^T (and so T* and J^M) is defined only with the rule that initializes each horizon
 (see :mod:`freehorizon.horizon.rule`). The certificates take a :class:`~freehorizon.horizon.Rule`
-(default ``COLD = Rule(warm="cold", starts=ZERO_ONLY, system_starts=False)``: every horizon
-from zero controls alone) and each report records the
+(default ``COLD``: the authors' rule with ``warm="cold"``, every horizon from zero controls alone) and each report records the
 Rule that produced its numbers.
 
     values.py   plan_values, fresh_values (the fresh searches from xs[k+1])

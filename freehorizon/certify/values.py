@@ -9,14 +9,14 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from freehorizon.horizon import ZERO_ONLY, HorizonResult, Rule, acocp_cost, first_hitting_time
+from freehorizon.horizon import AUTHORS_RULE, HorizonResult, Rule, acocp_cost, first_hitting_time
 from freehorizon.ilqr import Options
 from freehorizon.problem import Problem
 from freehorizon.progress import Progress, report
 
 # The certificates' default rule: every horizon from zero controls alone. Path-independent, and
 # one solve per horizon: each certificate runs many fresh searches, and more starts multiply them.
-COLD = Rule(warm="cold", starts=ZERO_ONLY, system_starts=False)
+COLD = dataclasses.replace(AUTHORS_RULE, warm="cold")
 
 
 def _costs(problem: Problem, xs: np.ndarray, us: np.ndarray) -> np.ndarray:

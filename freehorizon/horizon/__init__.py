@@ -23,13 +23,14 @@ from freehorizon.horizon.check import Check, CheaperPlan, LocalHorizon
 from freehorizon.horizon.objective import acocp_cost, acocp_cost_of
 from freehorizon.horizon.reference import reference_problem, reference_solve
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
-from freehorizon.horizon.rule import DEFAULT_STARTS, ZERO_ONLY, Rule, extend_controls
+from freehorizon.horizon.rule import AUTHORS_RULE, DEFAULT_STARTS, ZERO_ONLY, Rule, extend_controls
 from freehorizon.horizon.starts import ConstantStart, RandomStart, ReferenceStart, ZeroStart, corner_starts
 from freehorizon.horizon.search import first_hitting_time
 
 __all__ = [
     "Rule",
     "ZERO_ONLY",
+    "AUTHORS_RULE",
     "DEFAULT_STARTS",
     "ZeroStart",
     "ReferenceStart",

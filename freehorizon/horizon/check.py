@@ -15,8 +15,8 @@ Two findings, both relative to ``rtol`` (the Rule's ``check_rtol``):
 
   cheaper  a plan ending in Omega_M whose AC-OCP cost is below (1 - rtol) J^M (any plan ending
            in Omega_M when the search did not reach it): the answer is a worse local optimum.
-           The result's status becomes ``HorizonStatus.CHEAPER_FOUND``, or with
-           ``Rule(adopt_cheaper=True)`` the cheapest such plan is re-solved and returned.
+           With ``Rule(adopt_cheaper=True)`` (the default) the cheapest such plan is re-solved
+           and returned; with False the status becomes ``HorizonStatus.CHEAPER_FOUND``.
   local    a searched horizon T whose J_T is above (1 + rtol) F_T of a reference cut: x^T is
            not the best plan of horizon T the search has seen. Reported; T* stands.
 
@@ -91,7 +91,7 @@ class Check:
             p = self.cheaper[0]
             return (f"a plan ending in Omega_M at T = {p.T} costs {p.cost:.6g} (from {p.source}), less than "
                     "the answer: the search's branch is a worse local optimum. Add starts to the Rule "
-                    "(e.g. ReferenceStart(), corner_starts(...)) or pass Rule(adopt_cheaper=True).")
+                    "(e.g. ReferenceStart(), corner_starts(...)) or keep Rule(adopt_cheaper=True), the default.")
         note = f"; {len(self.local)} horizon(s) beaten by a reference cut at the same T" if self.local else ""
         return f"no plan at hand ending in Omega_M is cheaper ({self.compared} compared){note}."
 

@@ -34,7 +34,7 @@ class HorizonStatus(enum.Enum):
             HorizonStatus.CHEAPER_FOUND: (
                 "A plan ending in Omega_M that is cheaper than the answer was found after the search "
                 "(result.check says which): the answer is a worse local optimum under this rule. Add "
-                "starts to the Rule (ReferenceStart(), corner_starts(...)) or use Rule(adopt_cheaper=True)."
+                "starts to the Rule (ReferenceStart(), corner_starts(...)) or keep Rule(adopt_cheaper=True), the default."
             ),
         }[self]
 
@@ -95,6 +95,8 @@ class HorizonResult:
 
     @property
     def message(self) -> str:
+        if self.check is not None and self.check.adopted is not None:
+            return f"{self.status.message} The check {self.check.message}"
         return self.status.message
 
     def per_T(self) -> list[dict]:

@@ -72,7 +72,9 @@ class Rule:
         hard steers), after ``starts``.
       adopt_cheaper: when the check after the search (:mod:`freehorizon.horizon.check`) finds
         a plan ending in Omega_M that is cheaper than the first hit, return that plan (its T,
-        re-solved from its controls) instead of reporting it with ``HorizonStatus.CHEAPER_FOUND``.
+        re-solved from its controls; ``result.check.adopted`` says which) - the default, since
+        on random car starts it is what brings J^M within 1 % of the best known branch (README).
+        False keeps the first hit and reports the plan with ``HorizonStatus.CHEAPER_FOUND``.
       check_rtol: how much cheaper (relative) a plan at hand must be for the check to count it.
 
     A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
@@ -86,7 +88,7 @@ class Rule:
     grid_step: int | None = None
     starts: tuple = DEFAULT_STARTS
     system_starts: bool = True
-    adopt_cheaper: bool = False
+    adopt_cheaper: bool = True
     check_rtol: float = CHECK_RTOL
 
     def __post_init__(self):
@@ -131,3 +133,7 @@ def extend_controls(us: np.ndarray, T: int) -> np.ndarray:
     out[:n] = us[:n]
     return out
 
+
+# The authors' rule, bit for bit: restarts from zero controls alone, no system starts, the first
+# hit returned as it is (the consistency check still reports a cheaper plan: CHEAPER_FOUND).
+AUTHORS_RULE = Rule(starts=ZERO_ONLY, system_starts=False, adopt_cheaper=False)
