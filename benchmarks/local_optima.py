@@ -5,11 +5,11 @@ restart horizons (freehorizon.horizon.starts). This benchmark draws seeded rando
 paper's car (positions within ``--radius`` m of the target, any heading, speeds in -3..10) and
 runs ``first_hitting_time(car(x0=...), 150, rule=...)`` under each rule below, in one run:
 
-    zero-only        Rule(starts=ZERO_ONLY, system_starts=False): the cold start alone (the authors' restarts)
-    zero+reference   the cold start and the reference plan cut to T (the generic part of the default)
-    default          Rule(): the cold start, the reference plan, and the car's own starts (its four
-                     hard steers, systems.car.CORNER_STARTS)
-    default, adopt   Rule(adopt_cheaper=True): the same, and a cheaper plan the check finds is returned
+    authors          AUTHORS_RULE: restarts from the cold start alone, the first hit as it is
+    zero+reference   the cold start and the reference plan cut to T (no system starts, no adoption)
+    all starts       Rule(adopt_cheaper=False): the cold start, the reference plan, and the car's own
+                     starts (its four hard steers, systems.car.CORNER_STARTS); the first hit as it is
+    default          Rule(): all starts, and a cheaper plan in Omega_M the check finds is returned
 
 For each rule: the share of starts whose J^M is more than 1 % above the best J^M any rule found
 on that start, the largest such gap, how often its consistency check reported a cheaper plan,
@@ -44,10 +44,11 @@ T_MAX = 150
 GAP = 0.01  # a J^M more than 1 % above the best is "on a worse branch"
 CAR_CORNERS = fh.corner_starts((2.0, 0.5), 10)
 RULES = {
-    "zero-only": fh.Rule(starts=fh.ZERO_ONLY, system_starts=False),
-    "zero+reference": fh.Rule(starts=(fh.ZeroStart(), fh.ReferenceStart()), system_starts=False),
+    "authors": fh.AUTHORS_RULE,
+    "zero+reference": fh.Rule(starts=(fh.ZeroStart(), fh.ReferenceStart()), system_starts=False,
+                              adopt_cheaper=False),
+    "all starts": fh.Rule(adopt_cheaper=False),
     "default": fh.Rule(),
-    "default, adopt": fh.Rule(adopt_cheaper=True),
 }
 
 
@@ -78,7 +79,7 @@ class RuleSummary:
     flagged: int  # starts whose check reported a cheaper plan (CHEAPER_FOUND)
     not_reached: int
     seconds: float
-    time_ratio: float  # seconds / zero-only seconds
+    time_ratio: float  # seconds / the authors' rule's seconds
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,7 +96,7 @@ class IpoptRow:
 class LocalOptimaBenchmark:
     starts: tuple[StartResult, ...]
     rules: tuple[RuleSummary, ...]
-    zero_vs_default_share: float  # share of starts where the two rules' J^M differ by > 1 %
+    zero_vs_default_share: float  # share of starts where the authors' and the default J^M differ by > 1 %
     zero_vs_default_max: float  # largest relative difference between them
     ipopt: tuple[IpoptRow, ...]
     ipopt_share: float | None
@@ -118,7 +119,7 @@ def _compile_all() -> None:
 
 def _summaries(starts: list[StartResult]) -> tuple[RuleSummary, ...]:
     best = np.array([min(s.J_M.values()) for s in starts])
-    base_s = sum(s.seconds["zero-only"] for s in starts)
+    base_s = sum(s.seconds["authors"] for s in starts)
     out = []
     for name in RULES:
         J = np.array([s.J_M[name] for s in starts])
@@ -176,7 +177,7 @@ def run(count: int, ipopt: int, seed: int) -> LocalOptimaBenchmark:
             print(f"ipopt {j + 1}/{len(plans)}", file=sys.stderr, flush=True)
     except ImportError:
         ipopt_rows = []
-    zero = np.array([s.J_M["zero-only"] for s in starts])
+    zero = np.array([s.J_M["authors"] for s in starts])
     default = np.array([s.J_M["default"] for s in starts])
     diff = np.abs(zero - default) / np.minimum(zero, default)
     diff = np.where(np.isfinite(diff), diff, np.inf)
@@ -199,13 +200,13 @@ def main(argv=None, *, results: Path = RESULTS) -> LocalOptimaBenchmark:
 def _report(res: LocalOptimaBenchmark, args, results: Path) -> LocalOptimaBenchmark:
     table = markdown_table(
         ["rule", "J^M > 1 % above the best rule", "largest gap", "check flagged", "not reached", "search s",
-         "time / zero-only"],
+         "time / authors"],
         [[r.rule, f"{100 * r.worse_share:.1f} %", f"{100 * r.worst_gap:.1f} %", r.flagged, r.not_reached,
           f"{r.seconds:.1f}", f"{r.time_ratio:.2f}x"] for r in res.rules],
     )
     notes = [
         f"{len(res.starts)} seeded random car starts (seed {args.seed}; within 15 m of the target, any heading, "
-        f"v in -3..10), T_max = {T_MAX}. zero-only vs default: J^M differs by more than 1 % on "
+        f"v in -3..10), T_max = {T_MAX}. authors vs default: J^M differs by more than 1 % on "
         f"{100 * res.zero_vs_default_share:.1f} % of starts, by at most {100 * res.zero_vs_default_max:.1f} %.",
         "Search seconds exclude compilation; the default rule's time includes its reference solve (T = 500).",
     ]

@@ -112,3 +112,17 @@ def test_horizon_search_benchmark_runs(tmp_path):
     assert 0 < r.warm_s + r.cold_s <= r.split_s  # the split's solves lie inside its run
     assert 0 < r.bound_s and r.max_ratio > 0
     assert not (tmp_path / "R.md").exists()
+
+
+def test_local_optima_benchmark_runs(tmp_path):
+    """Two random starts, no peer: every rule's J^M is at least the best any rule found."""
+    from benchmarks import local_optima
+
+    res = local_optima.main(["--starts", "2", "--ipopt", "0", "--no-append"], results=tmp_path / "R.md")
+    assert len(res.starts) == 2 and [r.rule for r in res.rules] == list(local_optima.RULES)
+    for s in res.starts:
+        best = min(s.J_M.values())
+        assert all(J >= best for J in s.J_M.values())
+    assert all(r.worst_gap >= 0 for r in res.rules)
+    assert res.ipopt == () and res.ipopt_share is None
+    assert not (tmp_path / "R.md").exists()
