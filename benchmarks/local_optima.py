@@ -75,7 +75,7 @@ class StartResult:
 class RuleSummary:
     rule: str
     worse_share: float  # share of starts with J^M > (1 + GAP) best
-    worst_gap: float  # largest J^M / best - 1
+    worst_gap: float  # largest J^M / best - 1 over the starts this rule reached
     flagged: int  # starts whose check reported a cheaper plan (CHEAPER_FOUND)
     not_reached: int
     seconds: float
@@ -123,9 +123,11 @@ def _summaries(starts: list[StartResult]) -> tuple[RuleSummary, ...]:
     out = []
     for name in RULES:
         J = np.array([s.J_M[name] for s in starts])
-        gap = np.where(np.isfinite(J), J / best - 1.0, np.inf)
+        reached = np.isfinite(J)
+        gap = np.where(reached, J / best - 1.0, np.inf)
         secs = sum(s.seconds[name] for s in starts)
-        out.append(RuleSummary(name, float(np.mean(gap > GAP)), float(np.max(gap)),
+        worst = float(np.max(gap[reached])) if reached.any() else float("nan")
+        out.append(RuleSummary(name, float(np.mean(gap > GAP)), worst,
                                sum(s.status[name] == "CHEAPER_FOUND" for s in starts),
                                sum(s.T_star[name] is None for s in starts), secs, secs / base_s))
     return tuple(out)
@@ -179,10 +181,12 @@ def run(count: int, ipopt: int, seed: int) -> LocalOptimaBenchmark:
         ipopt_rows = []
     zero = np.array([s.J_M["authors"] for s in starts])
     default = np.array([s.J_M["default"] for s in starts])
-    diff = np.abs(zero - default) / np.minimum(zero, default)
-    diff = np.where(np.isfinite(diff), diff, np.inf)
+    both = np.isfinite(zero) & np.isfinite(default)
+    diff = np.full(len(starts), np.inf)  # a start only one rule reached differs by more than any bound
+    diff[both] = np.abs(zero[both] - default[both]) / np.minimum(zero[both], default[both])
     share = float(np.mean([r.within for r in ipopt_rows])) if ipopt_rows else None
-    return LocalOptimaBenchmark(tuple(starts), _summaries(starts), float(np.mean(diff > GAP)), float(np.max(diff)),
+    largest = float(np.max(diff[both])) if both.any() else float("nan")
+    return LocalOptimaBenchmark(tuple(starts), _summaries(starts), float(np.mean(diff > GAP)), largest,
                                 tuple(ipopt_rows), share)
 
 
@@ -199,7 +203,8 @@ def main(argv=None, *, results: Path = RESULTS) -> LocalOptimaBenchmark:
 
 def _report(res: LocalOptimaBenchmark, args, results: Path) -> LocalOptimaBenchmark:
     table = markdown_table(
-        ["rule", "J^M > 1 % above the best rule", "largest gap", "check flagged", "not reached", "search s",
+        ["rule", "J^M > 1 % above the best rule (or not reached)", "largest gap (reached)", "check flagged",
+         "not reached", "search s",
          "time / authors"],
         [[r.rule, f"{100 * r.worse_share:.1f} %", f"{100 * r.worst_gap:.1f} %", r.flagged, r.not_reached,
           f"{r.seconds:.1f}", f"{r.time_ratio:.2f}x"] for r in res.rules],
@@ -207,7 +212,8 @@ def _report(res: LocalOptimaBenchmark, args, results: Path) -> LocalOptimaBenchm
     notes = [
         f"{len(res.starts)} seeded random car starts (seed {args.seed}; within 15 m of the target, any heading, "
         f"v in -3..10), T_max = {T_MAX}. authors vs default: J^M differs by more than 1 % on "
-        f"{100 * res.zero_vs_default_share:.1f} % of starts, by at most {100 * res.zero_vs_default_max:.1f} %.",
+        f"{100 * res.zero_vs_default_share:.1f} % of starts (or only one reaches Omega_M), by at most "
+        f"{100 * res.zero_vs_default_max:.1f} % where both reach it.",
         "Search seconds exclude compilation; the default rule's time includes its reference solve (T = 500).",
     ]
     if res.ipopt_share is not None:
