@@ -80,9 +80,14 @@ def run(
 
     t_ac, res = measure(lambda: fh.first_hitting_time(problem, T_max, options=options), repeats=repeats, warmup=0)
     T_star = res.T_star
+    t_au, res_au = measure(lambda: fh.first_hitting_time(problem, T_max, rule=fh.AUTHORS_RULE, options=options),
+                           repeats=repeats, warmup=0)
     rows = [
-        Row("freehorizon: whole AC-OCP (exact search, warm-started)", T_star, res.J_M, res.phi_T_star,
-            len(res.table), sum(r.iterations for r in res.table), t_ac.median_s, t_ac.compile_s)
+        Row("freehorizon: whole AC-OCP (exact search, default Rule())", T_star, res.J_M, res.phi_T_star,
+            len(res.table), sum(r.iterations for r in res.table), t_ac.median_s, t_ac.compile_s),
+        Row("freehorizon: whole AC-OCP (exact search, AUTHORS_RULE: zero-control restarts)", res_au.T_star,
+            res_au.J_M, res_au.phi_T_star, len(res_au.table), sum(r.iterations for r in res_au.table),
+            t_au.median_s, t_au.compile_s),
     ]
     # Brute force shares the search's compiled program (same problem, capacity T_max, options).
     # Every brute-force run is timed: the program is already compiled by the search above.
@@ -98,7 +103,7 @@ def run(
             len(bf.table), sum(r.iterations for r in bf.table), t_bf.median_s, 0.0)
     )
     T_fixed = T_star if T_star is not None else T_max
-    missing, ratio = None, None
+    missing, ratio, authors_ratio = None, None, None
     try:
         from benchmarks.car_ipopt import DELTA_BOUND, IpoptCar
 
@@ -114,6 +119,7 @@ def run(
                 J_ip, phi_ip, 1, r["iterations"], t_ip.median_s, nlp.build_s)
         )
         ratio = t_ac.median_s / t_ip.median_s
+        authors_ratio = t_au.median_s / t_ip.median_s
     brute_ratio = t_bf.median_s / t_ac.median_s
 
     def f(v, fmt):
@@ -140,6 +146,8 @@ def run(
         notes.append(
             f"Goal (whole AC-OCP faster than one IPOPT solve at T*): AC-OCP / IPOPT = {ratio:.3f} -> "
             + ("met." if goal else "MISSED.")
+            + f" Under AUTHORS_RULE: {authors_ratio:.3f}. The default rule also solves each restart horizon "
+            "from the reference cut and the car's 4 hard steers (benchmarks/local_optima.py)."
         )
     report(f"Free final time, car case {case}: AC-OCP vs IPOPT at T* vs brute force", table, notes=notes,
            append=append, **({"results": results} if results is not None else {}), machine_info=info)

@@ -96,8 +96,9 @@ def test_acocp_benchmark_runs(tmp_path):
     out = tmp_path / "RESULTS.md"
     # TIGHT at capacity 20 is the program the car test above compiled: no second compile.
     res = acocp_vs_ipopt.run(20, repeats=1, brute_repeats=1, options=car_ipopt.TIGHT, append=True, results=out)
-    assert len(res.rows) == 3
-    assert res.rows[1].horizons_solved == 20
+    assert len(res.rows) == 4  # default rule, authors' rule, brute force, IPOPT
+    assert res.rows[0].T == res.rows[1].T == res.rows[2].T
+    assert res.rows[2].horizons_solved == 20
     assert "Free final time" in out.read_text()
 
 
