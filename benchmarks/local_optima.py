@@ -7,9 +7,12 @@ runs ``first_hitting_time(car(x0=...), 150, rule=...)`` under each rule below, i
 
     authors          AUTHORS_RULE: restarts from the cold start alone, the first hit as it is
     zero+reference   the cold start and the reference plan cut to T (no system starts, no adoption)
-    all starts       Rule(adopt_cheaper=False): the cold start, the reference plan, and the car's own
-                     starts (its four hard steers, systems.car.CORNER_STARTS); the first hit as it is
-    default          Rule(): all starts, and a cheaper plan in Omega_M the check finds is returned
+    all starts, converged
+                     Rule(screen=0): the cold start, the reference plan, and the car's own starts
+                     (its four hard steers, systems.car.CORNER_STARTS), each converged; a cheaper
+                     plan in Omega_M the check finds is returned
+    default          Rule(): the same starts, each screened with 20 iterations and only the best
+                     converged
 
 For each rule: the share of starts whose J^M is more than 1 % above the best J^M any rule found
 on that start, the largest such gap, how often its consistency check reported a cheaper plan,
@@ -47,7 +50,7 @@ RULES = {
     "authors": fh.AUTHORS_RULE,
     "zero+reference": fh.Rule(starts=(fh.ZeroStart(), fh.ReferenceStart()), system_starts=False,
                               adopt_cheaper=False),
-    "all starts": fh.Rule(adopt_cheaper=False),
+    "all starts, converged": fh.Rule(screen=0),
     "default": fh.Rule(),
 }
 

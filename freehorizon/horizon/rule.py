@@ -41,6 +41,7 @@ from freehorizon.horizon.starts import ReferenceStart, Start, ZeroStart
 WARM_STARTS = ("previous", "cold")
 ZERO_ONLY = (ZeroStart(),)  # the authors' restarts: the cold start alone
 DEFAULT_STARTS = (ZeroStart(), ReferenceStart())  # chosen by benchmarks/local_optima.py
+SCREEN_ITERATIONS = 20  # iterations each restart start gets before only the best is converged (README)
 CHECK_RTOL = 0.01  # the check counts a plan 1 % cheaper than the answer: below that, the same branch
 
 
@@ -70,6 +71,10 @@ class Rule:
         and the reference plan cut to T (``DEFAULT_STARTS``); ``ZERO_ONLY`` is the authors' rule.
       system_starts: also try the system's own starts (``system.starts``, e.g. the car's
         hard steers), after ``starts``.
+      screen: k >= 1 (default 20) gives each start k iterations and converges only the
+        lowest-J_T one of them, from where it got to (the warm solve is always converged); 0
+        converges the solve from every start. Screening keeps the default within 2x the time of
+        the authors' rule; a start that is behind after k iterations is dropped.
       adopt_cheaper: when the check after the search (:mod:`freehorizon.horizon.check`) finds
         a plan ending in Omega_M that is cheaper than the first hit, return that plan (its T,
         re-solved from its controls; ``result.check.adopted`` says which) - the default, since
@@ -88,6 +93,7 @@ class Rule:
     grid_step: int | None = None
     starts: tuple = DEFAULT_STARTS
     system_starts: bool = True
+    screen: int = SCREEN_ITERATIONS
     adopt_cheaper: bool = True
     check_rtol: float = CHECK_RTOL
 
@@ -101,6 +107,7 @@ class Rule:
         for flag in ("system_starts", "adopt_cheaper"):
             if not isinstance(getattr(self, flag), bool):
                 raise ValueError(f"`{flag}` must be True or False; got {getattr(self, flag)!r}")
+        object.__setattr__(self, "screen", check_int(self.screen, "screen", min=0))
         rtol = check_scalar(self.check_rtol, "check_rtol")
         if not 0.0 <= rtol < 1.0:
             raise ValueError(f"`check_rtol` must lie in [0, 1); got {rtol}")
@@ -136,4 +143,4 @@ def extend_controls(us: np.ndarray, T: int) -> np.ndarray:
 
 # The authors' rule, bit for bit: restarts from zero controls alone, no system starts, the first
 # hit returned as it is (the consistency check still reports a cheaper plan: CHEAPER_FOUND).
-AUTHORS_RULE = Rule(starts=ZERO_ONLY, system_starts=False, adopt_cheaper=False)
+AUTHORS_RULE = Rule(starts=ZERO_ONLY, system_starts=False, screen=0, adopt_cheaper=False)

@@ -116,15 +116,25 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
         seen.append(_candidate(best, best_label, system.M))
         if not rule.restarts_at(T):
             return best, best_label
+    screen = None if rule.screen == 0 else dataclasses.replace(options, max_iter=rule.screen)
+    screened, screened_label = None, ""
     for start in rule.starts_for(system):
         us0 = start.controls(system, T, context)
         if any(_same_start(us0, u) for u in tried):
             continue
         tried.append(us0)
-        sol = system.solve(T, us0, options=options, capacity=capacity)
+        sol = system.solve(T, us0, options=screen or options, capacity=capacity)
         seen.append(_candidate(sol, start.label, system.M))
-        if best is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost)):
+        if screen is not None:  # keep the best screened start; only it is converged (below)
+            if screened is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= screened.total_cost)):
+                screened, screened_label = sol, start.label
+        elif best is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost)):
             best, best_label = sol, start.label
+    if screened is not None:
+        sol = system.solve(T, screened.us, options=options, capacity=capacity)
+        seen.append(_candidate(sol, screened_label, system.M))
+        if best is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost)):
+            best, best_label = sol, screened_label
     return best, best_label
 
 
@@ -156,10 +166,12 @@ def _resolve_hit(system: System, rule: Rule, row: HorizonRow, chain: _Chain, con
     """Re-solve a stored hit (a resumed sweep keeps rows and controls, not Solutions) from the
     start that gave it: the chain as it stood before the hit, or the rule's start of that label."""
     if row.start == "warm":
-        us0 = _warm_controls(chain, row.T)
-    else:
-        start = next(s for s in rule.starts_for(system) if s.label == row.start)
-        us0 = start.controls(system, row.T, context)
+        return system.solve(row.T, _warm_controls(chain, row.T), options=options, capacity=capacity)
+    start = next(s for s in rule.starts_for(system) if s.label == row.start)
+    us0 = start.controls(system, row.T, context)
+    if rule.screen:  # the same two solves as the search: screened, then converged from there
+        us0 = system.solve(row.T, us0, options=dataclasses.replace(options, max_iter=rule.screen),
+                           capacity=capacity).us
     return system.solve(row.T, us0, options=options, capacity=capacity)
 
 
