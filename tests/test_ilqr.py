@@ -72,9 +72,10 @@ def test_sweep_compiles_one_program():
     res = fh.first_hitting_time(problem, 70, rule=fh.AUTHORS_RULE, stop_at_hit=False)
     assert len(res.table) == 70
     assert ilqr.compile_count() - before <= 1  # 70 horizons, one program (padded to T_max = 70)
-    # the default rule's reference start adds one program, the reference's (T = 500), and no other
+    # the default rule adds two programs and no other: the reference's (T = 500) and the
+    # screening solves' (the same padded program with Options(max_iter=Rule().screen))
     fh.first_hitting_time(problem.replace(x0=2 * problem.x0), 70, stop_at_hit=False)
-    assert ilqr.compile_count() - before <= 2
+    assert ilqr.compile_count() - before <= 3
     assert problem.capacities(70) == [70]  # MuJoCo's ladder 16, 64, 70: tests/test_mujoco.py
 
 
