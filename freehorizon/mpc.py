@@ -32,6 +32,7 @@ import numpy as np
 
 from freehorizon._checks import as_vector, check_int
 from freehorizon.horizon import Rule
+from freehorizon.horizon.rule import improves
 from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Status, solve
 from freehorizon.problem import Problem
@@ -100,7 +101,7 @@ class MPC:
         for start in self.rule.starts_for(self.problem):
             us0 = start.controls(here, self.N, context)
             sol = solve(here, self.N, us0, options=self.options)
-            if sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost):
+            if improves(sol, best):
                 best = sol
         return best
 

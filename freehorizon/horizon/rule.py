@@ -37,6 +37,7 @@ import numpy as np
 
 from freehorizon._checks import check_choice, check_int, check_scalar
 from freehorizon.horizon.starts import ReferenceStart, Start, ZeroStart
+from freehorizon.ilqr import Status
 
 WARM_STARTS = ("previous", "cold")
 ZERO_ONLY = (ZeroStart(),)  # the authors' restarts: the cold start alone
@@ -130,6 +131,13 @@ class Rule:
     def starts_for(self, system) -> tuple:
         """The starts tried at a restart horizon of ``system``: the rule's, then the system's own."""
         return self.starts + (tuple(system.starts) if self.system_starts else ())
+
+
+def improves(candidate, best) -> bool:
+    """Whether a solve ``candidate`` replaces ``best`` (a Solution or None) under a Rule: it does
+    unless it is NON_FINITE or its J_T is not lower (a tie keeps ``best``; a NaN best is replaced)."""
+    return best is None or (candidate.status is not Status.NON_FINITE
+                            and not (candidate.total_cost >= best.total_cost))
 
 
 def extend_controls(us: np.ndarray, T: int) -> np.ndarray:

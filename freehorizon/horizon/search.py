@@ -36,7 +36,7 @@ from freehorizon.horizon.check import Check, consistency_check
 from freehorizon.horizon.checkpoint import _Checkpoint, sweep_settings
 from freehorizon.horizon.objective import acocp_cost_of
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
-from freehorizon.horizon.rule import Rule, extend_controls
+from freehorizon.horizon.rule import Rule, extend_controls, improves
 from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Solution, Status
 from freehorizon.problem import System
@@ -126,14 +126,14 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
         sol = system.solve(T, us0, options=screen or options, capacity=capacity)
         seen.append(_candidate(sol, start.label, system.M))
         if screen is not None:  # keep the best screened start; only it is converged (below)
-            if screened is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= screened.total_cost)):
+            if improves(sol, screened):
                 screened, screened_label = sol, start.label
-        elif best is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost)):
+        elif improves(sol, best):
             best, best_label = sol, start.label
     if screened is not None:
         sol = system.solve(T, screened.us, options=options, capacity=capacity)
         seen.append(_candidate(sol, screened_label, system.M))
-        if best is None or (sol.status is not Status.NON_FINITE and not (sol.total_cost >= best.total_cost)):
+        if improves(sol, best):
             best, best_label = sol, screened_label
     return best, best_label
 
