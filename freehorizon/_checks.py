@@ -84,6 +84,40 @@ def check_controls(us, name: str, *, T: int, m: int) -> np.ndarray:
     return us
 
 
+def check_bounds(u_min, u_max, m: int) -> tuple[np.ndarray, np.ndarray]:
+    """Control box limits (u_min [m], u_max [m]) as float64 arrays; None is unbounded (-inf / +inf).
+
+    A scalar applies to every control; +-inf leaves a side open; NaN, a wrong shape or
+    u_min > u_max is refused (u_min == u_max fixes that control).
+    """
+    out = []
+    for value, name, default in ((u_min, "u_min", -np.inf), (u_max, "u_max", np.inf)):
+        if value is None:
+            out.append(np.full(m, default))
+            continue
+        try:
+            arr = np.asarray(value, dtype=np.float64)
+        except (TypeError, ValueError) as exc:
+            raise ValueError(f"`{name}` must be a number or a vector of {m} numbers; got {value!r}") from exc
+        if arr.ndim == 0:
+            arr = np.full(m, float(arr))
+        if arr.shape != (m,):
+            raise ValueError(f"`{name}` must have shape ({m},) (one limit per control); got shape {arr.shape}.")
+        if np.any(np.isnan(arr)):
+            raise ValueError(f"`{name}` contains NaN: {arr}. Use -inf / inf for an open side.")
+        out.append(arr)
+    lo, hi = out
+    if np.any(lo > hi):
+        bad = np.flatnonzero(lo > hi)
+        raise ValueError(
+            f"`u_min` must be <= `u_max` for every control; controls {bad.tolist()} have "
+            f"u_min {lo[bad].tolist()} > u_max {hi[bad].tolist()}."
+        )
+    if np.any(lo == np.inf) or np.any(hi == -np.inf):
+        raise ValueError("`u_min` may not be +inf nor `u_max` -inf: no control would be admissible.")
+    return lo, hi
+
+
 def weight_matrix(W, name: str, size: int | None = None, *, definite: bool = False) -> np.ndarray:
     """A symmetric PSD (PD when ``definite``) float64 matrix; a 1-D input is the diagonal."""
     W = np.asarray(W, dtype=np.float64)

@@ -23,7 +23,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from freehorizon._checks import as_vector, check_beta, check_int, check_scalar
+from freehorizon._checks import as_vector, check_beta, check_bounds, check_int, check_scalar
 
 if TYPE_CHECKING:  # the solver is built on Problem; only its types are needed here
     from freehorizon.ilqr import Options, Solution
@@ -113,6 +113,8 @@ class Problem:
     name: str = "problem"
     terminal_policy: Callable | None = None
     starts: tuple = ()
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
 
     def __post_init__(self):
         for fname in ("dynamics", "running_cost", "terminal_cost"):
@@ -129,6 +131,9 @@ class Problem:
         object.__setattr__(self, "M", check_scalar(self.M, "M", positive=True))
         object.__setattr__(self, "beta", check_beta(self.beta))
         n, m = x0.shape[0], self.control_dim
+        u_min, u_max = check_bounds(self.u_min, self.u_max, m)
+        object.__setattr__(self, "u_min", u_min)
+        object.__setattr__(self, "u_max", u_max)
         x = jnp.asarray(x0)
         u = jnp.zeros(m)
         try:
@@ -161,6 +166,11 @@ class Problem:
     @property
     def state_dim(self) -> int:
         return int(self.x0.shape[0])
+
+    @property
+    def bounded(self) -> bool:
+        """Whether any control limit is finite (the solver then runs the box-constrained sweep)."""
+        return bool(np.any(np.isfinite(self.u_min)) or np.any(np.isfinite(self.u_max)))
 
     def replace(self, **changes) -> "Problem":
         """A validated copy with some fields changed, e.g. ``problem.replace(x0=x, M=0.01)``."""
