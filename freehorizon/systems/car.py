@@ -96,14 +96,30 @@ def car_terminal() -> BrakeToStop:
     return BrakeToStop(speed_index=3, accel_index=0, control_dim=2, tau=DT)
 
 
-def car(case: int = 1, *, x0=None, M: float = M, beta: float = 1.0) -> Problem:
-    """The car problem of the paper; ``case`` 1 or 2 picks x0 (and the name) unless ``x0`` is given."""
+def car(case: int = 1, *, x0=None, M: float = M, beta: float = 1.0, accel_max: float | None = None,
+        steer_max: float | None = None) -> Problem:
+    """The car problem of the paper; ``case`` 1 or 2 picks x0 (and the name) unless ``x0`` is given.
+
+    ``accel_max`` (m/s^2) and ``steer_max`` (rad) are actuator limits: |a| <= accel_max and
+    |delta| <= steer_max (box limits ``u_min = -u_max``); None leaves that input unbounded (the
+    paper's problem). ``steer_max`` must lie in (0, pi/2): tan(delta) in the model turns at
+    pi/2. The name records the limits (``car-case1-steer0.3``).
+    """
     if x0 is None:
         if case not in CASES:
             raise ValueError(f"`case` must be one of {sorted(CASES)}; got {case!r}")
         name, x0 = f"car-case{case}", CASES[case]
     else:
         name = "car"
+    u_max = np.array([np.inf, np.inf])
+    if accel_max is not None:
+        u_max[0] = check_scalar(accel_max, "accel_max", positive=True)
+        name += f"-accel{u_max[0]:g}"
+    if steer_max is not None:
+        u_max[1] = check_scalar(steer_max, "steer_max", positive=True)
+        if u_max[1] >= np.pi / 2:
+            raise ValueError(f"`steer_max` must lie in (0, pi/2) rad (tan(delta) turns at pi/2); got {steer_max!r}")
+        name += f"-steer{u_max[1]:g}"
     return Problem(
         car_dynamics,
         car_running_cost,
@@ -115,4 +131,6 @@ def car(case: int = 1, *, x0=None, M: float = M, beta: float = 1.0) -> Problem:
         name=name,
         terminal_policy=car_terminal(),
         starts=CORNER_STARTS,
+        u_min=-u_max,
+        u_max=u_max,
     )

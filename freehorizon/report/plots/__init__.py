@@ -4,6 +4,7 @@
     mpc     Table II / Fig. 4 and the disturbance experiment             (experiments.mpc, .disturbance)
     theory  LQR-terminal sweeps, M -> 0, the discount's region           (experiments.theory)
     mujoco  the fish / swimmer sweep: J_T and phi(x_T) against T         (experiments.mujoco)
+    limits  T* and J^M of the car against an actuator limit              (experiments.limits)
 
 Every figure function takes the data first and ``path`` after it; it returns the matplotlib
 Figure, and when ``path`` is given it saves the figure there and closes it (so a long run does not

@@ -1,0 +1,122 @@
+"""Actuator limits and the free final time: T* and J^M of the car against a limit on one input.
+
+For each limit L of the list, AC-OCP is solved on the car of case ``case`` with |u_i| <= L on the
+chosen input i (``"steer"``: delta, ``"accel"``: a; the other input unbounded), by the default
+:class:`~freehorizon.horizon.Rule` and the box-constrained iLQR, and compared with the unbounded
+problem. A weaker actuator cannot be faster: the feasible plans of a tighter box are feasible
+for a looser one, so the globally optimal J^M can only grow as L shrinks; the computed values
+are local optima of the search, so the table records them as found (``monotone`` says whether
+they are ordered as the global optima must be).
+
+The default steering limits are read against the unbounded plan: with the paper's R (100 on
+delta) case 1 steers at most 0.047 rad and case 2 at most 0.0002 rad, so limits of tenths of a
+radian are inactive. ``DEFAULT_LIMITS`` therefore starts near the unbounded maximum and goes
+down by a factor of ~10.
+"""
+
+from __future__ import annotations
+
+import dataclasses
+import time
+
+import numpy as np
+
+from freehorizon._checks import check_choice, check_int, check_scalar
+from freehorizon.experiments._common import counter
+from freehorizon.horizon import HorizonResult, first_hitting_time
+from freehorizon.ilqr import Options
+from freehorizon.progress import Progress
+from freehorizon.systems.car import car
+
+INPUTS = {"accel": 0, "steer": 1}  # the car's inputs u = [a, delta]
+DEFAULT_LIMITS = {
+    "steer": (0.05, 0.04, 0.03, 0.02, 0.015, 0.01, 0.005),  # rad
+    "accel": (4.0, 3.0, 2.0, 1.5, 1.0, 0.5),  # m/s^2
+}
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitRow:
+    """One limit: the AC-OCP answer under |u_input| <= limit."""
+
+    limit: float  # inf: the unbounded problem
+    T_star: int | None
+    J_M: float | None
+    phi_T_star: float | None
+    status: str
+    max_abs_input: float | None  # max_k |u_k[input]| of the plan at T* (<= limit)
+    seconds: float
+
+    def as_dict(self) -> dict:
+        return dataclasses.asdict(self)
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitsExperiment:
+    case: int
+    input: str
+    T_max: int
+    rows: tuple[LimitRow, ...]  # the unbounded problem first, then the limits in the given order
+    results: tuple[HorizonResult, ...] = dataclasses.field(repr=False, compare=False)
+
+    @property
+    def monotone(self) -> bool:
+        """Whether J^M does not decrease as the limit tightens (as the global optima must)."""
+        reached = sorted((r for r in self.rows if r.J_M is not None), key=lambda r: -r.limit)
+        return all(b.J_M >= a.J_M * (1 - 1e-9) for a, b in zip(reached, reached[1:]))
+
+    def as_dict(self) -> dict:
+        return {
+            "system": "car", "case": self.case, "input": self.input, "T_max": self.T_max,
+            "monotone": self.monotone, "rows": [r.as_dict() for r in self.rows],
+        }
+
+
+def _row(limit: float, result: HorizonResult, index: int, seconds: float) -> LimitRow:
+    sol = result.solution
+    return LimitRow(
+        limit=limit, T_star=result.T_star, J_M=result.J_M, phi_T_star=result.phi_T_star,
+        status=result.status.name,
+        max_abs_input=None if result.T_star is None else float(np.max(np.abs(sol.us[:, index]))),
+        seconds=seconds,
+    )
+
+
+def run(
+    case: int = 1,
+    *,
+    input: str = "steer",  # noqa: A002 - the car's input, as the CLI names it
+    limits: tuple[float, ...] | None = None,
+    T_max: int = 300,
+    options: Options | None = None,
+    progress: Progress | None = None,
+) -> LimitsExperiment:
+    """AC-OCP on ``car(case)`` unbounded and with |u_input| <= each of ``limits`` (events "limit")."""
+    check_choice(input, "input", INPUTS)
+    limits = DEFAULT_LIMITS[input] if limits is None else tuple(check_scalar(v, "limits", positive=True) for v in limits)
+    if not limits:
+        raise ValueError("`limits` must hold at least one positive limit.")
+    T_max = check_int(T_max, "T_max")
+    kwargs = [{}] + [{f"{input}_max": L} for L in limits]
+    problems = [car(case, **kw) for kw in kwargs]  # built first: a bad limit fails before any solve
+    note = counter(progress, "limit", len(problems))
+    rows, results = [], []
+    for L, problem in zip((np.inf,) + limits, problems):
+        note(f"|{input}| <= {L:g}")
+        t0 = time.perf_counter()
+        result = first_hitting_time(problem, T_max, options=options)
+        rows.append(_row(float(L), result, INPUTS[input], time.perf_counter() - t0))
+        results.append(result)
+    note("done")
+    return LimitsExperiment(case, input, T_max, tuple(rows), tuple(results))
+
+
+def table_markdown(exp: LimitsExperiment) -> str:
+    """The rows as a Markdown table (limit, T*, J^M, max |u|, status)."""
+    unit = "rad" if exp.input == "steer" else "m/s^2"
+    lines = [f"| limit on {exp.input} ({unit}) | T* | J^M | max abs {exp.input} | status |", "|---|---|---|---|---|"]
+    for r in exp.rows:
+        J = "-" if r.J_M is None else f"{r.J_M:.4f}"
+        u = "-" if r.max_abs_input is None else f"{r.max_abs_input:.4g}"
+        lines.append(f"| {'none' if np.isinf(r.limit) else f'{r.limit:g}'} | {r.T_star or '-'} | {J} | {u} | {r.status} |")
+    return "\n".join(lines) + "\n"
