@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from freehorizon import ilqr
-from freehorizon._checks import (as_vector, check_beta, check_choice, check_controls, check_horizon, check_int,
+from freehorizon._checks import (as_vector, check_beta, check_bounds, check_choice, check_controls, check_horizon, check_int,
                                  check_scalar)
 from freehorizon.systems.mujoco.backend import MujocoBackend, advance, get_state, linearize, set_state
 from freehorizon.systems.mujoco.costs import CompiledCost, QuadraticCost
@@ -102,6 +102,14 @@ def _check_parallel(parallel: str | None) -> str:
     return parallel
 
 
+def _control_box(m, squash: bool, u_min, u_max) -> tuple[np.ndarray, np.ndarray]:
+    """(u_min, u_max) [nu]: as given, else ``ctrlrange`` on ctrl-limited actuators when u is ctrl."""
+    limited = np.array([bool(m.actuator_ctrllimited[i]) for i in range(m.nu)], dtype=bool)
+    lo = np.where(limited & ~squash, m.actuator_ctrlrange[:, 0], -np.inf)
+    hi = np.where(limited & ~squash, m.actuator_ctrlrange[:, 1], np.inf)
+    return check_bounds(lo if u_min is None else u_min, hi if u_max is None else u_max, m.nu)
+
+
 @dataclasses.dataclass(frozen=True, eq=False)
 class MujocoSystem:
     """A MuJoCo model with costs: a System that iLQR and the horizon search take.
@@ -121,7 +129,11 @@ class MujocoSystem:
         processes; "thread" as threads, which share one core (calls into mujoco's Python
         bindings from two threads do not overlap), so only processes use a second core.
       line_search_batch: step sizes tried at once per line-search trial (default: threads).
-      squash: ctrl = sigma(u) on ctrl-limited actuators; False passes u to MuJoCo, which clamps it.
+      squash: ctrl = sigma(u) on ctrl-limited actuators (u itself unbounded); False: ctrl = u,
+        kept inside the box [u_min, u_max] by the box-constrained iLQR.
+      u_min, u_max: box limits on u ([m] or scalars, +-inf open). Default (None): with
+        ``squash=False`` the model's ``ctrlrange`` on ctrl-limited actuators (open on the
+        others); with the squash unbounded (sigma already maps every u into the range).
       initial_guess: the :class:`InitialGuess` (default: zeros, used as given).
       name: a label.
 
@@ -143,6 +155,8 @@ class MujocoSystem:
     parallel: str | None = None
     line_search_batch: int | None = None
     squash: bool = True
+    u_min: np.ndarray | None = None
+    u_max: np.ndarray | None = None
     initial_guess: InitialGuess = InitialGuess()
     name: str = "mujoco"
     starts: tuple = ()  # the system's own initial guesses for a search's restart horizons
@@ -162,6 +176,9 @@ class MujocoSystem:
             parallel=_check_parallel(self.parallel),
         )
         check_scalar(self.fd_eps, "fd_eps", positive=True)
+        if not isinstance(self.squash, (bool, np.bool_)):
+            raise TypeError(f"`squash` must be True or False; got {self.squash!r}")
+        fields["u_min"], fields["u_max"] = _control_box(m, self.squash, self.u_min, self.u_max)
         batch = fields["threads"] if self.line_search_batch is None else self.line_search_batch
         fields["line_search_batch"] = check_int(batch, "line_search_batch")
         if not isinstance(self.initial_guess, InitialGuess):
@@ -192,12 +209,24 @@ class MujocoSystem:
         return int(self.model.nu)
 
     @property
+    def bounded(self) -> bool:
+        """Whether any control limit is finite (the solver then runs the box-constrained sweep)."""
+        return bool(np.any(np.isfinite(self.u_min)) or np.any(np.isfinite(self.u_max)))
+
+    @property
     def dt(self) -> float:
         """Seconds per control step."""
         return float(self.substeps * self.model.opt.timestep)
 
     def replace(self, **changes) -> "MujocoSystem":
-        """A validated copy with some fields changed (the model is shared, not copied)."""
+        """A validated copy with some fields changed (the model is shared, not copied).
+
+        Changing ``squash`` without passing ``u_min`` / ``u_max`` resets the limits to the new
+        mode's default (the ctrlrange box, or none under the squash).
+        """
+        if "squash" in changes:
+            changes.setdefault("u_min", None)
+            changes.setdefault("u_max", None)
         return dataclasses.replace(self, **changes)
 
     # -- the System protocol: one state at a time (the backend is the fast path)
