@@ -6,8 +6,11 @@ time T* of Omega_M = {phi <= M} (:func:`freehorizon.first_hitting_time`). The po
     u = policy(x, k) = us[k] + K[k] (x - xs[k])      for 0 <= k < T*   (time-varying LQR about the plan)
     u = policy(x, k) = terminal(x, k)                 for k >= T*       (keeps x in Omega_M)
 
-With no noise and no model mismatch the plant follows the plan exactly (x_k = xs[k], so the
-feedback term is zero). After T* the paper only needs *some* policy pi that keeps Omega_M
+and every u is clipped to the problem's box [u_min, u_max] (the identity when unbounded). The
+plan's gains of a control clamped at its bound are zero (the box-constrained sweep), so the
+feedback moves only the free controls and the clip saturates them the way the solver's forward
+pass does. With no noise and no model mismatch the plant follows the plan exactly (x_k = xs[k],
+so the feedback term is zero). After T* the paper only needs *some* policy pi that keeps Omega_M
 forward invariant (assumption A3). The terminal policy is the problem's own
 (``Problem.terminal_policy``: a system whose goal admits no LQR brings one, e.g. the car's
 brake in :mod:`freehorizon.systems.car`), else :func:`lqr_terminal_policy`: u = u_goal - K (x -
@@ -183,10 +186,12 @@ class Policy:
         plan = self._plan
         j = k - self._k0  # the index into the current plan; j >= its length: the terminal policy acts
         if j >= plan.T:
-            return np.asarray(self.terminal(x, k), dtype=np.float64)
-        if not self.feedback:
-            return plan.us[j].copy()
-        return plan.us[j] + plan.K[j] @ (x - plan.xs[j])
+            u = np.asarray(self.terminal(x, k), dtype=np.float64)
+        elif not self.feedback:
+            u = plan.us[j].copy()
+        else:
+            u = plan.us[j] + plan.K[j] @ (x - plan.xs[j])
+        return np.clip(u, self.problem.u_min, self.problem.u_max)
 
     def _maybe_resolve(self, x: np.ndarray, k: int) -> None:
         when = self.resolve

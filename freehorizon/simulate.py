@@ -2,7 +2,9 @@
 
 For a policy ``u_k = policy(x_k, k)`` and a plant ``x_{k+1} = plant(x_k, u_k) + ws[k]`` (default
 plant: the problem's own f; ``ws [S, n]`` an optional additive disturbance), :func:`simulate`
-runs S steps from x_0 and returns a :class:`Trajectory`
+runs S steps from x_0 and returns a :class:`Trajectory`; the actuator saturates: the plant gets,
+and the trajectory records, u_k clipped to the problem's box [u_min, u_max] (the identity when
+the problem is unbounded)
 
     xs [S+1, n],  us [S, m],  c [S] = c(xs[k], us[k]),  phi [S+1] = phi(xs[k])
 
@@ -161,6 +163,7 @@ def _simulate_loop(problem: Problem, policy: Callable, plant: Callable, steps: i
         secs[k] = time.perf_counter() - t0
         if u.shape != (m,):
             raise ValueError(f"`policy` must return an input of shape ({m},); got {u.shape} at k = {k}.")
+        u = np.clip(u, problem.u_min, problem.u_max)  # the actuator saturates
         us[k] = u
         c[k] = float(cost(x, u))
         x = np.asarray(plant(x, u), dtype=np.float64)
@@ -175,10 +178,12 @@ def _simulate_loop(problem: Problem, policy: Callable, plant: Callable, steps: i
 
 
 def _simulate_scan(problem: Problem, policy: Callable, plant: Callable, steps: int, x: np.ndarray, ws) -> Trajectory:
-    key = (plant, problem.running_cost, problem.terminal_cost, policy, steps, ws is not None)
+    box = (problem.u_min, problem.u_max) if problem.bounded else None
+    key = (plant, problem.running_cost, problem.terminal_cost, policy, steps, ws is not None,
+           None if box is None else (box[0].tobytes(), box[1].tobytes()))
     program = _SCANS.get(key)
     if program is None:
-        program = jax.jit(_scan_program(plant, problem.running_cost, problem.terminal_cost, policy, steps))
+        program = jax.jit(_scan_program(plant, problem.running_cost, problem.terminal_cost, policy, steps, box))
         _SCANS[key] = program
     xs, us, c, ph = (np.array(a) for a in program(jnp.asarray(x), None if ws is None else jnp.asarray(ws)))
     finite = np.isfinite(xs[1:]).all(axis=1) & np.isfinite(c)
@@ -190,13 +195,16 @@ def _simulate_scan(problem: Problem, policy: Callable, plant: Callable, steps: i
     return Trajectory(xs, us, c, ph, np.zeros(steps), problem.M, status)
 
 
-def _scan_program(f: Callable, cost: Callable, phi: Callable, policy: Callable, steps: int) -> Callable:
-    """(x0 [n], ws [S, n] | None) -> (xs [S+1, n], us [S, m], c [S], phi [S+1]) as one scan."""
+def _scan_program(f: Callable, cost: Callable, phi: Callable, policy: Callable, steps: int, box=None) -> Callable:
+    """(x0 [n], ws [S, n] | None) -> (xs [S+1, n], us [S, m], c [S], phi [S+1]) as one scan;
+    ``box`` = (u_min, u_max) clips every input (None: unbounded)."""
 
     def run(x0, ws):
         def stage(x, inputs):
             k, w = inputs
             u = policy(x, k)
+            if box is not None:
+                u = jnp.clip(u, box[0], box[1])
             x_next = f(x, u)
             if w is not None:
                 x_next = x_next + w
