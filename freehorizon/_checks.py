@@ -28,8 +28,14 @@ def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
     return arr
 
 
-def check_scalar(value, name: str, *, positive: bool = False) -> float:
-    """A finite float (> 0 when ``positive``)."""
+def check_scalar(value, name: str, *, positive: bool = False, nonnegative: bool = False) -> float:
+    """A finite float (> 0 when ``positive``, >= 0 when ``nonnegative``).
+
+    Bools and strings are refused (``M=True`` is not a level, ``"0.1"`` is not a number), as are
+    arrays with more than one element.
+    """
+    if isinstance(value, (bool, np.bool_, str, bytes)) or np.ndim(value) != 0:
+        raise ValueError(f"`{name}` must be a real number; got {value!r}")
     try:
         out = float(value)
     except (TypeError, ValueError) as exc:
@@ -38,16 +44,27 @@ def check_scalar(value, name: str, *, positive: bool = False) -> float:
         raise ValueError(f"`{name}` must be finite; got {out}.")
     if positive and out <= 0:
         raise ValueError(f"`{name}` must be > 0; got {out}. Choose a positive value.")
+    if nonnegative and out < 0:
+        raise ValueError(f"`{name}` must be >= 0; got {out}.")
     return out
 
 
-def check_int(value, name: str, *, min: int = 1) -> int:  # noqa: A002 - reads as the bound it is
-    """An integer >= ``min`` (bools are refused: ``True`` is not a horizon)."""
+def check_int(value, name: str, *, min: int = 1, max: int | None = None) -> int:  # noqa: A002 - the bounds
+    """An integer in [``min``, ``max``] (bools are refused: ``True`` is not a horizon)."""
     if isinstance(value, bool) or not isinstance(value, (int, np.integer)):
         raise ValueError(f"`{name}` must be an integer >= {min}; got {value!r}")
     if value < min:
         raise ValueError(f"`{name}` must be an integer >= {min}; got {value!r}")
+    if max is not None and value > max:
+        raise ValueError(f"`{name}` must be an integer <= {max}; got {value!r}")
     return int(value)
+
+
+def check_bool(value, name: str) -> bool:
+    """A bool (``True``/``False`` or a NumPy bool): a string such as ``"no"`` is truthy, so refused."""
+    if not isinstance(value, (bool, np.bool_)):
+        raise ValueError(f"`{name}` must be True or False; got {value!r}")
+    return bool(value)
 
 
 def check_beta(value, name: str = "beta") -> float:
@@ -143,3 +160,79 @@ def weight_matrix(W, name: str, size: int | None = None, *, definite: bool = Fal
             f"`{name}` must be positive semidefinite; its smallest eigenvalue is {eig.min():.3g}."
         )
     return W
+
+
+# -- sizes: what the solver allocates for a padded horizon, against what the machine has
+FIT_COPIES = 3  # copies of the per-stage arrays a solve holds: its arguments, its outputs, the loop's working set
+FIT_UNCHECKED_BYTES = 256 * 2**20  # estimates below this are not checked against the machine (no file read)
+
+
+def solver_bytes(capacity: int, n: int, m: int, *, second_order: bool, batch: int = 1) -> int:
+    """An upper estimate of the bytes one solve at padded horizon ``capacity`` allocates.
+
+    Per stage (float64): the derivatives fx [n, n], fu [n, m], cx [n], cu [m], cxx [n, n],
+    cuu [m, m], cux [m, n]; with ``second_order`` also fxx [n, n, n], fuu [n, m, m],
+    fux [n, m, n]; the plan xs [n], us [m], the gains K [m, n], k [m]; the line search's
+    ``batch`` trial plans [batch, n + m]. A solve holds about ``FIT_COPIES`` of these (its
+    arguments, its outputs and the loop's working set); XLA's own memory analysis of the
+    compiled car program (n = 4, m = 2) gives 0.9x (Gauss-Newton) and 0.8x (DDP) of this
+    estimate per stage.
+    """
+    first = n * n + n * m + n + m + n * n + m * m + m * n
+    second = n * n * n + n * m * m + n * m * n if second_order else 0
+    plan = n + m + m * n + m + batch * (n + m)
+    return FIT_COPIES * 8 * (capacity + 1) * (first + second + plan)
+
+
+def available_memory() -> int | None:
+    """Bytes the solver's arrays can use: the accelerator's free memory when JAX reports it
+    (a GPU), else the host's ``MemAvailable`` (/proc/meminfo, or ``os.sysconf``); None when
+    neither is known."""
+    try:
+        import jax
+
+        stats = jax.local_devices()[0].memory_stats()
+    except Exception:  # noqa: BLE001 - no device statistics: fall back to the host's memory
+        stats = None
+    if stats and "bytes_limit" in stats:
+        return int(stats["bytes_limit"]) - int(stats.get("bytes_in_use", 0))
+    try:
+        with open("/proc/meminfo") as fh:
+            for line in fh:
+                if line.startswith("MemAvailable:"):
+                    return int(line.split()[1]) * 1024
+    except OSError:
+        pass
+    try:
+        import os
+
+        return int(os.sysconf("SC_AVPHYS_PAGES")) * int(os.sysconf("SC_PAGE_SIZE"))
+    except (ValueError, OSError, AttributeError):
+        return None
+
+
+def check_fits(capacity: int, n: int, m: int, *, second_order: bool, batch: int = 1, name: str = "capacity",
+               available: int | None = None) -> int:
+    """Refuse a padded horizon whose solver arrays (:func:`solver_bytes`) exceed the memory
+    available (``available`` bytes, default :func:`available_memory`); return the estimate.
+
+    Estimates under ``FIT_UNCHECKED_BYTES`` pass without reading the machine's memory (a solve
+    in a search's hot loop costs no file read). The error names ``name`` (the argument that set
+    the capacity: ``T_max`` for a search) and the largest capacity that would fit.
+    """
+    need = solver_bytes(capacity, n, m, second_order=second_order, batch=batch)
+    if need < FIT_UNCHECKED_BYTES and available is None:
+        return need
+    free = available_memory() if available is None else int(available)
+    if free is None or need <= free:
+        return need
+    per_stage = solver_bytes(1, n, m, second_order=second_order, batch=batch) / 2
+    largest = max(int(free // per_stage) - 1, 0)
+    gib = 2.0**30
+    raise ValueError(
+        f"`{name}` = {capacity} needs about {need / gib:.3g} GiB for the solver's arrays "
+        f"({capacity} stages of n = {n} states, m = {m} controls"
+        f"{', DDP second derivatives [n, n, n] included' if second_order else ''}), more than the "
+        f"{free / gib:.3g} GiB available: choose a smaller `{name}` (at most about {largest} here)"
+        f"{'' if not second_order else ', or Options(second_order=False)'}."
+    )

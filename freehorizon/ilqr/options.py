@@ -8,17 +8,25 @@ from __future__ import annotations
 
 import dataclasses
 
-from freehorizon._checks import check_int, check_scalar
+from freehorizon._checks import check_bool, check_int, check_scalar
 
 CURVATURE_STALE_RATIO = 0.1  # kept DDP curvature is stale once a step gains > this x the step before
 REL_DECREASE_FLOOR = 1e-300  # floor of |J| in the relative decrease (J_old - J) / |J_old|
 RESUME_BATCHES_ABOVE = 1  # the line search restarts this many batches above the last accepted one
 UNROLLED_CHOLESKY_MAX_M = 4  # largest m whose Quu + mu I is solved by an unrolled Cholesky
+MAX_ITER = 100_000  # largest Options.max_iter: the trace holds TRACE_BYTES_PER_ITER for each of max_iter + 1
+TRACE_BYTES_PER_ITER = 8 * 8  # Trace: 8 fields of float64 per iteration (on the device, and again on the host)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
 class Options:
-    """Solver settings; every field is keyword-only and validated.
+    """Solver settings; every field is keyword-only and validated at construction.
+
+    Ranges (a value outside is a ``ValueError`` naming the field): max_iter an integer in
+    [1, ``MAX_ITER``]; rtol, gtol, utol, ddp_switch, curvature_refresh finite and >= 0; alphas
+    a non-empty sequence in (0, 1]; armijo in (0, 1); 0 < mu_min < mu_max, both finite;
+    mu_factor > 1; ddp_alpha in (0, 1]; second_order a bool. Numbers are floats or ints, never
+    bools or strings (``second_order="no"`` would be truthy).
 
     max_iter: iteration limit (>= 1). rtol: stop when the relative cost decrease of an accepted
     step falls below it. gtol: stop when the model's predicted first-order decrease
@@ -56,17 +64,36 @@ class Options:
     curvature_refresh: float = 1e-6
 
     def __post_init__(self):
-        object.__setattr__(self, "max_iter", check_int(self.max_iter, "max_iter"))
-        for name in ("rtol", "gtol", "utol", "mu_min", "curvature_refresh"):
-            if check_scalar(getattr(self, name), name) < 0:
-                raise ValueError(f"`{name}` must be finite and >= 0; got {getattr(self, name)!r}")
-        alphas = tuple(float(a) for a in self.alphas)
+        max_iter = check_int(self.max_iter, "max_iter")
+        if max_iter > MAX_ITER:
+            gib = (max_iter + 1) * TRACE_BYTES_PER_ITER / 2**30
+            raise ValueError(
+                f"`max_iter` must be <= MAX_ITER = {MAX_ITER}; got {max_iter}: its trace arrays "
+                f"[max_iter + 1] alone would take {gib:.3g} GiB. Use a smaller `max_iter` (the default is 200)."
+            )
+        object.__setattr__(self, "max_iter", max_iter)
+        for name in ("rtol", "gtol", "utol", "curvature_refresh", "ddp_switch"):
+            object.__setattr__(self, name, check_scalar(getattr(self, name), name, nonnegative=True))
+        if isinstance(self.alphas, (str, bytes)) or not hasattr(self.alphas, "__iter__"):
+            raise ValueError(f"`alphas` must be a non-empty sequence of step sizes in (0, 1]; got {self.alphas!r}")
+        alphas = tuple(check_scalar(a, "alphas") for a in self.alphas)
         if not alphas or any(not (0 < a <= 1) for a in alphas):
             raise ValueError(f"`alphas` must be a non-empty sequence in (0, 1]; got {self.alphas!r}")
         object.__setattr__(self, "alphas", tuple(sorted(alphas, reverse=True)))
-        if not 0 < self.armijo < 1:
+        armijo = check_scalar(self.armijo, "armijo")
+        if not 0 < armijo < 1:
             raise ValueError(f"`armijo` must lie in (0, 1); got {self.armijo!r}")
+        object.__setattr__(self, "armijo", armijo)
+        # mu_min > 0: a failure raises mu to max(mu_min, mu * mu_factor), which from mu = 0 stays 0.
+        object.__setattr__(self, "mu_min", check_scalar(self.mu_min, "mu_min", positive=True))
+        object.__setattr__(self, "mu_max", check_scalar(self.mu_max, "mu_max"))
+        object.__setattr__(self, "mu_factor", check_scalar(self.mu_factor, "mu_factor"))
         if not self.mu_factor > 1:
             raise ValueError(f"`mu_factor` must be > 1; got {self.mu_factor!r}")
         if not self.mu_max > self.mu_min:
-            raise ValueError("`mu_max` must be larger than `mu_min`.")
+            raise ValueError(f"`mu_max` must be larger than `mu_min` = {self.mu_min}; got {self.mu_max!r}.")
+        object.__setattr__(self, "second_order", check_bool(self.second_order, "second_order"))
+        ddp_alpha = check_scalar(self.ddp_alpha, "ddp_alpha")
+        if not 0 < ddp_alpha <= 1:
+            raise ValueError(f"`ddp_alpha` must lie in (0, 1] (a step size); got {self.ddp_alpha!r}")
+        object.__setattr__(self, "ddp_alpha", ddp_alpha)
