@@ -18,6 +18,7 @@ class HorizonStatus(enum.Enum):
     NOT_REACHED = "not_reached"
     UNCONVERGED = "unconverged"
     CHEAPER_FOUND = "cheaper_found"
+    SOLVER_FAILED = "solver_failed"
 
     @property
     def message(self) -> str:
@@ -35,6 +36,12 @@ class HorizonStatus(enum.Enum):
                 "A plan ending in Omega_M that is cheaper than the answer was found after the search "
                 "(result.check says which): the answer is a worse local optimum under this rule. Add "
                 "starts to the Rule (ReferenceStart(), corner_starts(...)) or keep Rule(adopt_cheaper=True), the default."
+            ),
+            HorizonStatus.SOLVER_FAILED: (
+                "Omega_M was not reached and iLQR failed (NaN or inf: NON_FINITE) at some horizons, so the "
+                "search cannot say that no T <= T_max reaches it. Check the dynamics for overflow along the "
+                "plans tried (x0, the initial guess, unbounded controls: set `u_min`/`u_max`), or start from a "
+                "better `us_init`; a larger `T_max` alone does not help horizons that fail."
             ),
         }[self]
 
@@ -89,12 +96,25 @@ class HorizonResult:
     beta: float
     check: "Check | None" = None
 
+    def __post_init__(self):
+        if self.T_star is not None and not (self.solution.T == self.T_star and self.solution.terminal_cost <= self.M):
+            raise ValueError(
+                f"`solution` must be the plan at T* = {self.T_star} ending in Omega_M (phi <= M = {self.M}); got "
+                f"T = {self.solution.T}, phi = {self.solution.terminal_cost!r}: a hit whose plan is not in Omega_M "
+                "is never reported."
+            )
+
     @property
     def phi_T_star(self) -> float | None:
         return None if self.T_star is None else self.solution.terminal_cost
 
     @property
     def message(self) -> str:
+        if self.status is HorizonStatus.SOLVER_FAILED:
+            finite = [row.phi_T for row in self.table if row.finite]
+            closest = f"{min(finite):.6g}" if finite else "none (every horizon failed)"
+            return (f"iLQR failed (NON_FINITE) at {len(self.table) - len(finite)} of {len(self.table)} horizons "
+                    f"searched; the smallest phi(x_T) reached is {closest} (M = {self.M:g}). {self.status.message}")
         if self.check is not None and self.check.adopted is not None:
             return f"{self.status.message} The check {self.check.message}"
         return self.status.message

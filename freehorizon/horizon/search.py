@@ -33,7 +33,7 @@ import numpy as np
 
 from freehorizon._checks import check_controls, check_int
 from freehorizon.horizon.check import Check, consistency_check
-from freehorizon.horizon.checkpoint import _Checkpoint, sweep_settings
+from freehorizon.horizon.checkpoint import BadRow, _Checkpoint, sweep_settings
 from freehorizon.horizon.objective import acocp_cost_of
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
 from freehorizon.horizon.rule import Rule, extend_controls, improves
@@ -41,6 +41,8 @@ from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Solution, Status
 from freehorizon.problem import System
 from freehorizon.progress import Progress, report
+
+NEGATIVE_PHI_TOL = 1e-12  # relative rounding below 0 a terminal cost phi >= 0 may show at a solved plan
 
 
 @dataclasses.dataclass(frozen=True)
@@ -139,21 +141,15 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
 
 
 def _candidate(sol: Solution, start: str, M: float) -> Candidate:
+    _check_terminal_cost(sol)
     finite = sol.status is not Status.NON_FINITE
     us = sol.us if finite and sol.terminal_cost <= M else None
     return Candidate(sol.T, sol.running_cost, sol.terminal_cost, sol.total_cost, start, finite, us)
 
 
-def _next_row(system: System, rule: Rule, T: int, chain: _Chain, stored: dict, ckpt: _Checkpoint | None,
-              context: StartContext, seen: list[Candidate], *, options: Options,
-              capacity: int) -> tuple[HorizonRow, Solution | None, _Chain]:
-    """Horizon T, replayed from the checkpoint when stored, else solved under the rule (and stored).
-
-    Returns its row, its Solution (None when replayed) and the chain the next horizon starts from.
-    """
-    if T in stored:
-        row = stored[T]
-        return row, None, (_Chain(ckpt.us(T)) if row.finite else chain)
+def _next_row(system: System, rule: Rule, T: int, chain: _Chain, ckpt: _Checkpoint | None, context: StartContext,
+              seen: list[Candidate], *, options: Options, capacity: int) -> tuple[HorizonRow, Solution, _Chain]:
+    """Horizon T solved under the rule (and stored): its row, its Solution and the next chain."""
     sol, start = _solve_horizon(system, rule, T, chain, context, options=options, capacity=capacity, seen=seen)
     row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status, start)
     if ckpt is not None:
@@ -161,18 +157,43 @@ def _next_row(system: System, rule: Rule, T: int, chain: _Chain, stored: dict, c
     return row, sol, (_Chain(sol.us, sol) if row.finite else chain)
 
 
-def _resolve_hit(system: System, rule: Rule, row: HorizonRow, chain: _Chain, context: StartContext, *,
+def _resolve_row(system: System, rule: Rule, row: HorizonRow, chain: _Chain, context: StartContext, *,
                  options: Options, capacity: int) -> Solution:
-    """Re-solve a stored hit (a resumed sweep keeps rows and controls, not Solutions) from the
-    start that gave it: the chain as it stood before the hit, or the rule's start of that label."""
+    """Re-solve a stored row (a resumed sweep keeps rows and controls, not Solutions) from the
+    start that gave it: the chain as it stood before the row, or the rule's start of that label."""
     if row.start == "warm":
-        return system.solve(row.T, _warm_controls(chain, row.T), options=options, capacity=capacity)
-    start = next(s for s in rule.starts_for(system) if s.label == row.start)
-    us0 = start.controls(system, row.T, context)
-    if rule.screen:  # the same two solves as the search: screened, then converged from there
-        us0 = system.solve(row.T, us0, options=dataclasses.replace(options, max_iter=rule.screen),
-                           capacity=capacity).us
-    return system.solve(row.T, us0, options=options, capacity=capacity)
+        sol = system.solve(row.T, _warm_controls(chain, row.T), options=options, capacity=capacity)
+    else:
+        start = next((s for s in rule.starts_for(system) if s.label == row.start), None)
+        if start is None:
+            raise BadRow(-1, f"names a start {row.start!r} the rule does not have")
+        us0 = start.controls(system, row.T, context)
+        if rule.screen:  # the same two solves as the search: screened, then converged from there
+            us0 = system.solve(row.T, us0, options=dataclasses.replace(options, max_iter=rule.screen),
+                               capacity=capacity).us
+        sol = system.solve(row.T, us0, options=options, capacity=capacity)
+    _check_terminal_cost(sol)
+    return sol
+
+
+def _reproduces(sol: Solution, row: HorizonRow) -> bool:
+    """Whether a re-solve gives the stored row (the solver is deterministic: bit for bit)."""
+    return (sol.status is row.status and sol.iterations == row.iterations
+            and np.array_equal([sol.total_cost, sol.terminal_cost, sol.running_cost],
+                               [row.J_T, row.phi_T, row.running], equal_nan=True))
+
+
+def _check_terminal_cost(sol: Solution) -> None:
+    """phi(x_T) >= 0 at every solved plan, up to rounding (``NEGATIVE_PHI_TOL`` (1 + |J_T|)).
+
+    The search minimizes J_T = running + phi; a phi that can go negative rewards ending anywhere
+    it is low, and Omega_M = {phi <= M} is entered at T = 1 trivially: a ValueError, not a T*."""
+    if sol.status is not Status.NON_FINITE and sol.terminal_cost < -NEGATIVE_PHI_TOL * (1.0 + abs(sol.total_cost)):
+        raise ValueError(
+            f"`terminal_cost` is negative at the plan of horizon T = {sol.T}: phi(x_T) = {sol.terminal_cost:.6g}. "
+            "The first-hitting-time search needs phi >= 0 (otherwise Omega_M = {phi <= M} is entered at T = 1 "
+            "trivially): use a nonnegative terminal cost, e.g. 0.5 (x - x_target)' S (x - x_target) with S PSD."
+        )
 
 
 def _adopt(system: System, check: Check, bound: float, *, options: Options, capacity_of) -> tuple[Solution, Check] | None:
@@ -200,7 +221,12 @@ def _result(system: System, rule: Rule, T_max: int, rows: list[HorizonRow], hit:
             hit, check = adopted
             J_M = acocp_cost_of(hit, system.M)
     if hit is None:
-        status = HorizonStatus.CHEAPER_FOUND if check.cheaper else HorizonStatus.NOT_REACHED
+        if check.cheaper:
+            status = HorizonStatus.CHEAPER_FOUND
+        elif any(not row.finite for row in rows):
+            status = HorizonStatus.SOLVER_FAILED
+        else:
+            status = HorizonStatus.NOT_REACHED
         return HorizonResult(None, None, last, tuple(rows), status, rule, T_max, system.M, system.beta, check)
     if hit.status is not Status.CONVERGED:
         status = HorizonStatus.UNCONVERGED
@@ -252,30 +278,91 @@ def first_hitting_time(
         raise TypeError(f"`rule` must be a freehorizon.Rule; got {rule!r}")
     horizons = _horizons(rule, T_max)
     options = Options() if options is None else options
-    chain = _Chain(_initial_controls(us_init, system.control_dim))
+    initial = _Chain(_initial_controls(us_init, system.control_dim))
     capacity_of = _capacity_lookup(system.capacities(horizons[-1]))
-    ckpt = None if checkpoint_dir is None else _Checkpoint(checkpoint_dir, sweep_settings(
-        system, rule, T_max, stop_at_hit=stop_at_hit, options=options, us_init=us_init, reference=reference))
-    stored = {} if ckpt is None else ckpt.rows()
+    if checkpoint_dir is None:
+        return _search(system, rule, T_max, horizons, initial, None, stop_at_hit=stop_at_hit, reference=reference,
+                       options=options, capacity_of=capacity_of, progress=progress)
+    settings = sweep_settings(system, rule, T_max, stop_at_hit=stop_at_hit, options=options, us_init=us_init,
+                              reference=reference)
+    with _Checkpoint(checkpoint_dir, settings, rule=rule, m=system.control_dim) as ckpt:
+        while True:  # repeats only after a stored row failed verification (it and the rows after are dropped)
+            try:
+                return _search(system, rule, T_max, horizons, initial, ckpt, stop_at_hit=stop_at_hit,
+                               reference=reference, options=options, capacity_of=capacity_of, progress=progress)
+            except BadRow as bad:
+                ckpt.drop(bad)
+
+
+def _stored_chain(ckpt: _Checkpoint | None, rule: Rule, rows: list[HorizonRow], j: int, initial: _Chain) -> _Chain:
+    """The warm start in effect before row j of a resumed sweep: the controls of the last finite
+    row before it (read and verified now, the only file this needs), else the search's initial one."""
+    if rule.warm == "previous":
+        for k in range(j - 1, -1, -1):
+            if rows[k].finite:
+                return _Chain(ckpt.us(k))
+    return initial
+
+
+def _prime_context(system: System, rule: Rule, rows: list[HorizonRow], context: StartContext) -> None:
+    """Ask the starts for their controls at the first replayed horizon where the search would have
+    solved them, as the search would have: the reference plan a fresh sweep computes there is then
+    at hand for later horizons and for the consistency check, so a resume equals a fresh sweep."""
+    for row in rows:
+        if rule.warm == "cold" or rule.restarts_at(row.T):
+            for start in rule.starts_for(system):
+                start.controls(system, row.T, context)
+            return
+
+
+def _search(system: System, rule: Rule, T_max: int, horizons: list[int], initial: _Chain, ckpt: _Checkpoint | None,
+            *, stop_at_hit: bool, reference: Solution | None, options: Options, capacity_of,
+            progress: Progress | None) -> HorizonResult:
+    """The scan over ``horizons``: the verified stored rows replayed, the rest solved (and stored).
+
+    Raises :class:`BadRow` when a stored row the search needs fails verification (a controls file,
+    or a re-solve that does not reproduce its row); the caller drops it and the rows after it."""
+    stored = [] if ckpt is None else ckpt.rows()[: len(horizons)]
+    hit_index = next((i for i, r in enumerate(stored) if r.finite and r.phi_T <= system.M), None)
+    n = hit_index + 1 if hit_index is not None and stop_at_hit else len(stored)
+    rows: list[HorizonRow] = list(stored[:n])
     context, seen = StartContext(system, options, reference), []
-    rows: list[HorizonRow] = []
+    _prime_context(system, rule, rows, context)
     hit: Solution | None = None
-    hit_row, hit_chain, last = None, chain, None
-    for i, T in enumerate(horizons):
-        start_chain = chain
-        row, sol, chain = _next_row(system, rule, T, chain, stored, ckpt, context, seen, options=options,
+    last: Solution | None = None
+    if hit_index is not None and hit_index < n:  # a stored hit: the result needs its Solution
+        hit = _replayed(system, rule, ckpt, rows, hit_index, initial, context, options=options,
+                        capacity=capacity_of(rows[hit_index].T))
+    chain = initial
+    if n < len(horizons):
+        chain = _stored_chain(ckpt, rule, rows, n, initial)
+    for i in range(n, len(horizons)):
+        T = horizons[i]
+        row, sol, chain = _next_row(system, rule, T, chain, ckpt, context, seen, options=options,
                                     capacity=capacity_of(T))
         rows.append(row)
-        if sol is not None:
-            report(progress, "horizon", i + 1, len(horizons), f"T={T} phi={row.phi_T:.3g} J={row.J_T:.4g}", row)
-            last = sol
-        if hit_row is None and row.finite and row.phi_T <= system.M:
-            hit_row, hit_chain, hit = row, start_chain, sol
+        report(progress, "horizon", i + 1, len(horizons), f"T={T} phi={row.phi_T:.3g} J={row.J_T:.4g}", row)
+        last = sol
+        if hit is None and row.finite and row.phi_T <= system.M:
+            hit = sol
             if stop_at_hit:
                 break
-    if hit_row is not None and hit is None:
-        hit = _resolve_hit(system, rule, hit_row, hit_chain, context, options=options, capacity=capacity_of(hit_row.T))
     if last is None:  # every row was replayed: the result needs a Solution
-        last = hit if hit is not None else system.solve(
-            rows[-1].T, extend_controls(chain.us, rows[-1].T), options=options, capacity=capacity_of(rows[-1].T))
+        last = hit if hit is not None else _replayed(system, rule, ckpt, rows, len(rows) - 1, initial, context,
+                                                     options=options, capacity=capacity_of(rows[-1].T))
     return _result(system, rule, T_max, rows, hit, last, seen, context, options=options, capacity_of=capacity_of)
+
+
+def _replayed(system: System, rule: Rule, ckpt: _Checkpoint, rows: list[HorizonRow], j: int, initial: _Chain,
+              context: StartContext, *, options: Options, capacity: int) -> Solution:
+    """Stored row j re-solved from its start; :class:`BadRow` unless it reproduces the row."""
+    try:
+        sol = _resolve_row(system, rule, rows[j], _stored_chain(ckpt, rule, rows, j, initial), context,
+                           options=options, capacity=capacity)
+    except BadRow as bad:
+        raise BadRow(j if bad.index < 0 else bad.index, bad.reason) from None
+    if not _reproduces(sol, rows[j]):
+        raise BadRow(j, f"does not reproduce: re-solved, horizon {rows[j].T} gives phi = {sol.terminal_cost:.6g}, "
+                        f"J = {sol.total_cost:.6g} ({sol.status.name}); the row says phi = {rows[j].phi_T:.6g}, "
+                        f"J = {rows[j].J_T:.6g} ({rows[j].status.name})")
+    return sol
