@@ -137,7 +137,12 @@ def check_bounds(u_min, u_max, m: int) -> tuple[np.ndarray, np.ndarray]:
 
 def weight_matrix(W, name: str, size: int | None = None, *, definite: bool = False) -> np.ndarray:
     """A symmetric PSD (PD when ``definite``) float64 matrix; a 1-D input is the diagonal."""
-    W = np.asarray(W, dtype=np.float64)
+    if np.iscomplexobj(W):
+        raise ValueError(f"`{name}` must be real; got a complex array.")
+    try:
+        W = np.asarray(W, dtype=np.float64)
+    except (TypeError, ValueError) as exc:
+        raise ValueError(f"`{name}` must be a matrix of numbers; got {W!r}") from exc
     if W.ndim == 1:
         W = np.diag(W)
     if W.ndim != 2 or W.shape[0] != W.shape[1]:
@@ -226,13 +231,18 @@ def check_fits(capacity: int, n: int, m: int, *, second_order: bool, batch: int 
     free = available_memory() if available is None else int(available)
     if free is None or need <= free:
         return need
-    per_stage = solver_bytes(1, n, m, second_order=second_order, batch=batch) / 2
-    largest = max(int(free // per_stage) - 1, 0)
+    def largest(second: bool) -> int:
+        per_stage = solver_bytes(1, n, m, second_order=second, batch=batch) / 2
+        return max(int(free // per_stage) - 1, 0)
+
     gib = 2.0**30
+    if second_order:
+        fix = f"at most about {largest(True)} here, or {largest(False)} with Options(second_order=False)"
+    else:
+        fix = f"at most about {largest(False)} here; about {largest(True)} with the DDP phase on, the default"
     raise ValueError(
         f"`{name}` = {capacity} needs about {need / gib:.3g} GiB for the solver's arrays "
         f"({capacity} stages of n = {n} states, m = {m} controls"
         f"{', DDP second derivatives [n, n, n] included' if second_order else ''}), more than the "
-        f"{free / gib:.3g} GiB available: choose a smaller `{name}` (at most about {largest} here)"
-        f"{'' if not second_order else ', or Options(second_order=False)'}."
+        f"{free / gib:.3g} GiB available: choose a smaller `{name}` ({fix})."
     )

@@ -6,7 +6,9 @@
 The paper's heuristic terminal cost is ``quadratic_terminal_cost(S, x_target)``. The costs are
 small frozen callables, so their weights stay inspectable (``cost.Q``, ``cost.x_target``), and
 JAX pytrees: the solver passes their arrays as data, so changing a weight or the target does
-not recompile.
+not recompile. They declare their sizes (``state_dim``; ``control_dim`` for the running cost),
+and a :class:`~freehorizon.Problem` refuses a cost sized for another n or m: a 2x2 R with
+``control_dim=1`` would broadcast u [1] against u_target [2] and price u = 1 as two inputs.
 """
 
 from __future__ import annotations
@@ -28,6 +30,16 @@ class QuadraticRunningCost:
     x_target: np.ndarray
     u_target: np.ndarray
 
+    @property
+    def state_dim(self) -> int:
+        """n: the size of Q and x_target (a :class:`~freehorizon.Problem` checks it against x0)."""
+        return int(np.shape(self.Q)[0])
+
+    @property
+    def control_dim(self) -> int:
+        """m: the size of R and u_target (checked against ``control_dim``: u [1] would broadcast)."""
+        return int(np.shape(self.R)[0])
+
     def __call__(self, x, u):
         e = x - self.x_target
         w = u - self.u_target
@@ -39,6 +51,11 @@ class QuadraticRunningCost:
 class QuadraticTerminalCost:
     S: np.ndarray
     x_target: np.ndarray
+
+    @property
+    def state_dim(self) -> int:
+        """n: the size of S and x_target (checked against x0)."""
+        return int(np.shape(self.S)[0])
 
     def __call__(self, x):
         e = x - self.x_target

@@ -22,8 +22,11 @@ from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
 import jax
 import jax.numpy as jnp
 import numpy as np
+from jax.experimental import checkify
 
-from freehorizon._checks import as_vector, check_beta, check_bounds, check_int, check_scalar
+from freehorizon._checks import (
+    as_vector, check_beta, check_bounds, check_fits, check_horizon, check_int, check_scalar,
+)
 
 if TYPE_CHECKING:  # the solver is built on Problem; only its types are needed here
     from freehorizon.ilqr import Options, Solution
@@ -99,7 +102,10 @@ class Problem:
         them after its own starts (``Rule(system_starts=False)`` leaves them out).
 
     Construction evaluates f, c and phi once at ``(x0, 0)`` and raises a ``ValueError`` that
-    names the argument when a shape is wrong or a value is not finite.
+    names the argument when a shape, a declared size (a quadratic cost's Q, R, S) or a dtype
+    (float64 required) is wrong, an index of x or u is out of bounds, a value is not finite, or
+    a cost is negative (phi(x0) < 0, c(x0, 0) < 0); see :func:`_check_functions`. Numbers are
+    refused where a bool is passed (``M=True``), and ``name`` must be a string.
     """
 
     dynamics: Callable[[Array, Array], Array]
@@ -124,8 +130,23 @@ class Problem:
             raise TypeError(f"`terminal_policy` must be callable u = pi(x, k) or None; got {self.terminal_policy!r}")
         if not isinstance(self.starts, (tuple, list)):
             raise TypeError(f"`starts` must be a tuple of starts (freehorizon.horizon.starts); got {self.starts!r}")
+        for i, start in enumerate(self.starts):
+            if not callable(getattr(start, "controls", None)):
+                raise TypeError(
+                    f"`starts[{i}]` must be a start with a controls(system, T, context) method "
+                    f"(freehorizon.horizon.starts, e.g. ConstantStart); got {start!r}"
+                )
         object.__setattr__(self, "starts", tuple(self.starts))
+        if not isinstance(self.name, str) or not self.name:
+            raise TypeError(f"`name` must be a non-empty string (a label for reports); got {self.name!r}")
+        if not jax.config.read("jax_enable_x64"):
+            raise ValueError(
+                "JAX's `jax_enable_x64` is off: the solver needs float64. Import freehorizon before "
+                "turning it off, or set JAX_ENABLE_X64=1."
+            )
         x0 = as_vector(self.x0, "x0")
+        if x0.shape[0] < 1:
+            raise ValueError("`x0` must have at least one entry (n >= 1); got an empty vector.")
         object.__setattr__(self, "x0", x0)
         object.__setattr__(self, "control_dim", check_int(self.control_dim, "control_dim"))
         object.__setattr__(self, "M", check_scalar(self.M, "M", positive=True))
@@ -134,34 +155,7 @@ class Problem:
         u_min, u_max = check_bounds(self.u_min, self.u_max, m)
         object.__setattr__(self, "u_min", u_min)
         object.__setattr__(self, "u_max", u_max)
-        x = jnp.asarray(x0)
-        u = jnp.zeros(m)
-        try:
-            shape_f = jax.eval_shape(self.dynamics, x, u).shape
-        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
-            raise ValueError(
-                f"`dynamics` could not be evaluated as f(x [{n}], u [{m}]) by JAX: {exc}. "
-                "It must be JAX-traceable and accept a state of length len(x0) and a control of "
-                "length control_dim."
-            ) from exc
-        if tuple(shape_f) != (n,):
-            raise ValueError(
-                f"`dynamics` must return a state of shape ({n},) (the shape of x0); got {tuple(shape_f)}."
-            )
-        for fname, args in (("running_cost", (x, u)), ("terminal_cost", (x,))):
-            try:
-                shape = jax.eval_shape(getattr(self, fname), *args).shape
-            except Exception as exc:  # noqa: BLE001
-                raise ValueError(f"`{fname}` could not be evaluated by JAX: {exc}") from exc
-            if tuple(shape) != ():
-                raise ValueError(f"`{fname}` must return a scalar; got shape {tuple(shape)}.")
-        if not np.all(np.isfinite(np.asarray(self.dynamics(x, u)))):
-            raise ValueError(
-                "`dynamics` returned NaN or inf at (x0, u = 0); check the model and x0."
-            )
-        for fname, args in (("running_cost", (x, u)), ("terminal_cost", (x,))):
-            if not np.isfinite(float(getattr(self, fname)(*args))):
-                raise ValueError(f"`{fname}` returned NaN or inf at x0; check the cost and x0.")
+        _check_functions(self.dynamics, self.running_cost, self.terminal_cost, x0, m, self.M)
 
     @property
     def state_dim(self) -> int:
@@ -219,12 +213,128 @@ class Problem:
         return np.asarray(c), np.asarray(phi)
 
     def capacities(self, T_max: int) -> list[int]:
-        """One padded program serves every horizon up to T_max (it skips padded stages itself)."""
-        return [check_int(T_max, "T_max")]
+        """One padded program serves every horizon up to T_max (it skips padded stages itself).
+
+        A T_max whose solver arrays cannot fit in memory even without the DDP second
+        derivatives is refused here (:func:`freehorizon._checks.check_fits`), before a search
+        does any work; :meth:`solve` checks again with its options' ``second_order``.
+        """
+        T_max = check_int(T_max, "T_max")
+        check_fits(T_max, self.state_dim, self.control_dim, second_order=False, name="T_max")
+        return [T_max]
 
     def solve(self, T: int, us_init=None, *, options: "Options | None" = None, capacity: int | None = None,
               x0=None, extends: "Solution | None" = None) -> "Solution":
-        """FH-OCP at horizon T: :func:`freehorizon.ilqr.solve` on this problem (same arguments)."""
-        from freehorizon.ilqr import solve  # deferred: the solver is a layer above Problem
+        """FH-OCP at horizon T: :func:`freehorizon.ilqr.solve` on this problem (same arguments).
 
+        A padded horizon whose arrays cannot fit in memory is refused before anything is
+        compiled (:func:`freehorizon._checks.check_fits`, with ``options.second_order``).
+        """
+        from freehorizon.ilqr import Options, solve  # deferred: the solver is a layer above Problem
+
+        _, padded = check_horizon(T, capacity)
+        second_order = (options if isinstance(options, Options) else Options()).second_order
+        check_fits(padded, self.state_dim, self.control_dim, second_order=second_order,
+                   name="T" if capacity is None else "capacity")
         return solve(self, T, us_init, options=options, capacity=capacity, x0=x0, extends=extends)
+
+
+# -- construction checks of f, c, phi (run once per Problem)
+def _check_functions(f, c, phi, x0: np.ndarray, m: int, M: float) -> None:
+    """Refuse f, c, phi that do not fit x0 [n] and u [m]; each error names the argument.
+
+    In order: f is traceable at (x [n], u [m]) and returns [n]; a function that declares its
+    sizes (``state_dim``, ``control_dim``: the quadratic costs) declares n and m; c and phi are
+    traceable and return scalars; all three return float64 (an integer or float32 result is
+    refused, not cast: the float32 arithmetic inside would stay and cap the derivatives'
+    accuracy); no index of x, u or any other array inside them is out of bounds at
+    (x0, u = 0) (JAX clamps such an index: u[1] with m = 1 would silently read u[0]; checked by
+    ``jax.experimental.checkify``; an index computed from the state is checked at x0 only);
+    their values at (x0, 0) are finite; phi(x0) >= 0 and c(x0, 0) >= 0 (costs are
+    nonnegative: the terminal set Omega_M = {phi <= M} with M > 0 and the sums of IH-OCP
+    assume it; a negative phi reaches Omega_M trivially, at T = 1).
+    """
+    n = x0.shape[0]
+    x, u = jnp.asarray(x0), jnp.zeros(m)
+    try:
+        out_f = jax.eval_shape(f, x, u)
+    except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
+        raise ValueError(
+            f"`dynamics` could not be evaluated as f(x [{n}], u [{m}]) by JAX: {exc}. "
+            "It must be JAX-traceable and accept a state of length len(x0) and a control of "
+            "length control_dim."
+        ) from exc
+    if tuple(out_f.shape) != (n,):
+        raise ValueError(
+            f"`dynamics` must return a state of shape ({n},) (the shape of x0); got {tuple(out_f.shape)}."
+        )
+    for fname, fn in (("dynamics", f), ("running_cost", c), ("terminal_cost", phi)):
+        _check_declared_sizes(fn, fname, n, m, controls=fname != "terminal_cost")
+    outs = {"dynamics": out_f}
+    for fname, fn, args in (("running_cost", c, (x, u)), ("terminal_cost", phi, (x,))):
+        try:
+            outs[fname] = jax.eval_shape(fn, *args)
+        except Exception as exc:  # noqa: BLE001
+            raise ValueError(f"`{fname}` could not be evaluated by JAX: {exc}") from exc
+        if tuple(outs[fname].shape) != ():
+            raise ValueError(f"`{fname}` must return a scalar; got shape {tuple(outs[fname].shape)}.")
+    for fname, out in outs.items():
+        if out.dtype != jnp.float64:
+            raise ValueError(
+                f"`{fname}` returns {out.dtype} at float64 inputs; it must return float64. "
+                "freehorizon turns on jax_enable_x64: drop dtype=jnp.float32 / .astype(...) casts "
+                "and integer arithmetic from the function (costs and states are real numbers)."
+            )
+    value_f = _probe("dynamics", f, (x, u), n, m)
+    value_c = _probe("running_cost", c, (x, u), n, m)
+    value_phi = _probe("terminal_cost", phi, (x,), n, m)
+    if not np.all(np.isfinite(value_f)):
+        raise ValueError("`dynamics` returned NaN or inf at (x0, u = 0); check the model and x0.")
+    for fname, value in (("running_cost", value_c), ("terminal_cost", value_phi)):
+        if not np.isfinite(value):
+            raise ValueError(f"`{fname}` returned NaN or inf at x0; check the cost and x0.")
+    if value_phi < 0:
+        raise ValueError(
+            f"`terminal_cost`: phi must be >= 0, Omega_M = {{phi <= M}} (M = {M}) is the terminal set and "
+            f"a negative phi would reach it trivially; phi(x0) = {float(value_phi):.6g}. "
+            "Shift or square the cost."
+        )
+    if value_c < 0:
+        raise ValueError(
+            f"`running_cost` must be >= 0 (the infinite-horizon sum of beta^k c must be bounded below); "
+            f"c(x0, 0) = {float(value_c):.6g}. Shift or square the cost."
+        )
+
+
+def _check_declared_sizes(fn, fname: str, n: int, m: int, *, controls: bool) -> None:
+    """A function that declares ``state_dim`` / ``control_dim`` (the quadratic costs) must
+    declare n = len(x0) and m = control_dim: a size-1 mismatch would broadcast silently."""
+    declared = getattr(fn, "state_dim", None)
+    if declared is not None and declared != n:
+        raise ValueError(
+            f"`{fname}` is sized for n = {declared} states ({type(fn).__name__}.state_dim), but `x0` has "
+            f"n = {n}: build the {fname.replace('_', ' ')} for {n} states or pass an x0 of length {declared}."
+        )
+    declared = getattr(fn, "control_dim", None) if controls else None
+    if declared is not None and declared != m:
+        raise ValueError(
+            f"`{fname}` is sized for m = {declared} controls ({type(fn).__name__}.control_dim, e.g. R "
+            f"{declared}x{declared}), but `control_dim` = {m}: build the {fname.replace('_', ' ')} for {m} "
+            f"controls or pass control_dim={declared} (a u [{m}] would broadcast against it)."
+        )
+
+
+def _probe(fname: str, fn, args, n: int, m: int) -> np.ndarray:
+    """fn(*args) as NumPy, evaluated under ``checkify``'s index checks (out-of-bounds refused)."""
+    try:
+        err, out = checkify.checkify(fn, errors=checkify.index_checks)(*args)
+    except Exception:  # noqa: BLE001 - checkify cannot transform fn: evaluate it without the index checks
+        err, out = None, fn(*args)
+    message = None if err is None else err.get()
+    if message:
+        raise ValueError(
+            f"`{fname}` indexes out of bounds at (x0, u = 0): {message.strip()} A state has n = {n} "
+            f"entries (x[0] .. x[{n - 1}]) and a control m = {m} (u[0] .. u[{m - 1}], `control_dim`); "
+            "JAX would clamp the index and read another entry. Fix the index or the sizes."
+        )
+    return np.asarray(out)
