@@ -12,8 +12,6 @@ compiled programs on disk so that the next process skips that; the command line 
 The library itself never writes to disk unless asked.
 """
 
-import os
-
 import jax
 
 jax.config.update("jax_enable_x64", True)
@@ -25,20 +23,14 @@ def enable_compilation_cache(path=None) -> str | None:
     ``path`` defaults to ``$FREEHORIZON_CACHE_DIR``, else ``$XDG_CACHE_HOME/freehorizon/jax``
     (``~/.cache/freehorizon/jax``). An empty ``FREEHORIZON_CACHE_DIR`` disables it. Returns the
     folder used, or None when disabled. JAX keys entries on the program, its version and flags,
-    so a stale entry is never used; deleting the folder is always safe.
+    so a stale entry is never used; every entry carries a SHA-256 checked on each read, so a
+    truncated, corrupt or swapped entry is deleted and recompiled (:mod:`freehorizon.cache`).
+    A folder that cannot be created or written turns the cache off with one
+    :class:`freehorizon.cache.CacheWarning`. Deleting the folder is always safe.
     """
-    if path is None:
-        path = os.environ.get("FREEHORIZON_CACHE_DIR")
-        if path is None:
-            base = os.environ.get("XDG_CACHE_HOME") or os.path.join(os.path.expanduser("~"), ".cache")
-            path = os.path.join(base, "freehorizon", "jax")
-    if not path:
-        return None
-    path = os.fspath(path)
-    os.makedirs(path, exist_ok=True)
-    jax.config.update("jax_compilation_cache_dir", path)
-    jax.config.update("jax_persistent_cache_min_compile_time_secs", 0.5)
-    return path
+    from freehorizon import cache
+
+    return cache.enable(path)
 
 
 from freehorizon.problem import Problem  # noqa: E402

@@ -7,16 +7,21 @@ This module defines the apps (``app`` and its groups ``solve``, ``experiment``, 
 registers every command group explicitly: each ``freehorizon/commands/<area>.py`` exposes
 ``register(solve=..., experiment=..., certify=...)`` and imports nothing from here. A
 ``ValueError`` raised by the library (a bad argument; the message names it) is printed as one
-line, ``error: <message>``, on stderr with exit code 2, like click's own usage errors.
+line, ``error: <message>``, on stderr with exit code 2, like click's own usage errors. A
+compilation cache folder that cannot be used turns the cache off with one ``warning: ...``
+line on stderr; every command, ``list`` and ``--help`` included, still runs.
 """
 
 from __future__ import annotations
+
+import warnings
 
 import typer
 from typer.core import TyperGroup
 
 import freehorizon
 from freehorizon import systems
+from freehorizon.cache import CacheWarning
 from freehorizon.commands import car, mpc, mujoco, theory
 
 BAD_ARGUMENT_EXIT = 2  # click's exit code for usage errors
@@ -50,7 +55,14 @@ def main(
 ) -> None:
     """Free-final-time optimal control (AC-OCP)."""
     if cache:
-        freehorizon.enable_compilation_cache()
+        with warnings.catch_warnings(record=True) as caught:
+            warnings.simplefilter("always", CacheWarning)
+            freehorizon.enable_compilation_cache()
+        for w in caught:
+            if issubclass(w.category, CacheWarning):
+                typer.echo(f"warning: {w.message}", err=True)
+            else:
+                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 app.add_typer(solve_app, name="solve")
