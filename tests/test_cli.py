@@ -1,14 +1,21 @@
-"""The command line: explicit registration, one-line errors, the shared progress bars and results writer."""
+"""The command line: explicit registration, one-line errors before any work, the results folder.
+
+Every bad argument or ``--out`` must be refused before anything is compiled or solved:
+``ilqr.compile_count()`` (programs traced in this process) does not move and no folder appears.
+"""
 
 from __future__ import annotations
 
 import json
+import os
 
+import pytest
 import typer
 from typer.testing import CliRunner
 
+from freehorizon import ilqr, systems
 from freehorizon.cli import app
-from freehorizon.commands._common import comma_list, rich_progress, write_results
+from freehorizon.commands._common import RESULT, STARTED, comma_list, open_results, rich_progress
 from freehorizon.progress import ProgressEvent
 
 EXPECTED = {
@@ -33,16 +40,6 @@ def test_horizon_flags_have_one_spelling():
     assert "--t-max" in flags
 
 
-def test_a_bad_argument_prints_one_line_and_exits_2(tmp_path):
-    # car(3) raises ValueError("`case` must be one of [1, 2]; got 3") before any solve.
-    r = CliRunner().invoke(app, ["--no-cache", "solve", "car", "--case", "3", "--out", str(tmp_path / "out")])
-    assert r.exit_code == 2, r.output
-    assert r.exception is None or isinstance(r.exception, SystemExit)
-    lines = r.stderr.strip().splitlines()
-    assert len(lines) == 1 and lines[0].startswith("error: ") and "`case`" in lines[0], r.stderr
-    assert "Traceback" not in r.output and r.stdout == ""
-
-
 def test_a_bad_list_flag_names_the_flag():
     r = CliRunner().invoke(app, ["--no-cache", "experiment", "mpc", "--horizons", "20,x"])
     assert r.exit_code == 2
@@ -62,14 +59,135 @@ def test_rich_progress_takes_events_of_several_stages():
         progress(ProgressEvent("reference", 1, 1, "done"))
 
 
-def test_write_results_writes_result_json_once_and_prints_one_object(tmp_path, capsys):
+def test_finish_writes_result_json_last_and_prints_one_object(tmp_path, capsys):
     out = tmp_path / "res"
-    payload = write_results(out, {"T_star": 3, "xs": [[0.0]], "seconds": float("inf")}, [out / "a.png"], True,
-                            "summary", stdout_omits=("xs",))
+    folder = open_results(out, {"case": 1})
+    assert (out / STARTED).exists() and not (out / RESULT).exists()
+    with folder.staged() as staging:
+        (staging / "a.png").write_bytes(b"png")
+        assert not (out / "a.png").exists()
+    files = folder.moved(["a.png"]) + [folder.write_text("t.csv", "k\n")]
+    payload = folder.finish({"T_star": 3, "xs": [[0.0]], "seconds": float("inf")}, files, True, "summary",
+                            stdout_omits=("xs",))
     printed = capsys.readouterr().out.strip().splitlines()
     assert len(printed) == 1
-    assert json.loads(printed[0]) == {"T_star": 3, "seconds": None, "files": [str(out / "a.png"), str(out / "result.json")]}
-    assert json.loads((out / "result.json").read_text()) == payload
-    assert payload["xs"] == [[0.0]]
-    write_results(out, {"T_star": 3}, [], False, "the summary")
+    assert json.loads(printed[0]) == {"T_star": 3, "seconds": None, "settings": {"case": 1},
+                                      "files": [str(out / "a.png"), str(out / "t.csv"), str(out / RESULT)]}
+    assert json.loads((out / RESULT).read_text()) == payload and payload["xs"] == [[0.0]]
+    assert sorted(p.name for p in out.iterdir()) == ["a.png", RESULT, "t.csv"]  # no markers, no temporaries
+    assert oct((out / RESULT).stat().st_mode & 0o777) == oct(0o666 & ~_umask())
+    folder = open_results(out, {"case": 1})  # the same settings: replaced, the folder incomplete meanwhile
+    assert "holds a complete result of these settings" in capsys.readouterr().err
+    assert not (out / RESULT).exists()
+    folder.finish({"T_star": 3}, [], False, "the summary")
     assert capsys.readouterr().out.splitlines() == ["the summary", f"wrote {out}"]
+
+
+def _umask() -> int:
+    mask = os.umask(0o022)
+    os.umask(mask)
+    return mask
+
+
+def test_other_settings_are_refused_unless_forced(tmp_path):
+    out = tmp_path / "res"
+    (out / "checkpoint").mkdir(parents=True)
+    open_results(out, {"case": 1, "t_max": 150}).finish({}, [], True, "")
+    with pytest.raises(ValueError, match=r"`--out` .* complete result of other settings \(case: 1 -> 2\).*`--force`"):
+        open_results(out, {"case": 2, "t_max": 150})
+    assert (out / RESULT).exists() and (out / "checkpoint").exists()
+    open_results(out, {"case": 1, "t_max": 200}, may_differ=("t_max",))  # a longer sweep of the same run
+    with pytest.raises(ValueError, match="unfinished run of other settings"):
+        open_results(out, {"case": 2, "t_max": 200}, checkpoints=("checkpoint",))
+    open_results(out, {"case": 2, "t_max": 200}, force=True, checkpoints=("checkpoint",))
+    assert not (out / "checkpoint").exists() and not (out / RESULT).exists()
+    (out / RESULT).write_text("{}")  # a result.json that records no settings (another command or version)
+    with pytest.raises(ValueError, match="settings not recorded"):
+        open_results(out, {"case": 2, "t_max": 200})
+
+
+def _invoke(args, **kwargs):
+    return CliRunner().invoke(app, ["--no-cache", *args], **kwargs)
+
+
+def _assert_one_line_error(r, *names):
+    assert r.exit_code == 2, r.output
+    assert r.exception is None or isinstance(r.exception, SystemExit)
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("error: "), r.stderr
+    for name in names:
+        assert name in lines[0], lines[0]
+    assert "Traceback" not in r.output and r.stdout == ""
+
+
+BAD_ARGUMENTS = [
+    (["solve", "car", "--case", "3"], "`--case`"),
+    (["solve", "car", "--t-max", "0"], "`--t-max`"),
+    (["solve", "car", "--t-max", "9"], "`--t-max`"),  # below the grid pass's first horizon
+    (["experiment", "mpc", "--steps", "5"], "`--steps`"),
+    (["experiment", "mpc", "--horizons", "20,0"], "`--horizons`"),
+    (["experiment", "disturbance", "--trials", "0"], "`--trials`"),
+    (["experiment", "disturbance", "--levels", "-0.1"], "`--levels`"),
+    (["solve", "pendulum", "--start", "up"], "`--start`"),
+    (["certify", "car", "--warm", "hot"], "`--warm`"),
+    (["certify", "car", "--t-min", "200"], "`--t-min`"),
+    (["experiment", "discount", "--betas", "1.5"], "`--betas`"),
+    (["experiment", "discount", "--n-grid", "1"], "`--n-grid`"),
+    (["experiment", "m-convergence", "--cases", "3"], "`--cases`"),
+    (["experiment", "m-convergence", "--Ms", "0"], "`--Ms`"),
+    (["solve", "fish", "--t-max", "10"], "`--t-max`"),
+    (["solve", "swimmer", "--links", "4"], "`--links`"),
+]
+
+
+@pytest.mark.parametrize("args, flag", BAD_ARGUMENTS, ids=[" ".join(a) for a, _ in BAD_ARGUMENTS])
+def test_a_bad_flag_is_refused_before_any_work(tmp_path, args, flag):
+    traced = ilqr.compile_count()
+    r = _invoke([*args, "--out", str(tmp_path / "out")])
+    _assert_one_line_error(r, flag)
+    assert ilqr.compile_count() == traced and not (tmp_path / "out").exists()
+
+
+def _bad_outs(tmp_path):
+    (tmp_path / "file").write_text("")
+    return {"a file": tmp_path / "file", "under a file": tmp_path / "file" / "out",
+            "too long": tmp_path / ("x" * 300), "uncreatable": "/proc/freehorizon-out"}
+
+
+@pytest.mark.parametrize("kind", ["a file", "under a file", "too long", "uncreatable"])
+@pytest.mark.parametrize("command", [["solve", "car"], ["experiment", "mpc"], ["solve", "cartpole"],
+                                     ["certify", "car"], ["experiment", "discount"], ["solve", "fish"]])
+def test_a_bad_out_is_refused_before_any_work(tmp_path, kind, command):
+    traced = ilqr.compile_count()
+    r = _invoke([*command, "--out", str(_bad_outs(tmp_path)[kind])])
+    _assert_one_line_error(r, "`--out`")
+    assert ilqr.compile_count() == traced
+
+
+def test_a_folder_of_other_settings_is_refused_before_any_work(tmp_path):
+    out = tmp_path / "car"
+    open_results(out, {"command": "solve car", "case": 1, "t_max": 150}).finish({}, [], True, "")
+    traced = ilqr.compile_count()
+    r = _invoke(["solve", "car", "--case", "2", "--out", str(out)])
+    _assert_one_line_error(r, "`--out`", "`--force`", "case: 1 -> 2")
+    assert ilqr.compile_count() == traced
+    assert json.loads((out / RESULT).read_text())["settings"]["case"] == 1
+
+
+def test_list_names_the_registered_systems():
+    r = _invoke(["list"])
+    assert r.exit_code == 0 and r.stdout.splitlines() == list(systems.names())
+    assert {"car-case1", "car-case2"} <= set(r.stdout.splitlines())
+
+
+@pytest.mark.parametrize("args", [["solve", "car", "--help"], ["list"], ["--help"]])
+def test_an_unusable_cache_folder_warns_once_and_the_command_runs(tmp_path, args):
+    (tmp_path / "file").write_text("")
+    for folder in ("/proc/freehorizon-cache", str(tmp_path / "file")):
+        r = CliRunner().invoke(app, args, env={"FREEHORIZON_CACHE_DIR": folder})
+        assert r.exit_code == 0, r.output
+        assert r.stdout.strip()
+        warnings = r.stderr.strip().splitlines()
+        if args != ["--help"]:  # the root --help runs no callback
+            assert len(warnings) == 1 and warnings[0].startswith("warning: compilation cache off") \
+                and folder in warnings[0], r.stderr

@@ -3,8 +3,18 @@
 - :func:`rich_progress` turns :class:`freehorizon.progress.ProgressEvent` s into rich bars on
   stderr, one bar per ``event.stage`` (total and info from the event), so ``--json`` keeps stdout
   to exactly one JSON object; under ``--json`` the bars are transient (erased when done).
-- :func:`write_results` writes ``result.json`` once (the payload, its ``files`` list included)
-  and prints either the payload as one JSON line or the human summary.
+- :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`.
+  The rule for a results folder: every file is written through a temporary name in the folder
+  and renamed; ``result.json`` (the payload with the command's ``settings`` and its ``files``
+  list) is written last and marks the folder complete; ``.started.json`` (the settings) is
+  written first and removed at the end. A folder holding a complete result or an unfinished run
+  of other settings is refused (the message names ``--out`` and ``--force``); ``--force``
+  removes the markers and the command's checkpoints first. A rerun with the same settings is
+  not refused: a complete result is replaced by the new run (a note on stderr says so; the
+  checkpointed commands replay their stored horizons, so it costs little), an unfinished one
+  resumes from its checkpoints. ``finish`` prints the payload as one JSON line or the summary.
+- :func:`check_arg` raises the ValueError for a bad flag, so every command checks its flags
+  and its ``--out`` before it computes anything.
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
 """
@@ -13,6 +23,9 @@ from __future__ import annotations
 
 import contextlib
 import json
+import os
+import shutil
+import tempfile
 from pathlib import Path
 from typing import Callable, Iterator, Sequence, TypeVar
 
@@ -22,6 +35,20 @@ from freehorizon.progress import Progress, ProgressEvent
 from freehorizon.report.serialize import to_jsonable
 
 T = TypeVar("T")
+
+RESULT = "result.json"  # written last: the folder is complete
+STARTED = ".started.json"  # written first: a run of these settings works here
+STAGING_PREFIX = ".staging-"
+PROBE_NAME_CHARS = 96  # the probe file's name is longer than any file a command writes
+
+
+def _file_mode() -> int:
+    umask = os.umask(0o022)
+    os.umask(umask)
+    return 0o666 & ~umask
+
+
+FILE_MODE = _file_mode()  # what open() would give a new file
 
 
 @contextlib.contextmanager
@@ -56,34 +83,149 @@ def rich_progress(*, transient: bool = False) -> Iterator[Progress]:
             bars.stop()
 
 
-def write_results(out: Path, payload: object, files: Sequence[str | Path], json_out: bool, summary: str, *,
-                  stdout_omits: Sequence[str] = ()) -> dict:
-    """Write ``out/result.json`` once and print the outcome; returns the payload as written.
+class ResultsFolder:
+    """A command's ``--out`` folder, checked before any work and completed by ``result.json`` last.
 
-    ``payload``: the command's result, a result object or a dict (serialized with ``to_jsonable``,
-    so it must serialize to a dict). ``files``: the other files the command wrote in ``out``
-    (``result.json`` is appended). With ``json_out`` the payload is printed as one JSON line on
-    stdout (without the keys in ``stdout_omits``, e.g. a MuJoCo plan's ``xs``/``us``), else
-    ``summary`` and the folder.
+    Made by :func:`open_results`. Every file goes in through a temporary name in the folder and a
+    rename (:meth:`write_text`, :meth:`staged`), and :meth:`finish` writes ``result.json`` (the
+    payload with the command's ``settings``) last: its presence marks the folder complete.
     """
-    out = Path(out)
-    out.mkdir(parents=True, exist_ok=True)
-    payload = to_jsonable(payload)
-    payload["files"] = [str(f) for f in files] + [str(out / "result.json")]
-    (out / "result.json").write_text(json.dumps(payload, indent=2))
-    if json_out:
-        typer.echo(json.dumps({k: v for k, v in payload.items() if k not in stdout_omits}))
-    else:
-        typer.echo(summary)
-        typer.echo(f"wrote {out}")
-    return payload
+
+    def __init__(self, path: Path, settings: dict):
+        self.path = Path(path)
+        self.settings = settings
+
+    def write_text(self, name: str, text: str) -> Path:
+        """Write ``text`` to ``<folder>/<name>`` atomically; returns the path (for the ``files`` list)."""
+        path = self.path / name
+        _atomic_write(path, text.encode())
+        return path
+
+    @contextlib.contextmanager
+    def staged(self) -> Iterator[Path]:
+        """A temporary folder inside the results folder for writers that take a folder or a path
+        (the plots); on exit, each file in it is renamed into the results folder (a killed run
+        leaves only the hidden ``.staging-*`` folder, which the next run removes)."""
+        staging = Path(tempfile.mkdtemp(dir=self.path, prefix=STAGING_PREFIX))
+        try:
+            yield staging
+            for item in sorted(staging.iterdir()):
+                os.replace(item, self.path / item.name)
+        finally:
+            shutil.rmtree(staging, ignore_errors=True)
+
+    def moved(self, paths: Sequence[str | Path]) -> list[Path]:
+        """``paths`` written under :meth:`staged` as the paths they have in the results folder."""
+        return [self.path / Path(p).name for p in paths]
+
+    def finish(self, payload: object, files: Sequence[str | Path], json_out: bool, summary: str, *,
+               stdout_omits: Sequence[str] = ()) -> dict:
+        """Write ``result.json`` (last, atomically) and print the outcome; returns the payload as written.
+
+        ``payload``: the command's result, a result object or a dict (serialized with
+        ``to_jsonable``, so it must serialize to a dict); ``settings`` is added. ``files``: the
+        other files the command wrote in the folder (``result.json`` is appended). With
+        ``json_out`` the payload is printed as one JSON line on stdout (without the keys in
+        ``stdout_omits``, e.g. a MuJoCo plan's ``xs``/``us``), else ``summary`` and the folder.
+        """
+        payload = to_jsonable(payload)
+        payload["settings"] = self.settings
+        payload["files"] = [str(f) for f in files] + [str(self.path / RESULT)]
+        _atomic_write(self.path / RESULT, json.dumps(payload, indent=2).encode())
+        _remove(self.path / STARTED)
+        if json_out:
+            typer.echo(json.dumps({k: v for k, v in payload.items() if k not in stdout_omits}))
+        else:
+            typer.echo(summary)
+            typer.echo(f"wrote {self.path}")
+        return payload
 
 
-def write_text(path: Path, text: str) -> Path:
-    """Write ``text`` to ``path``; returns the path (for a command's ``files`` list)."""
-    path = Path(path)
-    path.write_text(text)
-    return path
+def open_results(out: str | Path, settings: dict, *, force: bool = False, checkpoints: Sequence[str] = (),
+                 may_differ: Sequence[str] = ()) -> ResultsFolder:
+    """Check ``--out`` before any work and claim it for a run with ``settings``.
+
+    Refused (ValueError naming ``--out``): a path that is a file, that cannot be created or
+    written (no permission, a name too long), or a folder holding a complete result
+    (``result.json``) or an unfinished run (``.started.json``) of other settings, unless
+    ``force``: then those markers and the ``checkpoints`` subfolders are removed first. The
+    same settings rerun: a complete result is replaced (a note on stderr), an unfinished run
+    resumes from its ``checkpoints``. ``may_differ``: settings whose change is a rerun of the same
+    settings, because the checkpoints handle it (``t_max``: the stored horizons are replayed, the
+    sweep extended). ``settings`` must be JSON values (the command's flags).
+    """
+    path = Path(out)
+    settings = json.loads(json.dumps(settings))
+    try:
+        if path.exists() and not path.is_dir():
+            raise ValueError(f"`--out` {path} is a file; pass a folder (new or one this command wrote).")
+        path.mkdir(parents=True, exist_ok=True)
+        fd, probe = tempfile.mkstemp(dir=path, prefix="." + "p" * PROBE_NAME_CHARS, suffix=".tmp")
+        os.close(fd)
+        os.unlink(probe)
+    except OSError as exc:
+        raise ValueError(f"`--out` {path} cannot be written ({exc.strerror or type(exc).__name__}); "
+                         "pass a writable folder with a shorter path.") from None
+    for marker, what in ((RESULT, "a complete result"), (STARTED, "an unfinished run")):
+        stored = _stored_settings(path / marker)
+        if stored is None:
+            continue
+        stored = {**stored, **{k: settings[k] for k in may_differ if k in stored and k in settings}}
+        if stored != settings and not force:
+            changed = ("settings not recorded: another command or version" if "unreadable" in stored else
+                       ", ".join(f"{k}: {stored.get(k, '-')!r} -> {settings.get(k, '-')!r}"
+                                 for k in sorted(set(stored) | set(settings)) if stored.get(k) != settings.get(k)))
+            raise ValueError(f"`--out` {path} holds {what} of other settings ({changed}); pass another "
+                             "`--out`, or `--force` to replace it.")
+        if stored == settings and marker == RESULT and not force:
+            typer.echo(f"note: `--out` {path} holds a complete result of these settings; it is replaced.", err=True)
+    if force:
+        for name in checkpoints:
+            shutil.rmtree(path / name, ignore_errors=True)
+    for stale in path.glob(STAGING_PREFIX + "*"):
+        shutil.rmtree(stale, ignore_errors=True)
+    _remove(path / RESULT)
+    _atomic_write(path / STARTED, json.dumps({"settings": settings}).encode())
+    return ResultsFolder(path, settings)
+
+
+def _stored_settings(marker: Path) -> dict | None:
+    """The settings a marker file records; ``{"unreadable": ...}`` when it is not ours or is damaged."""
+    if not marker.exists():
+        return None
+    try:
+        settings = json.loads(marker.read_text())["settings"]
+        return settings if isinstance(settings, dict) else {"unreadable": str(marker)}
+    except (OSError, ValueError, KeyError, TypeError):
+        return {"unreadable": str(marker)}
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` through a unique temporary file beside ``path`` and rename it over ``path``."""
+    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
+    try:
+        os.chmod(fd, FILE_MODE)  # mkstemp's 0600 would make results private
+        with os.fdopen(fd, "wb") as fh:
+            fh.write(data)
+            fh.flush()
+            os.fsync(fh.fileno())
+        os.replace(tmp, path)
+    except BaseException:
+        _remove(Path(tmp))
+        raise
+
+
+def _remove(path: Path) -> None:
+    try:
+        path.unlink()
+    except FileNotFoundError:
+        pass
+
+
+def check_arg(ok: bool, flag: str, rule: str, value: object) -> None:
+    """Raise ``ValueError("`flag` must rule; got value")`` unless ``ok`` (checks run before any work)."""
+    if not ok:
+        raise ValueError(f"`{flag}` must {rule}; got {value!r}")
 
 
 def comma_list(text: str, kind: Callable[[str], T], name: str) -> tuple[T, ...]:

@@ -1,8 +1,12 @@
 """`freehorizon solve car --case N`: the paper's car experiment (freehorizon.experiments.car.run).
 
-Writes the results folder: ``result.json`` (the summary, per-T tables and seconds),
-``trajectory.csv`` (the plan at T*) and the figures ``total_cost.png``, ``terminal_cost.png``,
-``path.png``.
+Writes the results folder (:func:`freehorizon.commands._common.open_results`: checked before
+any work, files renamed into place, ``result.json`` last): ``result.json`` (the summary, per-T
+tables, seconds and the flags as ``settings``), ``trajectory.csv`` (the plan at T*), the
+figures ``total_cost.png``, ``terminal_cost.png``, ``path.png``, and ``checkpoint/`` (every
+solved horizon of both searches): a killed run, rerun with the same flags, resumes from its
+stored horizons and gives the identical result; rerun with only another ``--t-max``, it replays
+the stored horizons and extends the sweep.
 """
 
 from __future__ import annotations
@@ -12,25 +16,36 @@ from pathlib import Path
 
 import typer
 
-from freehorizon.commands._common import rich_progress, write_results, write_text
+from freehorizon.commands._common import check_arg, open_results, rich_progress
 from freehorizon.experiments import car as car_experiment
 from freehorizon.report.plots import car as car_plots
+
+GRID_STEP = 10  # the paper's grid pass: T = 10, 20, ...
+CASES = (1, 2)
+CHECKPOINT = "checkpoint"
 
 
 def solve_car(
     case: int = typer.Option(1, "--case", help="1: x0 = (6, -6, pi/3, 10); 2: x0 = (10.46, 6.46, 1.26, -0.33)."),
-    t_max: int = typer.Option(150, "--t-max", help="Largest horizon searched."),
+    t_max: int = typer.Option(150, "--t-max", help=f"Largest horizon searched (>= {GRID_STEP}, the grid pass's step)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/car-case<N>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ) -> None:
     """Find T* (1-step and grid), J^M and the reference cost for the car; write a results folder."""
-    out = Path(out) if out is not None else Path("results") / f"car-case{case}"
+    check_arg(case in CASES, "--case", "be 1 or 2", case)
+    check_arg(t_max >= GRID_STEP, "--t-max", f"be >= {GRID_STEP} (the grid pass's step)", t_max)
+    folder = open_results(Path(out) if out is not None else Path("results") / f"car-case{case}",
+                          {"command": "solve car", "case": case, "t_max": t_max}, force=force,
+                          checkpoints=(CHECKPOINT,), may_differ=("t_max",))
     t0 = time.perf_counter()
     with rich_progress(transient=as_json) as progress:
-        result = car_experiment.run(case, T_max=t_max, progress=progress)
-    out.mkdir(parents=True, exist_ok=True)
-    files = [write_text(out / "trajectory.csv", car_experiment.trajectory_csv(result)),
-             *car_plots.save_figures(result, out)]
+        result = car_experiment.run(case, T_max=t_max, grid_step=GRID_STEP, checkpoint_dir=folder.path / CHECKPOINT,
+                                    progress=progress)
+    files = [folder.write_text("trajectory.csv", car_experiment.trajectory_csv(result))]
+    with folder.staged() as staging:
+        figures = car_plots.save_figures(result, staging)
+    files += folder.moved(figures)
     payload = result.as_dict()
     payload["seconds"] = {**payload["seconds"], "total_with_compile": time.perf_counter() - t0}
     e = result.exact
@@ -44,7 +59,7 @@ def solve_car(
         f"  check             {e.check.message}",
         f"  seconds           {payload['seconds']['total_with_compile']:.1f} (compilation included)",
     ])
-    write_results(out, payload, files, as_json, summary)
+    folder.finish(payload, files, as_json, summary)
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

@@ -4,7 +4,9 @@
     freehorizon experiment disturbance [--case 1] [--trials 20] [--levels 0.001,0.003] [--json] [--out DIR]
 
 Each maps 1:1 onto :func:`freehorizon.experiments.mpc.table2` / :func:`~freehorizon.experiments.disturbance.disturbance`
-and writes a results folder: ``table.md``, ``table.csv``, figures (PNG) and ``result.json``.
+and writes a results folder (checked before any work; ``result.json`` last marks it complete;
+:func:`freehorizon.commands._common.open_results`): ``table.md``, ``table.csv``, figures (PNG)
+and ``result.json``.
 Progress goes to stderr, so ``--json`` prints exactly one JSON object on stdout.
 """
 
@@ -14,7 +16,7 @@ import pathlib
 
 import typer
 
-from freehorizon.commands._common import comma_list, rich_progress, write_results, write_text
+from freehorizon.commands._common import check_arg, comma_list, open_results, rich_progress
 from freehorizon.experiments import disturbance as disturbance_experiment
 from freehorizon.experiments import mpc as mpc_experiment
 from freehorizon.report.plots import mpc as mpc_plots
@@ -27,18 +29,25 @@ def mpc_command(
     horizons: str = typer.Option("20,40,80", help="MPC horizons N, comma separated."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/mpc-case<case>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Paper Table II: ours vs MPC-N on the car; transfer times, costs vs T, solver time."""
     Ns = comma_list(horizons, int, "horizons")
+    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
+    check_arg(grid_step >= 1, "--grid-step", "be >= 1", grid_step)
+    check_arg(steps >= grid_step, "--steps", f"be >= --grid-step ({grid_step})", steps)
+    check_arg(len(Ns) > 0 and min(Ns) >= 1, "--horizons", "be horizons >= 1", horizons)
+    folder = open_results(pathlib.Path(out or f"results/mpc-case{case}"),
+                          {"command": "experiment mpc", "case": case, "steps": steps, "grid_step": grid_step,
+                           "horizons": list(Ns)}, force=force)
     with rich_progress(transient=json_out) as progress:
         result = mpc_experiment.table2(case, steps=steps, grid_step=grid_step, horizons=Ns, progress=progress)
-    out = pathlib.Path(out or f"results/mpc-case{case}")
-    out.mkdir(parents=True, exist_ok=True)
     markdown = mpc_experiment.table2_markdown(result)
-    files = [write_text(out / "table.md", markdown),
-             write_text(out / "table.csv", mpc_experiment.table2_csv(result)),
-             *mpc_plots.save_table2_figures(result, out)]
-    write_results(out, result, files, json_out, markdown)
+    files = [folder.write_text("table.md", markdown), folder.write_text("table.csv", mpc_experiment.table2_csv(result))]
+    with folder.staged() as staging:
+        figures = mpc_plots.save_table2_figures(result, staging)
+    files += folder.moved(figures)
+    folder.finish(result, files, json_out, markdown)
 
 
 def disturbance_command(
@@ -51,21 +60,30 @@ def disturbance_command(
     drift_tol: float = typer.Option(0.1, help="Re-solve threshold on ||x - xs[k]||_2 for ours-resolve."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/disturbance-case<case>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Process noise on the plant: ours (with and without re-solve) vs MPC-N over seeded trials."""
     Ns = comma_list(horizons, int, "horizons")
     lv = comma_list(levels, float, "levels")
+    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
+    check_arg(trials >= 1, "--trials", "be >= 1", trials)
+    check_arg(len(lv) > 0 and all(0 <= v < float("inf") for v in lv), "--levels", "be finite deviations >= 0", levels)
+    check_arg(steps >= 1, "--steps", "be >= 1", steps)
+    check_arg(len(Ns) > 0 and min(Ns) >= 1, "--horizons", "be horizons >= 1", horizons)
+    check_arg(0 < drift_tol < float("inf"), "--drift-tol", "be > 0", drift_tol)
+    folder = open_results(pathlib.Path(out or f"results/disturbance-case{case}"),
+                          {"command": "experiment disturbance", "case": case, "trials": trials, "levels": list(lv),
+                           "seed": seed, "steps": steps, "horizons": list(Ns), "drift_tol": drift_tol}, force=force)
     with rich_progress(transient=json_out) as progress:
         result = disturbance_experiment.disturbance(case, levels=lv, trials=trials, seed=seed, steps=steps,
                                                     horizons=Ns, drift_tol=drift_tol, progress=progress)
-    out = pathlib.Path(out or f"results/disturbance-case{case}")
-    out.mkdir(parents=True, exist_ok=True)
     markdown = disturbance_experiment.disturbance_markdown(result)
-    files = [write_text(out / "table.md", markdown),
-             write_text(out / "table.csv", disturbance_experiment.disturbance_csv(result)),
-             out / "disturbance.png"]
-    mpc_plots.plot_disturbance(result, out / "disturbance.png")
-    write_results(out, result, files, json_out, markdown)
+    files = [folder.write_text("table.md", markdown),
+             folder.write_text("table.csv", disturbance_experiment.disturbance_csv(result))]
+    with folder.staged() as staging:
+        mpc_plots.plot_disturbance(result, staging / "disturbance.png")
+    files += folder.moved(["disturbance.png"])
+    folder.finish(result, files, json_out, markdown)
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

@@ -7,7 +7,10 @@ Each command is one call of :func:`freehorizon.experiments.mujoco.sweep` on the 
 system, then writes the results folder: ``result.json`` (tables, the plan), ``sweep.png`` (J_T
 and phi(x_T) against T), ``plan.gif`` with ``--video``, and per-T checkpoints (``grid/``,
 ``exact/``: a killed run, rerun with the same flags, resumes; rerun with only a larger
-``--t-max``, it extends the sweep). Progress (rich, with ETA) goes to stderr, so ``--json``
+``--t-max``, it extends the sweep). The folder is checked before any work and ``result.json``,
+written last, marks it complete (:func:`freehorizon.commands._common.open_results`); a folder
+of other flags (``--substeps``, ``--seed-padding`` included) is refused unless ``--force``,
+which removes its checkpoints. Progress (rich, with ETA) goes to stderr, so ``--json``
 prints exactly one JSON object on stdout (without the plan's ``xs``/``us``, which
 ``result.json`` keeps). Without OpenGL, ``--video`` prints why and the rest of the run is
 unaffected.
@@ -19,26 +22,43 @@ from pathlib import Path
 
 import typer
 
-from freehorizon.commands._common import rich_progress, write_results
+from freehorizon.commands._common import ResultsFolder, check_arg, open_results, rich_progress
 from freehorizon.experiments.mujoco import SweepConfig, sweep
 from freehorizon.report.plots.mujoco import plot_sweep
 from freehorizon.report.serialize import to_jsonable
 
 
-def _run(system, config: SweepConfig, out: Path, video: bool, as_json: bool, camera: str) -> None:
-    out.mkdir(parents=True, exist_ok=True)
+CHECKPOINTS = ("grid", "exact")
+
+
+def _check(substeps: int, config: SweepConfig, threads: int | None) -> None:
+    check_arg(substeps >= 1, "--substeps", "be >= 1", substeps)
+    check_arg(config.grid_step >= 1, "--grid-step", "be >= 1", config.grid_step)
+    check_arg(config.T_max >= config.grid_step, "--t-max", f"be >= --grid-step ({config.grid_step})", config.T_max)
+    check_arg(config.max_iter >= 1, "--max-iter", "be >= 1", config.max_iter)
+    check_arg(threads is None or threads >= 1, "--threads", "be >= 1", threads)
+
+
+def _open(out: Path, settings: dict, force: bool) -> ResultsFolder:
+    return open_results(out, settings, force=force, checkpoints=CHECKPOINTS, may_differ=("t_max",))
+
+
+def _run(system, config: SweepConfig, folder: ResultsFolder, video: bool, as_json: bool, camera: str) -> None:
+    out = folder.path
     with rich_progress(transient=as_json) as progress:
         result = sweep(system, config=config, out=out, progress=progress)
     payload = to_jsonable(result)
-    plot_sweep(payload, out / "sweep.png")
-    files = [out / "sweep.png"]
-    if video:
-        from freehorizon.report.video import NoGLError, render_plan  # needs mujoco's renderer and Pillow
+    with folder.staged() as staging:
+        plot_sweep(payload, staging / "sweep.png")
+        names = ["sweep.png"]
+        if video:
+            from freehorizon.report.video import NoGLError, render_plan  # needs mujoco's renderer and Pillow
 
-        try:
-            files.append(render_plan(system, payload["xs"], out / "plan.gif", camera=camera))
-        except NoGLError as exc:
-            typer.echo(f"--video skipped: {exc}", err=True)
+            try:
+                names.append(Path(render_plan(system, payload["xs"], staging / "plan.gif", camera=camera)).name)
+            except NoGLError as exc:
+                typer.echo(f"--video skipped: {exc}", err=True)
+    files = folder.moved(names)
     summary = "\n".join([
         f"{payload['name']} (control step {payload['dt']:g} s): status {payload['status']}",
         f"  T* grid ({config.grid_step}-step)  {payload['T_grid']}",
@@ -46,7 +66,7 @@ def _run(system, config: SweepConfig, out: Path, video: bool, as_json: bool, cam
         f"  J^M                  {payload['J_M']}",
         f"  seconds              {payload['seconds']:.0f}",
     ])
-    write_results(out, payload, files, as_json, summary, stdout_omits=("xs", "us"))
+    folder.finish(payload, files, as_json, summary, stdout_omits=("xs", "us"))
 
 
 def solve_fish(
@@ -60,14 +80,20 @@ def solve_fish(
     seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
     video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ) -> None:
     """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
+    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
+    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
+    _check(substeps, config, threads)
+    folder = _open(Path(out or f"results/fish-case{case}"),
+                   {"command": "solve fish", "case": case, "substeps": substeps, "grid_step": grid_step,
+                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding}, force)
     from freehorizon.systems.fish import fish  # imports mujoco, an optional dependency
 
     system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding)
-    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
-    _run(system, config, Path(out or f"results/fish-case{case}"), video, as_json, "tracking_x")
+    _run(system, config, folder, video, as_json, "tracking_x")
 
 
 def solve_swimmer(
@@ -81,14 +107,20 @@ def solve_swimmer(
     seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
     video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ) -> None:
     """AC-OCP on dm_control's swimmer: the nose to the target; write a results folder."""
+    check_arg(links in (3, 6), "--links", "be 3 or 6", links)
+    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
+    _check(substeps, config, threads)
+    folder = _open(Path(out or f"results/swimmer{links}"),
+                   {"command": "solve swimmer", "links": links, "substeps": substeps, "grid_step": grid_step,
+                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding}, force)
     from freehorizon.systems.swimmer import swimmer  # imports mujoco, an optional dependency
 
     system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding)
-    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
-    _run(system, config, Path(out or f"results/swimmer{links}"), video, as_json, "tracking1")
+    _run(system, config, folder, video, as_json, "tracking1")
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

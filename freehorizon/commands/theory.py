@@ -9,7 +9,9 @@
 Each maps 1:1 onto one library call (:func:`freehorizon.experiments.theory.system_sweep`,
 :func:`freehorizon.certify.certify`, :func:`~freehorizon.experiments.theory.discount_experiment`,
 :func:`~freehorizon.experiments.theory.m_convergence_experiment`) and writes a results folder
-(``result.json`` and PNG figures). Progress goes to stderr; ``--json`` prints one JSON object on stdout.
+(``result.json`` and PNG figures; checked before any work, ``result.json`` written last marks it
+complete: :func:`freehorizon.commands._common.open_results`). Progress goes to stderr;
+``--json`` prints one JSON object on stdout.
 """
 
 from __future__ import annotations
@@ -21,11 +23,13 @@ import time
 import typer
 
 from freehorizon import certify as certificates
-from freehorizon.commands._common import comma_list, rich_progress, write_results
+from freehorizon.commands._common import check_arg, comma_list, open_results, rich_progress
 from freehorizon.experiments import theory as theory_experiment
 from freehorizon.report.plots import theory as theory_plots
 from freehorizon.report.serialize import to_jsonable
 from freehorizon.systems.car import car
+
+WARM = ("cold", "previous")
 
 
 def _sweep_summary(sw) -> str:
@@ -42,31 +46,34 @@ def _timed(result, t0: float) -> dict:
     return {**to_jsonable(result), "wall_s": time.perf_counter() - t0}
 
 
-def _solve_system(name: str, json_out: bool, out) -> None:
+def _solve_system(name: str, json_out: bool, out, force: bool) -> None:
+    folder = open_results(pathlib.Path(out or f"results/{name}"), {"command": "solve", "system": name}, force=force)
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
         sw = theory_experiment.system_sweep(name, progress=progress)
-    out = pathlib.Path(out or f"results/{name}")
-    out.mkdir(parents=True, exist_ok=True)
-    theory_plots.plot_lqr_sweep([sw], out / "sweep.png")
-    write_results(out, _timed(sw, t0), [out / "sweep.png"], json_out, _sweep_summary(sw))
+    with folder.staged() as staging:
+        theory_plots.plot_lqr_sweep([sw], staging / "sweep.png")
+    folder.finish(_timed(sw, t0), folder.moved(["sweep.png"]), json_out, _sweep_summary(sw))
 
 
 def solve_pendulum(
     start: str = typer.Option("down", help="Start: 'down' (hanging) or '75deg'."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/pendulum[-75deg])."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Pendulum swing-up with the LQR terminal cost: T sweep, transfer + LQR tail vs the 150-step reference."""
-    _solve_system("pendulum" if start == "down" else f"pendulum-{start}", json_out, out)
+    check_arg(start in ("down", "75deg"), "--start", "be 'down' or '75deg'", start)
+    _solve_system("pendulum" if start == "down" else f"pendulum-{start}", json_out, out, force)
 
 
 def solve_cartpole(
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/cartpole)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Cart-pole swing-up with the LQR terminal cost: T sweep, transfer + LQR tail vs the 150-step reference."""
-    _solve_system("cartpole", json_out, out)
+    _solve_system("cartpole", json_out, out, force)
 
 
 def certify_car(
@@ -78,24 +85,33 @@ def certify_car(
     window: int = typer.Option(None, help="Fresh searches start at T* - k - 1 - window (default: T = 1)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/certify-car-case<case>)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Bellman residual, CLF decrease, Lemma 2 and M -> 0 on the car's AC-OCP solution."""
+    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
+    check_arg(t_max >= 1, "--t-max", "be >= 1", t_max)
+    check_arg(1 <= t_min <= t_max, "--t-min", f"lie in [1, --t-max = {t_max}]", t_min)
+    check_arg(warm in WARM, "--warm", "be 'cold' or 'previous'", warm)
+    check_arg(every >= 1, "--every", "be >= 1", every)
+    check_arg(window is None or window >= 0, "--window", "be >= 0", window)
+    folder = open_results(pathlib.Path(out or f"results/certify-car-case{case}"),
+                          {"command": "certify car", "case": case, "t_max": t_max, "t_min": t_min, "warm": warm,
+                           "every": every, "window": window}, force=force)
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        cert = certificates.certify(car(case), t_max, rule=dataclasses.replace(certificates.COLD, warm=warm, T_min=t_min), every=every, window=window,
-                       progress=progress)
-    out = pathlib.Path(out or f"results/certify-car-case{case}")
-    out.mkdir(parents=True, exist_ok=True)
+        cert = certificates.certify(car(case), t_max, rule=dataclasses.replace(certificates.COLD, warm=warm, T_min=t_min),
+                                    every=every, window=window, progress=progress)
     files = []
     if cert.m_convergence is not None:
-        theory_plots.plot_m_convergence({case: cert.m_convergence}, out / "m_convergence.png")
-        files.append(out / "m_convergence.png")
+        with folder.staged() as staging:
+            theory_plots.plot_m_convergence({case: cert.m_convergence}, staging / "m_convergence.png")
+        files = folder.moved(["m_convergence.png"])
     lines = [f"car case {case}: T* = {cert.T_star}, J^M = {cert.J_M} (rule {cert.rule})"]
     for name in ("bellman", "clf", "hitting_time", "m_convergence"):
         rep = getattr(cert, name)
         lines.append(f"  {name}: {'-' if rep is None else ('PASS' if rep.passed else 'FAIL')}"
                      f"{'' if rep is None else ' - ' + rep.message}")
-    write_results(out, _timed(cert, t0), files, json_out, "\n".join(lines))
+    folder.finish(_timed(cert, t0), files, json_out, "\n".join(lines))
 
 
 def discount_command(
@@ -108,19 +124,27 @@ def discount_command(
     grid_step: int = typer.Option(10, help="Horizon grid step (paper: 10)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/discount)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """D-ACOCP on the car: which starts reach Omega_M within T_max, per beta (region of attraction)."""
     bs = comma_list(betas, float, "betas")
+    check_arg(len(bs) > 0 and all(0 < b <= 1 for b in bs), "--betas", "be discounts in (0, 1]", betas)
+    check_arg(n_grid >= 2, "--n-grid", "be >= 2", n_grid)
+    check_arg(0 < extent < float("inf"), "--extent", "be > 0", extent)
+    check_arg(grid_step >= 1, "--grid-step", "be >= 1", grid_step)
+    check_arg(t_max >= grid_step, "--t-max", f"be >= --grid-step ({grid_step})", t_max)
+    folder = open_results(pathlib.Path(out or "results/discount"),
+                          {"command": "experiment discount", "betas": list(bs), "n_grid": n_grid, "extent": extent,
+                           "heading": heading, "speed": speed, "t_max": t_max, "grid_step": grid_step}, force=force)
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
         res = theory_experiment.discount_experiment(bs, n_grid=n_grid, extent=extent, heading=heading, speed=speed,
                                                     T_max=t_max, grid_step=grid_step, progress=progress)
-    out = pathlib.Path(out or "results/discount")
-    out.mkdir(parents=True, exist_ok=True)
-    theory_plots.plot_discount(res, out / "discount.png")
+    with folder.staged() as staging:
+        theory_plots.plot_discount(res, staging / "discount.png")
     summary = "\n".join(f"beta = {b:g}: {res.reached[b]}/{res.n_starts} starts reach Omega_M by T = {res.T_max}"
                         for b in res.betas)
-    write_results(out, _timed(res, t0), [out / "discount.png"], json_out, summary)
+    folder.finish(_timed(res, t0), folder.moved(["discount.png"]), json_out, summary)
 
 
 def m_convergence_command(
@@ -131,22 +155,31 @@ def m_convergence_command(
     warm: str = typer.Option("cold", help="Rule of every horizon: 'cold' or 'previous'."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/m-convergence)."),
+    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Theorem 1 on the car: J^M(x0) for decreasing M against the horizon-500 reference."""
     cs = comma_list(cases, int, "cases")
     ms = comma_list(Ms, float, "Ms")
+    check_arg(len(cs) > 0 and set(cs) <= {1, 2}, "--cases", "be car cases 1 and/or 2", cases)
+    check_arg(len(ms) > 0 and all(0 < m < float("inf") for m in ms), "--Ms", "be levels M > 0", Ms)
+    check_arg(t_max >= 1, "--t-max", "be >= 1", t_max)
+    check_arg(t_ref >= 1, "--t-ref", "be >= 1", t_ref)
+    check_arg(warm in WARM, "--warm", "be 'cold' or 'previous'", warm)
+    folder = open_results(pathlib.Path(out or "results/m-convergence"),
+                          {"command": "experiment m-convergence", "cases": list(cs), "Ms": list(ms), "t_max": t_max,
+                           "t_ref": t_ref, "warm": warm}, force=force)
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        res = theory_experiment.m_convergence_experiment(cs, Ms=ms, T_max=t_max, T_ref=t_ref, rule=dataclasses.replace(certificates.COLD, warm=warm),
+        res = theory_experiment.m_convergence_experiment(cs, Ms=ms, T_max=t_max, T_ref=t_ref,
+                                                         rule=dataclasses.replace(certificates.COLD, warm=warm),
                                                          progress=progress)
-    out = pathlib.Path(out or "results/m-convergence")
-    out.mkdir(parents=True, exist_ok=True)
-    theory_plots.plot_m_convergence(res.cases, out / "m_convergence.png")
+    with folder.staged() as staging:
+        theory_plots.plot_m_convergence(res.cases, staging / "m_convergence.png")
     lines = []
     for c, r in res.cases.items():
         lines.append(f"case {c}: J* (T = {r.T_ref}) = {r.J_ref:.6g}")
         lines += [f"  M = {m:g}: T* = {t}, J^M = {j}, gap = {g}" for m, t, j, g in zip(r.M, r.T_star, r.J_M, r.gap)]
-    write_results(out, _timed(res, t0), [out / "m_convergence.png"], json_out, "\n".join(lines))
+    folder.finish(_timed(res, t0), folder.moved(["m_convergence.png"]), json_out, "\n".join(lines))
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

@@ -3,7 +3,8 @@
 ``run(case)`` returns a frozen :class:`CarExperiment`: the exact first-hitting-time search
 (1-step resolution), the paper's 10-step grid sweep continued to ``T_max`` (the curves past
 T*), and the infinite-horizon reference (horizon 500, no terminal cost). ``as_dict()`` is the
-summary that ``result.json`` holds; ``trajectory_csv`` is the plan at T* as CSV; the figures are
+summary that ``result.json`` holds; with ``checkpoint_dir`` a killed run resumes from its stored
+horizons; ``trajectory_csv`` is the plan at T* as CSV; the figures are
 :mod:`freehorizon.report.plots.car`.
 """
 
@@ -13,7 +14,9 @@ import csv
 import dataclasses
 import io
 import time
+from pathlib import Path
 
+from freehorizon._checks import check_int
 from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
 from freehorizon.ilqr import Options, Solution
 from freehorizon.progress import Progress, report
@@ -58,21 +61,35 @@ def run(
     grid_step: int = 10,
     reference_T: int = 500,
     options: Options | None = None,
+    checkpoint_dir=None,
     progress: Progress | None = None,
 ) -> CarExperiment:
-    """The exact search (events of stage "horizon"), the grid sweep ("grid sweep") and the reference."""
+    """The exact search (events of stage "horizon"), the grid sweep ("grid sweep") and the reference.
+
+    ``checkpoint_dir``: a folder for the per-T checkpoints of both searches (``exact/``,
+    ``grid/``; :func:`~freehorizon.horizon.first_hitting_time`): a killed run called again with
+    the same arguments replays the stored horizons and returns the identical result (the
+    reference is solved again, deterministically). ``T_max`` must reach the grid's first
+    horizon, ``grid_step``; it is checked before anything is solved.
+    """
     problem = car(case)
+    check_int(grid_step, "grid_step", min=1)
+    check_int(T_max, "T_max", min=grid_step)
+    check_int(reference_T, "reference_T", min=1)
+    folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     t0 = time.perf_counter()
     report(progress, "reference", 0, 1, f"T = {reference_T}, phi = 0")
     reference = reference_solve(problem, reference_T, options=options)
     report(progress, "reference", 1, 1, f"J = {reference.total_cost:.6g}")
     t1 = time.perf_counter()
     # The searches share the reference: the rule's reference start and the check use it.
-    exact = first_hitting_time(problem, T_max, reference=reference, options=options, progress=progress)
+    exact = first_hitting_time(problem, T_max, reference=reference, options=options,
+                               checkpoint_dir=None if folder is None else folder / "exact", progress=progress)
     t2 = time.perf_counter()
     report(progress, "grid sweep", 0, 1, f"T = {grid_step}, {2 * grid_step}, ... <= {T_max}")
     grid = first_hitting_time(problem, T_max, rule=Rule(grid_step=grid_step), stop_at_hit=False,
-                              reference=reference, options=options)
+                              reference=reference, options=options,
+                              checkpoint_dir=None if folder is None else folder / "grid")
     t3 = time.perf_counter()
     report(progress, "grid sweep", 1, 1, f"T* on the grid: {grid.T_star}")
     return CarExperiment(
