@@ -14,7 +14,9 @@ import numpy as np
 
 
 def as_vector(value, name: str, *, size: int | None = None) -> np.ndarray:
-    """A finite float64 vector [n] (of length ``size`` when given)."""
+    """A finite float64 vector [n] (of length ``size`` when given); complex values are refused."""
+    if np.iscomplexobj(value):
+        raise ValueError(f"`{name}` must be real; got a complex vector {value!r}")
     try:
         arr = np.asarray(value, dtype=np.float64)
     except (TypeError, ValueError) as exc:

@@ -3,6 +3,8 @@
 ``euler(ode, dt, substeps)`` turns ``xdot = ode(x, u)`` into ``x_next = f(x, u)``: forward
 Euler with ``substeps`` steps of ``dt / substeps``, the input held over the whole ``dt``
 (the paper's car: dt = 0.1 s, 100 substeps). ``rk4`` is the classical Runge-Kutta step.
+Both refuse, when they build the step, an ``ode`` that is not callable, a ``dt`` that is not a finite
+number > 0 and a ``substeps`` that is not an integer >= 1 (``substeps=2.5`` or ``True``).
 """
 
 from __future__ import annotations
@@ -11,10 +13,19 @@ from typing import Callable
 
 import jax
 
+from freehorizon._checks import check_int, check_scalar
+
+
+def _check_ode(ode) -> None:
+    if not callable(ode):
+        raise TypeError(f"`ode` must be callable xdot = ode(x, u); got {ode!r}")
+
 
 def euler(ode: Callable, dt: float, substeps: int = 1) -> Callable:
-    if substeps < 1:
-        raise ValueError(f"`substeps` must be >= 1; got {substeps}")
+    """x_next = f(x, u): ``substeps`` forward-Euler steps of ``dt / substeps``, u held."""
+    _check_ode(ode)
+    dt = check_scalar(dt, "dt", positive=True)
+    substeps = check_int(substeps, "substeps")
     h = dt / substeps
 
     def step(x, u):
@@ -24,6 +35,10 @@ def euler(ode: Callable, dt: float, substeps: int = 1) -> Callable:
 
 
 def rk4(ode: Callable, dt: float) -> Callable:
+    """x_next = f(x, u): one classical Runge-Kutta step of ``dt``, u held."""
+    _check_ode(ode)
+    dt = check_scalar(dt, "dt", positive=True)
+
     def step(x, u):
         k1 = ode(x, u)
         k2 = ode(x + 0.5 * dt * k1, u)

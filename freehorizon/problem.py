@@ -186,7 +186,7 @@ class Problem:
 
     def phi(self, x) -> float:
         """phi(x) as a Python float."""
-        return float(self.terminal_cost(jnp.asarray(x)))
+        return float(self.terminal_cost(jnp.asarray(x, jnp.float64)))
 
     def in_terminal_set(self, x) -> bool:
         """x in Omega_M = {phi(x) <= M}."""
@@ -335,6 +335,7 @@ def _probe(fname: str, fn, args, n: int, m: int) -> np.ndarray:
         raise ValueError(
             f"`{fname}` indexes out of bounds at (x0, u = 0): {message.strip()} A state has n = {n} "
             f"entries (x[0] .. x[{n - 1}]) and a control m = {m} (u[0] .. u[{m - 1}], `control_dim`); "
-            "JAX would clamp the index and read another entry. Fix the index or the sizes."
+            "JAX would clamp the index and read another entry. Fix the index or the sizes (for an "
+            "intended clamp, clip the index first: x[jnp.clip(i, 0, n - 1)])."
         )
     return np.asarray(out)
