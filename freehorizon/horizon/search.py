@@ -333,10 +333,9 @@ def _search(system: System, rule: Rule, T_max: int, horizons: list[int], initial
     if hit_index is not None and hit_index < n:  # a stored hit: the result needs its Solution
         hit = _replayed(system, rule, ckpt, rows, hit_index, initial, context, options=options,
                         capacity=capacity_of(rows[hit_index].T))
-    chain = initial
-    if n < len(horizons):
-        chain = _stored_chain(ckpt, rule, rows, n, initial)
-    for i in range(n, len(horizons)):
+    todo = range(len(horizons) if hit is not None and stop_at_hit else n, len(horizons))
+    chain = _stored_chain(ckpt, rule, rows, n, initial) if todo else initial
+    for i in todo:
         T = horizons[i]
         row, sol, chain = _next_row(system, rule, T, chain, ckpt, context, seen, options=options,
                                     capacity=capacity_of(T))
