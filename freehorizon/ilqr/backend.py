@@ -4,6 +4,11 @@ A backend rolls out plans and linearizes along them, in the tangent space used b
 ``K``. :class:`JaxBackend` does it by autodiff inside the compiled solver (``traceable``);
 MuJoCo's backend does it in C, driven from Python. Shapes: Tp = ``capacity`` (the padded
 horizon), n the tangent dimension, nx the state's (n for a JAX system), m the controls'.
+
+A backend with control limits (``u_min``, ``u_max`` [m], +-inf where open) clamps every control
+it applies, ``u = clip(..., u_min, u_max)``: the line search's closed-loop trials and the
+rollout of an initial guess, which is thereby projected onto the box. ``u_min = u_max = None``
+is a backend without limits (the iteration then runs the unbounded backward pass).
 """
 
 from __future__ import annotations
@@ -57,13 +62,16 @@ class Backend(Protocol):
     traceable: bool  # True: JAX-traceable (the loop runs compiled); False: driven from Python
     blocked: bool  # skip blocks of padded stages in the backward pass (padding.BLOCK)
     second_order: bool  # derivatives(..., second=True) fills fxx, fuu, fux (the DDP phase)
+    # Control limits [m] each (+-inf where open), or None: no limits (a backend may omit them).
+    u_min: Any
+    u_max: Any
 
     def rollout(self, x0, us, T, beta) -> Rollout:
-        """The open-loop rollout of us [Tp, m] from x0 [nx]; costs of stages k < T."""
+        """The open-loop rollout of clip(us, u_min, u_max) [Tp, m] from x0 [nx]; costs of stages k < T."""
         ...
 
     def line_search(self, x0, xs, us, K, k, alphas, T, beta) -> Rollout:
-        """Rollouts of u = us + alpha k + K (x - xs) for each of alphas [batch], stacked."""
+        """Rollouts of u = clip(us + alpha k + K (x - xs), u_min, u_max) for each of alphas [batch], stacked."""
         ...
 
     def derivatives(self, xs, us, T, second=False, *, start=0, previous: Derivatives | None = None) -> Derivatives:
@@ -73,7 +81,8 @@ class Backend(Protocol):
 
 
 class JaxBackend:
-    """Rollouts and exact derivatives of a JAX :class:`Problem` (autodiff)."""
+    """Rollouts and exact derivatives of a JAX :class:`Problem` (autodiff); with ``u_min`` and
+    ``u_max`` ([m] arrays, traced data inside a program) every applied control is clamped."""
 
     traceable = True
     batch = 1  # line-search step sizes per trial: sequential backtracking is cheapest on a CPU
@@ -87,19 +96,29 @@ class JaxBackend:
         *,
         second_order: bool,
         blocked: bool = False,
+        u_min=None,
+        u_max=None,
     ):
         self.f, self.c, self.phi = dynamics, running_cost, terminal_cost
         self.capacity = capacity
         self.second_order = second_order
         self.blocked = blocked  # skip blocks of padded stages (a program for many horizons)
+        if (u_min is None) != (u_max is None):
+            raise ValueError("Pass both `u_min` and `u_max` (+-inf where a side is open), or neither.")
+        self.u_min, self.u_max = u_min, u_max
 
     def rollout_policy(self, x0, xs_ref, us_ref, K, k, alpha, T, beta) -> Rollout:
-        """Closed-loop rollout u = us_ref + alpha k + K (x - xs_ref); stages k >= T are no-ops."""
+        """Closed-loop rollout u = us_ref + alpha k + K (x - xs_ref), clamped to [u_min, u_max]
+        with limits; stages k >= T are no-ops."""
+        bounded = self.u_min is not None
 
         def stage(x, inp):
             i, x_ref, u_ref, K_i, k_i = inp
             active = i < T
-            u = jnp.where(active, u_ref + alpha * k_i + jnp.sum(K_i * (x - x_ref), axis=1), u_ref)
+            u = u_ref + alpha * k_i + jnp.sum(K_i * (x - x_ref), axis=1)
+            if bounded:
+                u = jnp.clip(u, self.u_min, self.u_max)
+            u = jnp.where(active, u, u_ref)
             x_next = jnp.where(active, self.f(x, u), x)
             cost = jnp.where(active, beta**i * self.c(x, u), 0.0)
             return x_next, (x_next, u, cost)

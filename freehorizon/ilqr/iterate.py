@@ -4,6 +4,7 @@ One step from the carry (the plan xs [Tp+1, n], us [Tp, m], its cost J, derivati
 the phase):
 
     bw  = backward_pass(D, mu, beta, T, ddp_phase)     gains K, k; d1 = sum beta^k k'Qu
+          (box = (u_min - us, u_max - us) with limits)  k from the box QP, K on its free controls
     stationary  = -d1 <= gtol (1 + |J|)                the plan is stationary: stop there
     ls  = _line_search(...)                            backtracking over Options.alphas
     _accept -> _next_phase -> _refresh_curvature -> _next_mu -> _status, and _record writes
@@ -12,6 +13,14 @@ the phase):
 Each piece is a pure function of (carry, the step's results, options). JAX systems run the
 step inside one ``lax.while_loop``; a backend that is not traceable (MuJoCo) runs the same
 step from Python with NumPy bookkeeping (``_array_module``).
+
+With control limits the plan stays in the box (the backend clamps every control it applies) and
+the tests are unchanged: k is the box QP's minimizer, so k'Qu <= -k'(Quu + mu I)k and -d1 is 0
+only when every k is 0, i.e. only when no stage's QP can move (the projected gradient is zero:
+the KKT conditions of the limited problem); the predicted decrease is that of the model along
+alpha k, which stays in the box for alpha in [0, 1] (the box is convex and holds 0 and k), and
+the Armijo test compares it with the true decrease of the clamped rollout, so no accepted step
+raises J.
 """
 
 from __future__ import annotations
@@ -58,6 +67,7 @@ class _Carry(NamedTuple):
     start_batch: Any  # the line-search batch the next iteration starts from
     K: Any  # gains of the last backward pass
     k: Any
+    clamped: Any  # [Tp, m] its clamped controls (None without limits)
     gains_at_plan: Any  # K, k are those of a backward pass at (xs, us) with mu and ddp_phase
     prev_rel_decrease: Any  # relative decrease of the last accepted step (inf before the first)
 
@@ -236,10 +246,21 @@ def _record(trace: Trace, i, *, J, mu, alpha, expected, accepted, ddp, curvature
     return Trace(*(_set(a, i + 1 if name == "J" else i, v) for name, a, v in zip(Trace._fields, trace, values)))
 
 
+def _box(backend: Backend, us):
+    """The backward pass's ``box`` at the plan us [Tp, m]: (u_min - us, u_max - us), or None
+    for a backend without limits."""
+    u_min = getattr(backend, "u_min", None)
+    if u_min is None:
+        return None
+    return (u_min - us, backend.u_max - us)
+
+
 def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) -> _Carry:
-    """The carry at the initial guess: its rollout, derivatives (stages k < ``start`` from
-    ``D0``: a continuation) and an empty trace; NON_FINITE when the rollout is not finite."""
+    """The carry at the initial guess: its rollout (which projects it onto the box of a backend
+    with limits), derivatives (stages k < ``start`` from ``D0``: a continuation) and an empty
+    trace; NON_FINITE when the rollout is not finite."""
     xp = _array_module(backend.traceable)
+    bounded = getattr(backend, "u_min", None) is not None
     N = options.max_iter
     first = backend.rollout(x0, us0, T, beta)
     J0 = first.running + beta**T * first.phi
@@ -263,13 +284,15 @@ def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) ->
         start_batch=xp.asarray(0),
         K=jnp.zeros((us0.shape[0], us0.shape[1], first.xs.shape[1])) if backend.traceable else None,
         k=jnp.zeros(us0.shape) if backend.traceable else None,
+        clamped=jnp.zeros(us0.shape, bool) if backend.traceable and bounded else None,
         gains_at_plan=xp.asarray(False),
         prev_rel_decrease=xp.asarray(np.inf),
     )
 
 
 def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivatives | None = None, start=0):
-    """Run iLQR from ``us0``; returns the final carry and the gains K, k at its plan.
+    """Run iLQR from ``us0``; returns the final carry, the gains K, k at its plan and their
+    clamped controls (None without limits).
 
     A continuation passes ``D0``, the derivatives of a solve whose plan ``us0`` extends: its
     stages k < ``start`` are reused, not recomputed (the same values: the same (x, u)).
@@ -281,7 +304,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
     ddp_available = bool(options.second_order and backend.second_order)
 
     def step(carry: _Carry) -> _Carry:
-        bw = backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked)
+        bw = backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked, box=_box(backend, carry.us))
         if not traceable:
             bw = BackwardPass(*jax.device_get(tuple(bw)))  # NumPy from here on (see _array_module)
         stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + xp.abs(carry.J)))
@@ -312,6 +335,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
             start_batch=xp.where(new.accepted, xp.maximum(accepted_batch - RESUME_BATCHES_ABOVE, 0), 0),
             K=bw.K,
             k=bw.k,
+            clamped=bw.clamped,
             gains_at_plan=stationary,  # then xs, us, mu and the phase are those of bw
             prev_rel_decrease=xp.where(new.accepted, new.rel, carry.prev_rel_decrease),
         )
@@ -320,10 +344,9 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
     carry = _while(traceable, running, step, _initial(backend, options, x0, us0, T, beta, D0, start))
     # Gains about the returned plan: a backward pass there with the final regularization (0
     # after a converged run unless a failure raised it) and DDP terms if it ended in that phase.
-    K, k = _cond(
-        traceable,
-        carry.gains_at_plan,
-        lambda: (carry.K, carry.k),
-        lambda: tuple(backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked)[:2]),
-    )
-    return carry, K, k
+    def final_pass():
+        bw = backward_pass(carry.D, carry.mu, beta, T, carry.ddp_phase, blocked=backend.blocked, box=_box(backend, carry.us))
+        return bw.K, bw.k, bw.clamped
+
+    K, k, clamped = _cond(traceable, carry.gains_at_plan, lambda: (carry.K, carry.k, carry.clamped), final_pass)
+    return carry, K, k, clamped

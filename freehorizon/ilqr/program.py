@@ -1,8 +1,10 @@
-"""Compiled solver programs: one per structure of (f, c, phi), capacity, options and padding.
+"""Compiled solver programs: one per structure of (f, c, phi), capacity, options, padding and
+whether the controls have limits.
 
 A program is ``jax.jit`` of the whole iteration for one :class:`JaxBackend`; the arrays inside
-the problem's functions (weights, targets, matrices of pytree costs and dynamics) are its
-arguments, so problems that differ only in such data share one compilation. The cache keeps
+the problem's functions (weights, targets, matrices of pytree costs and dynamics) and the
+control limits u_min, u_max are its arguments, so problems that differ only in such data
+share one compilation. The cache keeps
 the ``PROGRAM_CACHE_SIZE`` most recently used programs; :func:`clear_programs` empties it and
 :func:`compile_count` says how many times a program was traced (compiled) in this process.
 """
@@ -59,8 +61,9 @@ _SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary
 
 
 def _program(problem: Problem, capacity: int, options: Options, blocked: bool = False):
-    """The compiled solver for these functions' structure, capacity, options and ``blocked``
-    (skip blocks of padded stages: a program for many horizons); and its data.
+    """The compiled solver for these functions' structure, capacity, options, ``blocked``
+    (skip blocks of padded stages: a program for many horizons) and ``problem.bounded`` (the
+    control-limited iteration, its limits passed to the program as ``box``); and its data.
 
     A NumPy array inside a user's pytree changed in place after the first solve is not seen:
     build a new Problem (or use jnp arrays).
@@ -69,22 +72,28 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
     if split is None:
         split = _SPLITS[problem] = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
     structure, dynamic = split
-    return _compiled(structure, capacity, options, blocked), dynamic
+    return _compiled(structure, capacity, options, blocked, problem.bounded), dynamic
 
 
 @functools.lru_cache(maxsize=PROGRAM_CACHE_SIZE)
-def _compiled(structure, capacity: int, options: Options, blocked: bool):
+def _compiled(structure, capacity: int, options: Options, blocked: bool, bounded: bool):
     treedef, static, is_array = structure
 
-    def run(dynamic, x0, us0, T, beta, D0=None, start=0):
+    def run(dynamic, x0, us0, T, beta, box, D0=None, start=0):
+        """``box`` = (u_min [m], u_max [m]) for a ``bounded`` program, else None."""
         global _traces
+        if (box is not None) != bounded:
+            raise ValueError(f"`box` must be {'(u_min, u_max)' if bounded else 'None'} for this program.")
         _traces += 1
         it = iter(dynamic)
         leaves = [next(it) if a else leaf for leaf, a in zip(static, is_array)]
         f, c, phi = jax.tree_util.tree_unflatten(treedef, leaves)
-        backend = JaxBackend(f, c, phi, capacity, second_order=options.second_order, blocked=blocked)
-        carry, K, k = _iterate(backend, options, x0, us0, T, beta, D0, start)
-        return _pack_meta(carry, K, k, continuation=D0 is not None)
+        u_min, u_max = (None, None) if box is None else box
+        backend = JaxBackend(
+            f, c, phi, capacity, second_order=options.second_order, blocked=blocked, u_min=u_min, u_max=u_max
+        )
+        carry, K, k, clamped = _iterate(backend, options, x0, us0, T, beta, D0, start)
+        return _pack_meta(carry, K, k, clamped, continuation=D0 is not None)
 
     return jax.jit(run)
 
@@ -110,16 +119,17 @@ class _Output(NamedTuple):
     K: Any
     k: Any
     meta: Any
+    clamped: Any = None  # [Tp, m] bool: controls the gains clamp (None without limits)
     D: Any = None  # the derivatives along (xs, us): stay on the device (a continuation reuses them)
 
 
-def _pack_meta(carry: _Carry, K, k, *, continuation: bool) -> _Output:
+def _pack_meta(carry: _Carry, K, k, clamped=None, *, continuation: bool) -> _Output:
     """The final carry as an :class:`_Output`; with ``continuation`` its first derivatives too."""
     pad = lambda a: jnp.concatenate([jnp.asarray(a, jnp.float64), jnp.zeros(1)])  # noqa: E731
     scalars = jnp.stack([carry.running, carry.phi, carry.it, carry.status]).astype(jnp.float64)
     meta = jnp.concatenate([scalars, carry.trace.J] + [pad(a) for a in carry.trace[1:]])
     D = carry.D._replace(fxx=None, fuu=None, fux=None) if continuation else None
-    return _Output(carry.xs, carry.us, K, k, meta, D)
+    return _Output(carry.xs, carry.us, K, k, meta, clamped=clamped, D=D)
 
 
 def _unpack_meta(meta: np.ndarray) -> tuple[float, float, int, int, Trace]:

@@ -65,6 +65,11 @@ class Solution:
     the backward pass at the returned plan (time-varying LQR about it: u = us + K (x - xs)).
     ``running_cost`` = sum beta^k c, ``terminal_cost`` = phi(xs[T]) (not discounted),
     ``total_cost`` = running_cost + beta^T phi(xs[T]).
+
+    Control limits: ``u_min``, ``u_max`` [m] (-inf / +inf where open; all open without limits)
+    and ``clamped`` [T, m] bool, the controls of the plan at a bound with the gradient pushing
+    out of the box (all False without limits). K's rows of clamped controls are zero, so the
+    feedback law consistent with the solver is u = clip(us + K (x - xs), u_min, u_max).
     """
 
     xs: np.ndarray
@@ -79,15 +84,33 @@ class Solution:
     iterations: int
     status: Status
     trace: tuple[IterationRecord, ...]
+    clamped: np.ndarray | None = None  # [T, m] bool; None is filled with all False
+    u_min: np.ndarray | None = None  # [m]; None is filled with -inf
+    u_max: np.ndarray | None = None  # [m]; None is filled with +inf
     # The derivatives along the returned plan, left on the device for a continuation
     # (``solve(..., extends=this)``); not part of the result's value.
     _linearization: Any = dataclasses.field(default=None, repr=False, compare=False)
+
+    def __post_init__(self):
+        T, m = np.shape(self.us)
+        if self.clamped is None:
+            object.__setattr__(self, "clamped", np.zeros((T, m), bool))
+        if self.u_min is None:
+            object.__setattr__(self, "u_min", np.full(m, -np.inf))
+        if self.u_max is None:
+            object.__setattr__(self, "u_max", np.full(m, np.inf))
+
+    @property
+    def bounded(self) -> bool:
+        """Whether any control limit is finite."""
+        return bool(np.any(np.isfinite(self.u_min)) or np.any(np.isfinite(self.u_max)))
 
     def __getstate__(self):  # pickle / copy: the result's value, not the device-side linearization
         return dict(self.__dict__, _linearization=None)
 
     def __setstate__(self, state):
-        self.__dict__.update(state)
+        self.__dict__.update({"clamped": None, "u_min": None, "u_max": None, **state})
+        self.__post_init__()
 
     @property
     def converged(self) -> bool:

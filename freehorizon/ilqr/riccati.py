@@ -11,6 +11,16 @@ With the names of :func:`backward_pass` (current-value form V_T = phi, V_k = c +
 
 and the model's predicted decrease of a step alpha: -(alpha d1 + alpha^2 d2 / 2), with
 d1 = sum_{k<T} beta^k k'Qu, d2 = sum_{k<T} beta^k k'Quu k.
+
+With control limits u_min <= u <= u_max (``box`` = (u_min - us, u_max - us) [Tp, m] each, the
+plan's room to each bound: data, so problems that differ only in their limits share one
+compilation), control-limited DDP (Tassa, Mansard and Todorov, ICRA 2014) replaces k and K:
+
+    k = argmin 0.5 k'(Quu + mu I) k + Qu'k  s.t.  u_min - us <= k <= u_max - us     (:func:`box_qp`)
+    K = -(Quu + mu I)_ff^-1 Qux_f  on the rows of the free controls, 0 on the clamped ones
+
+(clamped: at a bound with the gradient pushing out), and V is updated by the same formulas with
+these K, k. Without limits the code above runs as it is (a static choice: ``box`` None).
 """
 
 from __future__ import annotations
@@ -22,7 +32,7 @@ import jax
 import jax.numpy as jnp
 
 from freehorizon.ilqr.backend import Derivatives
-from freehorizon.ilqr.options import UNROLLED_CHOLESKY_MAX_M
+from freehorizon.ilqr.boxqp import box_qp, free_solve, spd_solve
 from freehorizon.ilqr.padding import scan_active
 
 
@@ -31,36 +41,8 @@ class BackwardPass(NamedTuple):
     k: Any  # [Tp, m]
     d1: Any  # sum_{k<T} beta^k k'Qu   (<= 0 for a descent direction)
     d2: Any  # sum_{k<T} beta^k k'Quu k
-    ok: Any  # every Quu + mu I was positive definite
-
-
-def _spd_solve(A, B):
-    """X = A^-1 B for symmetric A [m, m], and whether A is positive definite.
-
-    For m <= ``UNROLLED_CHOLESKY_MAX_M`` (every system here) an unrolled Cholesky in scalar
-    operations: on a CPU, XLA's per-op cost dominates at this size, and LAPACK's cholesky + two
-    triangular solves per stage would be most of the backward pass. Larger m uses LAPACK.
-    """
-    m = A.shape[0]
-    if m > UNROLLED_CHOLESKY_MAX_M:
-        L = jnp.linalg.cholesky(A)
-        return jax.scipy.linalg.cho_solve((L, True), B), jnp.all(jnp.isfinite(L))
-    L = [[None] * m for _ in range(m)]
-    ok = jnp.asarray(True)
-    for j in range(m):
-        d2 = A[j, j] - sum(L[j][q] ** 2 for q in range(j))
-        ok = ok & (d2 > 0)
-        d = jnp.sqrt(jnp.where(d2 > 0, d2, 1.0))
-        L[j][j] = d
-        for i in range(j + 1, m):
-            L[i][j] = (A[i, j] - sum(L[i][q] * L[j][q] for q in range(j))) / d
-    Y = []
-    for i in range(m):
-        Y.append((B[i] - sum(L[i][q] * Y[q] for q in range(i))) / L[i][i])
-    X = [None] * m
-    for i in reversed(range(m)):
-        X[i] = (Y[i] - sum(L[q][i] * X[q] for q in range(i + 1, m))) / L[i][i]
-    return jnp.stack(X), ok
+    ok: Any  # every Quu + mu I (with limits: every free block of it) was positive definite
+    clamped: Any = None  # [Tp, m] bool with control limits: at a bound, the gradient pushing out; else None
 
 
 FUSE_LIMIT = 4096  # largest broadcast temporary of a small product written for fusion (below)
@@ -107,11 +89,13 @@ def _stack_fzz(D: Derivatives):
 
 
 @functools.partial(jax.jit, static_argnames=("blocked",))
-def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = False) -> BackwardPass:
+def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = False, box=None) -> BackwardPass:
     """The Riccati-like sweep of the module docstring over stages Tp-1 .. 0; k >= T pass V through.
 
     With ``second`` true and second derivatives in ``D``, the DDP terms Vx . fxx etc. are added.
-    With ``blocked``, blocks of stages wholly past T are skipped (:func:`scan_active`).
+    With ``blocked``, blocks of stages wholly past T are skipped (:func:`scan_active`). With
+    ``box`` = (lo, hi), lo = u_min - us and hi = u_max - us [Tp, m] (+-inf where open), the
+    control-limited k, K of the module docstring, and ``clamped`` says which controls they clamp.
     """
     Tp, n, m = D.fu.shape
     eye = jnp.eye(m)
@@ -119,7 +103,9 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = 
     steps = jnp.arange(Tp)
     active = steps < T
     weight = jnp.where(active, beta ** steps, 0.0)  # discount of each stage's predicted decrease
-    xs = (weight, F, cz, czz)
+    bounded = box is not None
+    xs = (weight, F, cz, czz) + (tuple(box) if bounded else ())
+    width = (n + 1) * m + (m if bounded else 0) + 3  # an output row (below)
 
     def stage(carry, inp):
         Vx, Vxx = carry
@@ -127,35 +113,48 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = 
         act = i < T
         Qz = cz + beta * _mv(F.T, Vx)
         Qzz = czz + beta * _mm(F.T, _mm(Vxx, F))
-        if len(inp) > 5:  # DDP: the dynamics' curvature weighted by the costate
-            Qzz = Qzz + beta * jnp.sum(Vx[:, None, None] * inp[5], axis=0)
+        if len(inp) > len(xs) + 1:  # DDP: the dynamics' curvature weighted by the costate
+            Qzz = Qzz + beta * jnp.sum(Vx[:, None, None] * inp[-1], axis=0)
         Qx, Qu = Qz[:n], Qz[n:]
         Qxx, Quu, Qux = Qzz[:n, :n], Qzz[n:, n:], Qzz[n:, :n]
-        X, ok = _spd_solve(0.5 * (Quu + Quu.T) + mu * eye, jnp.concatenate([Qux, Qu[:, None]], axis=1))
-        K, k = -X[:, :-1], -X[:, -1]
+        H = 0.5 * (Quu + Quu.T) + mu * eye
+        if bounded:  # k from the box QP, K on its free subspace (zero rows where clamped)
+            qp = box_qp(H, Qu, inp[5], inp[6])
+            K, k, ok = -free_solve(qp, Qux), qp.d, qp.ok
+            X = -jnp.concatenate([K, k[:, None]], axis=1)
+            extra = [jnp.where(act, ~qp.free, False).astype(Qu.dtype)]
+        else:
+            X, ok = spd_solve(H, jnp.concatenate([Qux, Qu[:, None]], axis=1))
+            K, k = -X[:, :-1], -X[:, -1]
+            extra = []
         Quu_k = _mv(Quu, k)
         Vx_new = Qx + _mv(K.T, Quu_k + Qu) + _mv(Qux.T, k)
         Vxx_new = Qxx + _mm(K.T, _mm(Quu, K) + Qux) + _mm(Qux.T, K)
         Vxx_new = 0.5 * (Vxx_new + Vxx_new.T)
-        # One output row per stage, [K (m n), k (m), k'Qu, k'Quu k, ok]: one write, not five.
+        # One output row per stage, [K (m n), k (m), (clamped (m),) k'Qu, k'Quu k, ok]: one write, not five.
         out = jnp.concatenate([
             jnp.where(act, X, 0.0).T.ravel(),
+            *extra,
             jnp.stack([wt * jnp.sum(k * Qu), wt * jnp.sum(k * Quu_k), (ok | ~act).astype(Qu.dtype)]),
         ])
         return (jnp.where(act, Vx_new, Vx), jnp.where(act, Vxx_new, Vxx)), out
 
     def skipped(carry, inp):  # a block of stages past T: V passes through, rows of a padded stage
-        rows = jnp.zeros((inp[0].shape[0], (n + 1) * m + 3))
+        rows = jnp.zeros((inp[0].shape[0], width))
         return rows.at[:, -1].set(1.0)
 
     def sweep(xs):
         rows = scan_active(stage, (D.px, D.pxx), (steps,) + xs, T, skipped=skipped, reverse=True, blocked=blocked)[1]
         X = -jnp.swapaxes(rows[:, : (n + 1) * m].reshape(Tp, n + 1, m), 1, 2)  # [K | k]
-        return X[:, :, :n], X[:, :, n], rows[:, -3], rows[:, -2], rows[:, -1] > 0.5
+        clamped = rows[:, (n + 1) * m : (n + 2) * m] > 0.5 if bounded else None
+        return X[:, :, :n], X[:, :, n], rows[:, -3], rows[:, -2], rows[:, -1] > 0.5, clamped
 
     if D.fxx is None:
-        K, k, d1, d2, ok = sweep(xs)
+        K, k, d1, d2, ok, clamped = sweep(xs)
     else:  # the DDP sweep only in the DDP phase: the Gauss-Newton one has fewer ops per stage
-        K, k, d1, d2, ok = jax.lax.cond(second, lambda: sweep(xs + (_stack_fzz(D),)), lambda: sweep(xs))
+        K, k, d1, d2, ok, clamped = jax.lax.cond(second, lambda: sweep(xs + (_stack_fzz(D),)), lambda: sweep(xs))
     d1, d2, ok = jnp.sum(d1), jnp.sum(d2), jnp.all(ok)
-    return BackwardPass(jnp.where(ok, K, 0.0), jnp.where(ok, k, 0.0), jnp.where(ok, d1, 0.0), jnp.where(ok, d2, 0.0), ok)
+    return BackwardPass(
+        jnp.where(ok, K, 0.0), jnp.where(ok, k, 0.0), jnp.where(ok, d1, 0.0), jnp.where(ok, d2, 0.0), ok,
+        None if clamped is None else clamped & ok,
+    )

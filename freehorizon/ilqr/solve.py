@@ -28,10 +28,17 @@ def solve(
 ) -> Solution:
     """Solve FH-OCP at horizon ``T`` from ``problem.x0`` (or ``x0``) by iLQR.
 
+    With control limits (``problem.u_min``, ``problem.u_max``, any finite) it is control-limited
+    DDP: every control the solver applies is clamped to the box, so an initial guess outside
+    it is projected onto it (``clip(us_init, u_min, u_max)``) before the first rollout, and
+    the Solution's ``clamped`` [T, m] says which controls sit at a bound with the gradient
+    pushing out (their rows of K are zero). Problems that differ only in their limits share
+    one compiled program; without limits the unbounded program runs, unchanged.
+
     Args:
       problem: the :class:`Problem` (its ``beta`` weights the stages).
       T: the horizon, an integer >= 1.
-      us_init: initial controls [T, m]; zeros when omitted.
+      us_init: initial controls [T, m]; zeros when omitted (both projected onto the box).
       options: :class:`Options`.
       capacity: the padded horizon the program is compiled for (>= T). Solving many horizons
         with one capacity compiles once, and such a program skips the padded stages in blocks
@@ -51,26 +58,29 @@ def solve(
     x0 = np.asarray(x0, np.float64)
     us_pad = _padded_controls(us_init, extends, T, problem.control_dim, capacity)
     prog, data = _program(problem, capacity, options, blocked)
+    box = (problem.u_min, problem.u_max) if problem.bounded else None
+    limits = (problem.u_min, problem.u_max)
     if not blocked:  # a program for one horizon: no continuation (it would cost every solve two buffers)
         if extends is not None:
             raise ValueError("`extends` needs `capacity`: a continuation runs in a program padded for many horizons.")
-        out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta))
-        return _to_solution(out, T, problem.beta)
+        out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), box)
+        return _to_solution(out, T, problem.beta, limits)
     D0, start = _zero_linearization(problem.state_dim, problem.control_dim, capacity), 0
     if extends is not None:
         lin = extends._linearization
         if (
             lin is None or lin.program is not prog or lin.data is not data or extends.T > T
             or extends.beta != problem.beta or not np.array_equal(lin.x0, x0)
+            or not (np.array_equal(extends.u_min, problem.u_min) and np.array_equal(extends.u_max, problem.u_max))
         ):
             raise ValueError(
-                "`extends` must be a Solution of this problem solved with the same options, capacity "
-                f"and x0, at a horizon <= T = {T}; pass its controls as `us_init` instead."
+                "`extends` must be a Solution of this problem solved with the same options, capacity, "
+                f"x0 and control limits, at a horizon <= T = {T}; pass its controls as `us_init` instead."
             )
         D0, start = lin.D, extends.T
     # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
-    out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), D0, np.int64(start))
-    return _to_solution(out, T, problem.beta, _Linearization(out.D, prog, data, x0))
+    out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), box, D0, np.int64(start))
+    return _to_solution(out, T, problem.beta, limits, _Linearization(out.D, prog, data, x0))
 
 
 def _check_options(options) -> Options:
@@ -108,7 +118,8 @@ def solve_backend(
 ) -> Solution:
     """The same iLQR over any :class:`Backend` (e.g. MuJoCo's C library), driven from Python.
 
-    x0 [nx] is the backend's start state; ``us_init`` [T, m] is padded to ``backend.capacity``;
+    x0 [nx] is the backend's start state; ``us_init`` [T, m] is padded to ``backend.capacity``
+    (and projected onto the box of a backend with limits, ``backend.u_min``, ``backend.u_max``);
     ``K`` of the result acts on the backend's tangent space.
     """
     options = _check_options(options)
@@ -121,11 +132,14 @@ def solve_backend(
     us_pad = np.zeros((backend.capacity, us_init.shape[1]))
     us_pad[:T] = check_controls(us_init, "us_init", T=T, m=us_init.shape[1])
     out = _pack_meta(*_iterate(backend, options, as_vector(x0, "x0"), us_pad, T, beta), continuation=False)
-    return _to_solution(out, T, beta)
+    u_min = getattr(backend, "u_min", None)
+    limits = (None, None) if u_min is None else (np.asarray(u_min, np.float64), np.asarray(backend.u_max, np.float64))
+    return _to_solution(out, T, beta, limits)
 
 
-def _to_solution(out: _Output, T: int, beta: float, linearization: _Linearization | None = None) -> Solution:
-    c = _Output(*jax.device_get(tuple(out[:5])))  # not D: it stays on the device
+def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Linearization | None = None) -> Solution:
+    """The Solution of a program's (or a backend's) output; ``limits`` = (u_min, u_max), None: open."""
+    c = _Output(*jax.device_get(tuple(out[:6])))  # not D: it stays on the device
     running, phi, iterations, status, rows = _unpack_meta(np.asarray(c.meta))
     trace = tuple(
         IterationRecord(
@@ -146,6 +160,9 @@ def _to_solution(out: _Output, T: int, beta: float, linearization: _Linearizatio
         us=np.asarray(c.us)[:T],
         K=np.asarray(c.K)[:T],
         k=np.asarray(c.k)[:T],
+        clamped=None if c.clamped is None else np.asarray(c.clamped)[:T],
+        u_min=limits[0],
+        u_max=limits[1],
         running_cost=running,
         terminal_cost=phi,
         total_cost=running + beta**T * phi,

@@ -3,10 +3,15 @@
 :func:`freehorizon.ilqr.solve_backend` drives it. For a padded horizon ``capacity`` = Tp, stages
 ``k < T`` are computed and stages ``k >= T`` are no-ops (x frozen, zero cost, fx = I, fu = 0):
 
-    rollout       xs[k+1] = f(xs[k], us[k])                         open loop
-    line_search   u_k = us[k] + alpha k[k] + K[k] (x_k (-) xs[k])   closed loop, one trial per alpha
+    rollout       xs[k+1] = f(xs[k], clip(us[k]))                   open loop
+    line_search   u_k = clip(us[k] + alpha k[k] + K[k] (x_k (-) xs[k]))   closed loop, one trial per alpha
     derivatives   fx [Tp, n, n], fu [Tp, n, m] by mjd_transitionFD (composed over the substeps,
                   fu scaled by sigma'(u)), cx, cxx, cu, cuu by the Gauss-Newton cost model
+
+clip is the box [u_min, u_max] of the backend's control limits (none without them): every
+control the solver applies is inside it, an initial guess outside is projected, and the
+iteration's backward pass solves the box QP of control-limited DDP at each stage, as for JAX
+systems (:mod:`freehorizon.ilqr.riccati`).
 
 f is a pure function of (x, u): every control step starts from a zero warm start and the time
 is not part of the state, so results are independent of the worker count and kind, bit for bit.
@@ -22,6 +27,7 @@ import concurrent.futures
 import numpy as np
 
 from freehorizon import ilqr
+from freehorizon._checks import check_bounds
 from freehorizon.systems.mujoco.costs import position_array
 from freehorizon.systems.mujoco.model import mujoco
 from freehorizon.systems.mujoco.tangent import difference_into
@@ -96,6 +102,10 @@ class MujocoBackend:
     process below ``parallel_min_T`` stages, where handing work to a worker costs more than it
     saves. Workers 1.. are forked processes (:class:`ForkedWorkers`) or threads
     (``system.parallel``).
+
+    ``u_min``, ``u_max`` ([m] or scalars, +-inf open) are the control limits; None takes the
+    system's ``u_min`` / ``u_max`` (none when it has no such attributes). Limits that are all
+    open leave the backend unbounded (``self.u_min`` None: the unbounded iteration, unchanged).
     """
 
     traceable = False  # MuJoCo is C code: the solver's step runs in Python
@@ -103,7 +113,7 @@ class MujocoBackend:
     second_order = False  # MuJoCo gives no second derivatives of f: no DDP terms
     parallel_min_T = 64
 
-    def __init__(self, system, capacity: int):
+    def __init__(self, system, capacity: int, *, u_min=None, u_max=None):
         self.system = system
         self.model = system.model
         self.capacity = int(capacity)
@@ -115,6 +125,13 @@ class MujocoBackend:
         self._pool = concurrent.futures.ThreadPoolExecutor(n_data) if n_data > 1 and not self._forked else None
         self._workers = None  # the forked workers, started at the first parallel call
         self.n, self.m = system.tangent_dim, system.control_dim
+        lo, hi = check_bounds(
+            getattr(system, "u_min", None) if u_min is None else u_min,
+            getattr(system, "u_max", None) if u_max is None else u_max,
+            self.m,
+        )
+        bounded = bool(np.any(np.isfinite(lo)) or np.any(np.isfinite(hi)))
+        self.u_min, self.u_max = (lo, hi) if bounded else (None, None)  # read by the iteration
         self.stats = {"rollouts": 0, "derivative_stages": 0}
 
     def _parallel(self, T) -> bool:
@@ -133,7 +150,8 @@ class MujocoBackend:
 
     # -- rollouts
     def _rollout(self, d, x0, us_ref, T, beta, xs_ref=None, K=None, kff=None, alpha=0.0) -> ilqr.Rollout:
-        """Open loop (xs_ref None) or closed loop u = us_ref + alpha kff + K (x (-) xs_ref).
+        """Open loop (xs_ref None) or closed loop u = us_ref + alpha kff + K (x (-) xs_ref), each
+        clamped to [u_min, u_max] with limits (the returned us are the clamped controls).
 
         The hot loop only steps and records (no allocation per stage beyond MuJoCo's own);
         costs are evaluated vectorized afterwards from the recorded point positions (the
@@ -152,14 +170,20 @@ class MujocoBackend:
         Kdx = np.empty(self.m)
         qpos, qvel, act, ctrl, warm = d.qpos, d.qvel, d.act, d.ctrl, d.qacc_warmstart
         closed = xs_ref is not None
+        lo, hi = self.u_min, self.u_max
+        bounded = lo is not None
         if closed:
             kff_alpha = us_ref[:T] + alpha * kff[:T]
         else:
+            if bounded:
+                np.clip(us[:T], lo, hi, out=us[:T])
             ctrls = squash.apply(us[:T])
         for i in range(T):
             if closed:  # xs[i] holds x_i, the state now in d
                 difference_into(dx, model, xs_ref[i], xs[i])
                 np.add(kff_alpha[i], np.matmul(K[i], dx, out=Kdx), out=us[i])
+                if bounded:
+                    np.clip(us[i], lo, hi, out=us[i])
                 squash.apply_into(ctrl, us[i])
             else:
                 ctrl[:] = ctrls[i]
