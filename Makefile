@@ -1,8 +1,9 @@
-# make test: the CI suite (slow cases excluded); make nightly: the slow cases too.
+# make test: the CI suite (slow cases excluded, hypothesis "fast" profile: 30 examples a property);
+# make nightly: every case, slow ones included (kill -9 faults, 1,000 examples a property).
 test:
 	python -m pytest -q
 nightly:
-	python -m pytest -q -m "slow or not slow"
+	HYPOTHESIS_PROFILE=nightly python -m pytest -q -m "slow or not slow"
 bench:
 	python benchmarks/horizon_search.py
 .PHONY: test nightly bench

@@ -7,11 +7,21 @@ jax.config.update("jax_enable_x64", True)
 os.environ.setdefault("FREEHORIZON_CACHE_DIR", "")
 
 import pytest  # noqa: E402
+from hypothesis import HealthCheck, settings  # noqa: E402
 
 import freehorizon as fh  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
 
 CAR_T_MAX = 100
+
+# Hypothesis profiles: "fast" for the default suite, "nightly" for `make nightly` (slow tests name it
+# with @settings(settings.get_profile("nightly"))). Derandomized: CI draws the same examples every
+# run; no example database is written. No deadline: the first example of a property compiles.
+_COMMON = dict(derandomize=True, database=None, deadline=None, print_blob=True,
+               suppress_health_check=[HealthCheck.too_slow, HealthCheck.data_too_large])
+settings.register_profile("fast", max_examples=30, **_COMMON)
+settings.register_profile("nightly", max_examples=1000, **_COMMON)
+settings.load_profile(os.environ.get("HYPOTHESIS_PROFILE", "fast"))
 
 
 @pytest.fixture(scope="session")
