@@ -147,6 +147,11 @@ def test_another_x0_is_never_replayed(tmp_path):
     fresh = fh.first_hitting_time(moved, T_MAX, rule=RULE, checkpoint_dir=tmp_path / "other")
     _assert_same(fresh, _fresh(moved))
     assert fresh.T_star != first.T_star
+
+
+@pytest.mark.slow
+def test_a_car_with_another_x0_is_never_replayed(tmp_path):
+    """Issue 17's S1: car(1, x0=...) and car(2).replace(x0=...) against a stored car-case2 sweep."""
     fh.first_hitting_time(car(2), T_MAX, rule=RULE, checkpoint_dir=tmp_path / "car")
     for x0 in (CASES[2] + np.array([0.0, 0.0, 0.0, 0.1]), CASES[1]):
         with pytest.raises(ValueError, match=r"`checkpoint_dir`"):
@@ -309,7 +314,8 @@ def test_a_second_process_on_the_folder_is_refused_at_once(tmp_path):
     _assert_same(fh.first_hitting_time(integrator(), T_MAX, rule=RULE, checkpoint_dir=tmp_path), _fresh(integrator()))
 
 
-@pytest.mark.parametrize("system, kill_after", [("integrator", 12), ("car", 20)])
+@pytest.mark.parametrize("system, kill_after", [("integrator", 12),
+                                                pytest.param("car", 20, marks=pytest.mark.slow)])
 def test_a_sweep_killed_by_sigkill_resumes_to_the_uninterrupted_result(tmp_path, system, kill_after):
     problem = integrator() if system == "integrator" else car(2)
     child = _child(tmp_path, system, 0.02, "run")
