@@ -176,17 +176,30 @@ class Problem:
         return self.state_dim
 
     # -- the System protocol (slow, single-state paths; the solver compiles its own)
+    # x [n] and u [m] are shape-checked: a u [1] for m = 2 would broadcast inside a cost.
+    def _x(self, x, name: str = "x"):
+        x = jnp.asarray(x, jnp.float64)
+        if x.shape != (self.state_dim,):
+            raise ValueError(f"`{name}` must have shape ({self.state_dim},) (a state); got {x.shape}.")
+        return x
+
+    def _u(self, u, name: str = "u"):
+        u = jnp.asarray(u, jnp.float64)
+        if u.shape != (self.control_dim,):
+            raise ValueError(f"`{name}` must have shape ({self.control_dim},) (a control); got {u.shape}.")
+        return u
+
     def step(self, x, u) -> np.ndarray:
         """f(x, u) [n] as a NumPy array."""
-        return np.asarray(self.dynamics(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64)))
+        return np.asarray(self.dynamics(self._x(x), self._u(u)))
 
     def running(self, x, u) -> float:
         """c(x, u) as a Python float."""
-        return float(self.running_cost(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64)))
+        return float(self.running_cost(self._x(x), self._u(u)))
 
     def phi(self, x) -> float:
         """phi(x) as a Python float."""
-        return float(self.terminal_cost(jnp.asarray(x, jnp.float64)))
+        return float(self.terminal_cost(self._x(x)))
 
     def in_terminal_set(self, x) -> bool:
         """x in Omega_M = {phi(x) <= M}."""
@@ -202,12 +215,17 @@ class Problem:
 
     def linearize(self, x, u) -> tuple[np.ndarray, np.ndarray]:
         """(A [n, n], B [n, m]) = (df/dx, df/du) at (x, u), by JAX autodiff."""
-        A, B = jax.jacfwd(self.dynamics, argnums=(0, 1))(jnp.asarray(x, jnp.float64), jnp.asarray(u, jnp.float64))
+        A, B = jax.jacfwd(self.dynamics, argnums=(0, 1))(self._x(x), self._u(u))
         return np.asarray(A), np.asarray(B)
 
     def stage_costs(self, xs, us) -> tuple[np.ndarray, np.ndarray]:
         """(c(xs[k], us[k]) for k < T [T], phi(xs[k]) for k <= T [T+1]) along xs [T+1, n], us [T, m]."""
         xs, us = jnp.asarray(xs, jnp.float64), jnp.asarray(us, jnp.float64)
+        n, m = self.state_dim, self.control_dim
+        if xs.ndim != 2 or xs.shape[1] != n or xs.shape[0] < 1:
+            raise ValueError(f"`xs` must have shape (T + 1, n) with n = {n}; got {xs.shape}.")
+        if us.shape != (xs.shape[0] - 1, m):
+            raise ValueError(f"`us` must have shape (T, m) = ({xs.shape[0] - 1}, {m}) to match `xs`; got {us.shape}.")
         c = jax.vmap(self.running_cost)(xs[:-1], us)
         phi = jax.vmap(self.terminal_cost)(xs)
         return np.asarray(c), np.asarray(phi)

@@ -262,3 +262,19 @@ def test_solver_bytes_bounds_xla_memory_analysis(monkeypatch):
         xla = ma.argument_size_in_bytes + ma.output_size_in_bytes + ma.temp_size_in_bytes - ma.alias_size_in_bytes
         est = _checks.solver_bytes(Tp, 4, 2, second_order=second)
         assert xla <= est <= 1.5 * xla, (second, xla, est)
+
+
+def test_single_state_paths_check_shapes():
+    """step, running, phi, linearize and stage_costs refuse a state or control of another size
+    (a u [1] for m = 2 would broadcast inside the car's cost)."""
+    p = car(1)
+    with pytest.raises(ValueError, match="`u` must have shape \\(2,\\)"):
+        p.running(p.x0, np.ones(1))
+    with pytest.raises(ValueError, match="`x` must have shape \\(4,\\)"):
+        p.step(p.x0[:3], np.zeros(2))
+    with pytest.raises(ValueError, match="`u`"):
+        p.linearize(p.x0, np.zeros(3))
+    with pytest.raises(ValueError, match="`us` must have shape"):
+        p.stage_costs(np.tile(p.x0, (3, 1)), np.zeros((2, 1)))
+    c, phi = p.stage_costs(np.tile(p.x0, (3, 1)), np.zeros((2, 2)))
+    assert c.shape == (2,) and phi.shape == (3,) and c[0] == p.running(p.x0, np.zeros(2))
