@@ -116,14 +116,22 @@ def test_horizon_search_benchmark_runs(tmp_path):
 
 
 def test_local_optima_benchmark_runs(tmp_path):
-    """Two random starts, no peer: every rule's J^M is at least the best any rule found."""
+    """Two random starts, no peer: the table reports the library's own searches, and its gaps are
+    those of the per-start J^M it lists."""
     from benchmarks import local_optima
 
     res = local_optima.main(["--starts", "2", "--ipopt", "0", "--no-append"], results=tmp_path / "R.md")
     assert len(res.starts) == 2 and [r.rule for r in res.rules] == list(local_optima.RULES)
-    for s in res.starts:
-        best = min(s.J_M.values())
-        assert all(J >= best for J in s.J_M.values())
-    assert all(r.worst_gap >= 0 for r in res.rules)
+    # the authors' rule on the first start, searched here: the same T* and J^M (the search is deterministic)
+    s = res.starts[0]
+    own = fh.first_hitting_time(carmod.car(x0=np.array(s.x0)), local_optima.T_MAX, rule=local_optima.RULES["authors"])
+    assert s.T_star["authors"] == own.T_star
+    assert s.J_M["authors"] == (np.inf if own.J_M is None else own.J_M)
+    for r in res.rules:  # each rule's share and largest gap follow from the listed J^M
+        gaps = [s.J_M[r.rule] / min(s.J_M.values()) - 1 for s in res.starts]
+        assert r.worse_share == np.mean([g > local_optima.GAP for g in gaps])
+        reached = [g for g, s in zip(gaps, res.starts) if np.isfinite(s.J_M[r.rule])]
+        assert r.worst_gap == pytest.approx(max(reached)) if reached else np.isnan(r.worst_gap)
+        assert r.not_reached == sum(s.T_star[r.rule] is None for s in res.starts)
     assert res.ipopt == () and res.ipopt_share is None
     assert not (tmp_path / "R.md").exists()
