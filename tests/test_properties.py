@@ -13,12 +13,12 @@ Tolerances, from the solver's stopping rules and float64:
   the model's decrease -d1 <= gtol (1 + |J|), and on a quadratic the gap J - J* is -d1 / 2, so
   gtol (1 + |J|) bounds what a converged solve may leave (it is the whole cost when V_0 < 1e-14,
   e.g. a stable A with Q = 0 that decays for T steps); 1e-10 relative is 100x the solver's rtol
-  and 1e4x the round-off of one T <= 40 rollout (~T eps), measured at most 4e-11 over 3,000 draws.
+  and 1e4x the round-off of one T <= 40 rollout (~T eps); measured at most 3.5e-12 over 3,000 draws.
 - controls: strong convexity turns the cost bound into one on the controls,
   sum_k beta^k du_k'R du_k <= 2 (J(us) - J*) <= 2 tol_J (no condition number enters).
 - gains: K_k of the backward pass is the Riccati gain (for LQ it does not depend on the plan):
   1e-8 relative to max |K|; the recursion is the same few float64 operations per stage, measured
-  at most 2e-10 over 3,000 draws.
+  at most 2e-11 over 3,000 draws.
 
 The class draws Q = L L' + q I with q > 0 whenever rho > 1. A singular Q with an unstable,
 unpenalized mode lets the optimal states grow to ~1e5 |x0| (e.g. n = 4, rho = 1.37, T = 34):
