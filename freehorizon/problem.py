@@ -327,13 +327,17 @@ def _check_functions(f, c, phi, x0: np.ndarray, m: int, M: float) -> None:
 def _check_declared_sizes(fn, fname: str, n: int, m: int, *, controls: bool) -> None:
     """A function that declares ``state_dim`` / ``control_dim`` (the quadratic costs) must
     declare n = len(x0) and m = control_dim: a size-1 mismatch would broadcast silently."""
-    declared = getattr(fn, "state_dim", None)
+    def declared_size(attr: str) -> int | None:
+        value = getattr(fn, attr, None)
+        return int(value) if isinstance(value, (int, np.integer)) and not isinstance(value, bool) else None
+
+    declared = declared_size("state_dim")
     if declared is not None and declared != n:
         raise ValueError(
             f"`{fname}` is sized for n = {declared} states ({type(fn).__name__}.state_dim), but `x0` has "
             f"n = {n}: build the {fname.replace('_', ' ')} for {n} states or pass an x0 of length {declared}."
         )
-    declared = getattr(fn, "control_dim", None) if controls else None
+    declared = declared_size("control_dim") if controls else None
     if declared is not None and declared != m:
         raise ValueError(
             f"`{fname}` is sized for m = {declared} controls ({type(fn).__name__}.control_dim, e.g. R "
@@ -347,7 +351,10 @@ def _probe(fname: str, fn, args, n: int, m: int) -> np.ndarray:
     try:
         err, out = checkify.checkify(fn, errors=checkify.index_checks)(*args)
     except Exception:  # noqa: BLE001 - checkify cannot transform fn: evaluate it without the index checks
-        err, out = None, fn(*args)
+        try:
+            err, out = None, fn(*args)
+        except Exception as exc:  # noqa: BLE001 - re-raised with the argument's name
+            raise ValueError(f"`{fname}` raised at (x0, u = 0): {exc}") from exc
     message = None if err is None else err.get()
     if message:
         raise ValueError(
