@@ -2,7 +2,8 @@
 
 The layers, lowest first (a package's modules share its layer):
 
-    0  _checks, progress            validation and the progress protocol
+    0  _checks, progress, cache,    validation, the progress protocol, the compile cache,
+       fingerprint                  the hash of what defines a system
     1  problem                      Problem and the System protocol
     2  costs, integrators
     3  ilqr                         the one iLQR/DDP solver
@@ -31,7 +32,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "freehorizon"
 
 LAYERS = {
-    "_checks": 0, "progress": 0,
+    "_checks": 0, "progress": 0, "cache": 0, "fingerprint": 0,
     "problem": 1,
     "costs": 2, "integrators": 2,
     "ilqr": 3,
