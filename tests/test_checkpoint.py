@@ -289,6 +289,13 @@ def _child(folder, system: str, sleep: float, mode: str) -> subprocess.Popen:
                             env=_env(), stdin=subprocess.PIPE, stdout=subprocess.PIPE, text=True)
 
 
+def _end(child: subprocess.Popen) -> None:
+    child.kill()
+    child.wait()
+    child.stdin.close()
+    child.stdout.close()
+
+
 def _wait_for_row(child: subprocess.Popen, T: int) -> None:
     for line in child.stdout:
         if line.split() == ["row", str(T)]:
@@ -309,8 +316,7 @@ def test_a_second_process_on_the_folder_is_refused_at_once(tmp_path):
         child.stdin.flush()
         assert child.stdout.read().split()[-1] == "done" and child.wait() == 0
     finally:
-        child.kill()
-        child.wait()
+        _end(child)
     _assert_same(fh.first_hitting_time(integrator(), T_MAX, rule=RULE, checkpoint_dir=tmp_path), _fresh(integrator()))
 
 
@@ -324,8 +330,7 @@ def test_a_sweep_killed_by_sigkill_resumes_to_the_uninterrupted_result(tmp_path,
         os.kill(child.pid, signal.SIGKILL)  # wherever it is: solving the next horizon, or writing it
         assert child.wait() == -signal.SIGKILL
     finally:
-        child.kill()
-        child.wait()
+        _end(child)
     stored = len(_rows(tmp_path))
     assert kill_after <= stored < problem_T_star(problem)
     resumed = fh.first_hitting_time(problem, T_MAX, rule=RULE, checkpoint_dir=tmp_path)
