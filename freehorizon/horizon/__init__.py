@@ -14,12 +14,13 @@ initializing every horizon. So the search is over T.
     check.py       the consistency check: is a plan at hand cheaper than the answer?
     search.py      first_hitting_time
     result.py      HorizonResult, HorizonRow, HorizonStatus
-    checkpoint.py  per-T checkpoints of a sweep (resume, extend T_max, refuse another rule)
+    checkpoint.py  per-T checkpoints of a sweep (keyed on the system's fingerprint, verified rows, a lock)
     objective.py   acocp_cost: the AC-OCP objective, spelled once
     reference.py   reference_problem / reference_solve: the long-horizon reference with phi = 0
 """
 
 from freehorizon.horizon.check import Check, CheaperPlan, LocalHorizon
+from freehorizon.horizon.checkpoint import CheckpointWarning
 from freehorizon.horizon.objective import acocp_cost, acocp_cost_of
 from freehorizon.horizon.reference import reference_problem, reference_solve
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
@@ -46,6 +47,7 @@ __all__ = [
     "HorizonResult",
     "HorizonRow",
     "HorizonStatus",
+    "CheckpointWarning",
     "acocp_cost",
     "acocp_cost_of",
     "extend_controls",
