@@ -29,6 +29,7 @@ import numpy as np
 
 from freehorizon import ilqr
 from freehorizon.horizon import HorizonResult, HorizonStatus, Rule, first_hitting_time
+from freehorizon.horizon.checkpoint import stored_controls
 from freehorizon.ilqr import Options, Solution
 from freehorizon.progress import Progress
 
@@ -133,7 +134,7 @@ def sweep(system, *, config: SweepConfig | None = None, out: str | Path | None =
         us_miss = None  # the grid chain's last miss starts the pass (none when lo is the first T)
         if any(r.T == lo - 1 for r in grid.table):
             if folder is not None:
-                us_miss = np.load(folder / "grid" / f"us_{lo - 1}.npy")
+                us_miss = stored_controls(folder / "grid", lo - 1, system.control_dim)  # verified
             else:  # no checkpoints: re-solve the chain's last miss
                 us_miss = _grid_solution(system, lo - 1, config, options)
         exact = first_hitting_time(system, grid.T_star, rule=Rule(T_min=lo, restart_every=0), us_init=us_miss,
