@@ -22,7 +22,7 @@ from typer.core import TyperGroup
 import freehorizon
 from freehorizon import systems
 from freehorizon.cache import CacheWarning
-from freehorizon.commands import car, mpc, mujoco, theory
+from freehorizon.commands import car, limits, mpc, mujoco, theory
 
 BAD_ARGUMENT_EXIT = 2  # click's exit code for usage errors
 
@@ -77,5 +77,5 @@ def list_systems() -> None:
         typer.echo(name)
 
 
-for _area in (car, mpc, mujoco, theory):
+for _area in (car, limits, mpc, mujoco, theory):
     _area.register(solve=solve_app, experiment=experiment_app, certify=certify_app)

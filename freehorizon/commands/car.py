@@ -1,4 +1,10 @@
-"""`freehorizon solve car --case N`: the paper's car experiment (freehorizon.experiments.car.run).
+"""`freehorizon solve car --case N [--accel-max A] [--steer-max D]`: the paper's car experiment.
+
+One call of :func:`freehorizon.experiments.car.run`; ``--accel-max`` (m/s^2) and ``--steer-max``
+(rad) are actuator limits |a| <= A, |delta| <= D (box limits of the solver; each unbounded when
+omitted, the paper's problem). A given limit is part of the folder's settings (a folder of other
+limits, or of none, is refused), and the default folder is named after the problem
+(``results/car-case1-steer0.03``).
 
 Writes the results folder (:func:`freehorizon.commands._common.open_results`: checked before
 any work, files renamed into place, ``result.json`` last): ``result.json`` (the summary, per-T
@@ -11,6 +17,7 @@ the stored horizons and extends the sweep.
 
 from __future__ import annotations
 
+import math
 import time
 from pathlib import Path
 
@@ -19,6 +26,7 @@ import typer
 from freehorizon.commands._common import check_arg, open_results, rich_progress
 from freehorizon.experiments import car as car_experiment
 from freehorizon.report.plots import car as car_plots
+from freehorizon.systems.car import car
 
 GRID_STEP = 10  # the paper's grid pass: T = 10, 20, ...
 CASES = (1, 2)
@@ -28,20 +36,28 @@ CHECKPOINT = "checkpoint"
 def solve_car(
     case: int = typer.Option(1, "--case", help="1: x0 = (6, -6, pi/3, 10); 2: x0 = (10.46, 6.46, 1.26, -0.33)."),
     t_max: int = typer.Option(150, "--t-max", help=f"Largest horizon searched (>= {GRID_STEP}, the grid pass's step)."),
-    out: Path = typer.Option(None, "--out", help="Results folder (default results/car-case<N>)."),
+    accel_max: float = typer.Option(None, "--accel-max", help="Acceleration limit |a| <= A (m/s^2, > 0; default none)."),
+    steer_max: float = typer.Option(None, "--steer-max", help="Steering limit |delta| <= D (rad, in (0, pi/2); default none)."),
+    out: Path = typer.Option(None, "--out", help="Results folder (default results/car-case<N>[-accel<A>][-steer<D>])."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
 ) -> None:
     """Find T* (1-step and grid), J^M and the reference cost for the car; write a results folder."""
     check_arg(case in CASES, "--case", "be 1 or 2", case)
     check_arg(t_max >= GRID_STEP, "--t-max", f"be >= {GRID_STEP} (the grid pass's step)", t_max)
-    folder = open_results(Path(out) if out is not None else Path("results") / f"car-case{case}",
-                          {"command": "solve car", "case": case, "t_max": t_max}, force=force,
+    check_arg(accel_max is None or 0 < accel_max < math.inf, "--accel-max", "be a finite limit > 0 (m/s^2)", accel_max)
+    check_arg(steer_max is None or 0 < steer_max < math.pi / 2, "--steer-max",
+              "lie in (0, pi/2) rad (tan(delta) in the model turns at pi/2)", steer_max)
+    limits = {k: v for k, v in (("accel_max", accel_max), ("steer_max", steer_max)) if v is not None}
+    name = car(case, **limits).name  # car-case1[-accel<A>][-steer<D>]
+    # A limit is a setting only when given: the unbounded problem keeps the paper's settings.
+    folder = open_results(Path(out) if out is not None else Path("results") / name,
+                          {"command": "solve car", "case": case, "t_max": t_max, **limits}, force=force,
                           checkpoints=(CHECKPOINT,), may_differ=("t_max",))
     t0 = time.perf_counter()
     with rich_progress(transient=as_json) as progress:
         result = car_experiment.run(case, T_max=t_max, grid_step=GRID_STEP, checkpoint_dir=folder.path / CHECKPOINT,
-                                    progress=progress)
+                                    progress=progress, **limits)
     files = [folder.write_text("trajectory.csv", car_experiment.trajectory_csv(result))]
     with folder.staged() as staging:
         figures = car_plots.save_figures(result, staging)
@@ -49,8 +65,15 @@ def solve_car(
     payload = result.as_dict()
     payload["seconds"] = {**payload["seconds"], "total_with_compile": time.perf_counter() - t0}
     e = result.exact
+    lines = []
+    if limits:
+        us = None if e.solution is None else e.solution.us
+        payload["limits"] = {**limits, "max_abs_u": None if us is None else [float(v) for v in abs(us).max(axis=0)]}
+        lines.append(f"  limits            {', '.join(f'{k} = {v:g}' for k, v in limits.items())}; "
+                     f"plan's max |a|, |delta|: {payload['limits']['max_abs_u']}")
     summary = "\n".join([
         f"car case {case}: {e.status.message}",
+        *lines,
         f"  T* (1-step)       {e.T_star}",
         f"  T* (10-step grid) {result.T_star_grid}",
         f"  J^M               {e.J_M}",

@@ -60,6 +60,8 @@ def run(
     T_max: int = 150,
     grid_step: int = 10,
     reference_T: int = 500,
+    accel_max: float | None = None,
+    steer_max: float | None = None,
     options: Options | None = None,
     checkpoint_dir=None,
     progress: Progress | None = None,
@@ -70,9 +72,10 @@ def run(
     ``grid/``; :func:`~freehorizon.horizon.first_hitting_time`): a killed run called again with
     the same arguments replays the stored horizons and returns the identical result (the
     reference is solved again, deterministically). ``T_max`` must reach the grid's first
-    horizon, ``grid_step``; it is checked before anything is solved.
+    horizon, ``grid_step``; it is checked before anything is solved. ``accel_max``,
+    ``steer_max``: the actuator limits of :func:`~freehorizon.systems.car.car` (None: unbounded).
     """
-    problem = car(case)
+    problem = car(case, accel_max=accel_max, steer_max=steer_max)
     check_int(grid_step, "grid_step", min=1)
     check_int(T_max, "T_max", min=grid_step)
     check_int(reference_T, "reference_T", min=1)
