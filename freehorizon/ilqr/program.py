@@ -19,6 +19,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
+from freehorizon.fingerprint import Unfingerprintable, fingerprint
 from freehorizon.ilqr.backend import Derivatives, JaxBackend
 from freehorizon.ilqr.iterate import Trace, _Carry, _iterate
 from freehorizon.ilqr.options import Options
@@ -47,13 +48,21 @@ def _split(functions):
     Functions that are JAX pytrees (the quadratic costs, :class:`LinearDynamics`) carry their
     weights, targets and matrices as array leaves; those become *arguments* of the compiled
     program, so problems that differ only in such data share one compilation. Anything else
-    (a plain Python function, a float) is part of the static key.
+    (a plain Python function, a float) is part of the static key, together with its
+    :func:`~freehorizon.fingerprint.fingerprint`: a function traces the arrays it captures
+    (closure cells, globals) into the program as constants, so the same function object over
+    changed captured data is another program. A function the fingerprint cannot hash (a
+    closure over an opaque object) is keyed by identity alone.
     """
     leaves, treedef = jax.tree_util.tree_flatten(functions)
     is_array = tuple(isinstance(leaf, (jax.Array, np.ndarray)) for leaf in leaves)
     static = tuple(None if a else leaf for leaf, a in zip(leaves, is_array))
     dynamic = tuple(jnp.asarray(leaf) for leaf, a in zip(leaves, is_array) if a)
-    return (treedef, static, is_array), dynamic
+    try:
+        captured = fingerprint(static, name="(dynamics, running_cost, terminal_cost)")
+    except Unfingerprintable:
+        captured = None
+    return (treedef, static, is_array, captured), dynamic
 
 
 # A Problem is frozen: split it (and upload its arrays) once per Problem, forgotten with it.
@@ -65,8 +74,9 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
     (skip blocks of padded stages: a program for many horizons) and ``problem.bounded`` (the
     control-limited iteration, its limits passed to the program as ``box``); and its data.
 
-    A NumPy array inside a user's pytree changed in place after the first solve is not seen:
-    build a new Problem (or use jnp arrays).
+    The split (and the fingerprint of the captured data) is taken once per Problem, at its
+    first solve: data captured by its functions and changed in place after that is not seen by
+    this Problem (it is frozen); a new Problem over the same functions sees the change.
     """
     split = _SPLITS.get(problem)
     if split is None:
@@ -77,7 +87,7 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
 
 @functools.lru_cache(maxsize=PROGRAM_CACHE_SIZE)
 def _compiled(structure, capacity: int, options: Options, blocked: bool, bounded: bool):
-    treedef, static, is_array = structure
+    treedef, static, is_array, _ = structure
 
     def run(dynamic, x0, us0, T, beta, box, D0=None, start=0):
         """``box`` = (u_min [m], u_max [m]) for a ``bounded`` program, else None."""

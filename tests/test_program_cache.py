@@ -1,0 +1,51 @@
+"""The compiled-program cache never serves a program traced over other captured data (issue 17, S5).
+
+A plain function traces the arrays it captures into the program as constants; the cache key
+holds the fingerprint of the functions, so a new Problem over the same function object, whose
+captured array changed in place, compiles anew and solves the changed problem.
+"""
+
+from __future__ import annotations
+
+import jax.numpy as jnp
+import numpy as np
+
+import freehorizon as fh
+from freehorizon.ilqr import program
+
+
+def _running(x, u):
+    return x @ x + u @ u
+
+
+def _terminal(x):
+    return 10.0 * x @ x
+
+
+def _problem(dynamics, x0):
+    return fh.Problem(dynamics, _running, _terminal, x0, control_dim=1, M=1e-3)
+
+
+def test_changed_captured_array_is_a_new_program():
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    B = np.array([0.0, 0.1])
+    dynamics = lambda x, u: jnp.asarray(A) @ x + jnp.asarray(B) * u[0]  # noqa: E731 - captures A, B
+    x0 = np.array([1.0, 0.0])
+    first = fh.solve(_problem(dynamics, x0), 12)
+    A[0, 1] = 0.3  # in place, after the first solve
+    changed = fh.solve(_problem(dynamics, x0), 12)
+    # The independent twin: a fresh function object over a copy of the changed data.
+    A2, B2 = A.copy(), B.copy()
+    twin = fh.solve(_problem(lambda x, u: jnp.asarray(A2) @ x + jnp.asarray(B2) * u[0], x0), 12)
+    np.testing.assert_array_equal(changed.us, twin.us)
+    assert changed.total_cost == twin.total_cost
+    assert abs(changed.total_cost - first.total_cost) > 1e-6  # the data did change the problem
+
+
+def test_same_data_shares_one_program():
+    A = np.array([[1.0, 0.1], [0.0, 1.0]])
+    dynamics = lambda x, u: jnp.asarray(A) @ x + jnp.array([0.0, 0.1]) * u[0]  # noqa: E731
+    fh.solve(_problem(dynamics, np.array([1.0, 0.0])), 7)
+    before = program.compile_count()
+    fh.solve(_problem(dynamics, np.array([0.5, 0.0])), 7)  # another x0: data, not structure
+    assert program.compile_count() == before
