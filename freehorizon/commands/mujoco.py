@@ -1,6 +1,6 @@
 """CLI: the MuJoCo fish and swimmers (freehorizon.experiments.mujoco.sweep).
 
-    freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--video] [--json] [--out DIR]
+    freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--box] [--video] [--json] [--out DIR]
     freehorizon solve swimmer --links 6 [...]
 
 Each command is one call of :func:`freehorizon.experiments.mujoco.sweep` on the registered
@@ -9,7 +9,7 @@ and phi(x_T) against T), ``plan.gif`` with ``--video``, and per-T checkpoints (`
 ``exact/``: a killed run, rerun with the same flags, resumes; rerun with only a larger
 ``--t-max``, it extends the sweep). The folder is checked before any work and ``result.json``,
 written last, marks it complete (:func:`freehorizon.commands._common.open_results`); a folder
-of other flags (``--substeps``, ``--seed-padding`` included) is refused unless ``--force``,
+of other flags (``--substeps``, ``--seed-padding``, ``--box`` included) is refused unless ``--force``,
 which removes its checkpoints. Progress (rich, with ETA) goes to stderr, so ``--json``
 prints exactly one JSON object on stdout (without the plan's ``xs``/``us``, which
 ``result.json`` keeps). Without OpenGL, ``--video`` prints why and the rest of the run is
@@ -78,6 +78,7 @@ def solve_fish(
     exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
     threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
     seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
+    squash: bool = typer.Option(True, "--squash/--box", help="Controls: ctrl = tanh squash of u (default), or u = ctrl kept in the ctrlrange by box limits."),
     video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
@@ -89,10 +90,10 @@ def solve_fish(
     _check(substeps, config, threads)
     folder = _open(Path(out or f"results/fish-case{case}"),
                    {"command": "solve fish", "case": case, "substeps": substeps, "grid_step": grid_step,
-                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding}, force)
+                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
     from freehorizon.systems.fish import fish  # imports mujoco, an optional dependency
 
-    system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding)
+    system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash)
     _run(system, config, folder, video, as_json, "tracking_x")
 
 
@@ -105,6 +106,7 @@ def solve_swimmer(
     exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
     threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
     seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
+    squash: bool = typer.Option(True, "--squash/--box", help="Controls: ctrl = tanh squash of u (default), or u = ctrl kept in the ctrlrange by box limits."),
     video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
@@ -116,10 +118,10 @@ def solve_swimmer(
     _check(substeps, config, threads)
     folder = _open(Path(out or f"results/swimmer{links}"),
                    {"command": "solve swimmer", "links": links, "substeps": substeps, "grid_step": grid_step,
-                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding}, force)
+                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
     from freehorizon.systems.swimmer import swimmer  # imports mujoco, an optional dependency
 
-    system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding)
+    system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash)
     _run(system, config, folder, video, as_json, "tracking1")
 
 

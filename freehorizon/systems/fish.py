@@ -64,12 +64,14 @@ def gait(T: int, dt: float) -> np.ndarray:
 
 def fish(case: int = 1, *, x0=None, M: float = M, S: float = S_TORSO, beta: float = 1.0, substeps: int = 1,
          centered: bool = False, threads: int | None = None, terminal: bool = True,
-         seed_padding: bool = False) -> MujocoSystem:
+         seed_padding: bool = False, squash: bool = True) -> MujocoSystem:
     """The fish problem; ``terminal=False`` drops phi (the paper's no-terminal-cost variant).
 
     The initial guess is :func:`gait` at the control step ``substeps * model.opt.timestep``, in
     place of an all-zero guess too; ``seed_padding`` also continues the gait in a warm start's
     zero padding (``InitialGuess(pad="seed")``; default: the authors' zero padding).
+    ``squash=False`` passes u to the actuators as ctrl, kept in their ctrlrange by box limits
+    (the box-constrained iLQR) instead of the tanh squash; the name gains ``-box``.
     """
     model = suite_model("fish")
     model.geom_pos[model.geom("target").id] = TARGET  # show the target where the cost puts it
@@ -88,5 +90,6 @@ def fish(case: int = 1, *, x0=None, M: float = M, S: float = S_TORSO, beta: floa
         threads=threads,
         initial_guess=InitialGuess(functools.partial(gait, dt=dt), replace_zeros=True,
                                    pad="seed" if seed_padding else "zeros"),
-        name=f"fish-case{case}",
+        squash=squash,
+        name=f"fish-case{case}" + ("" if squash else "-box"),
     )

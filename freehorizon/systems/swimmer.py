@@ -39,9 +39,10 @@ def wave(T: int, m: int, dt: float) -> np.ndarray:
 
 
 def swimmer(links: int = 6, *, x0=None, M: float = M, S: float = S_NOSE, beta: float = 1.0,
-            substeps: int = SUBSTEPS, threads: int | None = None, seed_padding: bool = False) -> MujocoSystem:
+            substeps: int = SUBSTEPS, threads: int | None = None, seed_padding: bool = False, squash: bool = True) -> MujocoSystem:
     """The swimmer problem; ``seed_padding`` continues the wave in a warm start's zero padding
-    (``InitialGuess(pad="seed")``; default: the authors' zero padding)."""
+    (``InitialGuess(pad="seed")``; default: the authors' zero padding). ``squash=False``: u is
+    ctrl, kept in the ctrlrange by box limits instead of the tanh squash (name ``-box``)."""
     if links not in (3, 6):
         raise ValueError(f"`links` must be 3 or 6 (the dm_control suite's swimmers); got {links!r}")
     model = suite_model("swimmer", links)
@@ -61,5 +62,6 @@ def swimmer(links: int = 6, *, x0=None, M: float = M, S: float = S_NOSE, beta: f
         threads=threads,
         initial_guess=InitialGuess(functools.partial(wave, m=model.nu, dt=dt), replace_zeros=True,
                                    pad="seed" if seed_padding else "zeros"),
-        name=f"swimmer{links}",
+        squash=squash,
+        name=f"swimmer{links}" + ("" if squash else "-box"),
     )
