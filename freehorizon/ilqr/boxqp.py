@@ -49,7 +49,7 @@ BOXQP_ITERATIONS = 20
 # face; only a step bent by the projection can need a shorter one.
 BOXQP_ALPHAS = tuple(0.5**i for i in range(16))
 # Sufficient decrease as a fraction of the linear decrease grad'(new - d) (Tassa et al. use
-# 0.1): an exact Newton step on the face gives 0.5, so the full step always passes.
+# 0.1): a Newton step no bound cuts lowers f by 0.5 of it, so it always passes.
 BOXQP_ARMIJO = 0.1
 
 
@@ -131,6 +131,18 @@ def _free_block(H, free):
     return jnp.where(both, H, jnp.eye(H.shape[0], dtype=H.dtype))
 
 
+class _State(NamedTuple):
+    """The loop state of :func:`box_qp`."""
+
+    d: Any  # [m] the iterate, in the box
+    grad: Any  # [m] g + H d
+    clamped: Any  # [m] bool at d
+    done: Any  # converged, or the line search found no decrease
+    converged: Any
+    ok: Any
+    steps: Any
+
+
 @jax.jit
 def box_qp(H, g, lo, hi) -> BoxQP:
     """min 0.5 d'H d + g'd subject to lo <= d <= hi by projected Newton (module docstring).
@@ -173,16 +185,6 @@ def box_qp(H, g, lo, hi) -> BoxQP:
     out = jax.lax.fori_loop(0, BOXQP_ITERATIONS, masked, init)
     L, ok = cholesky(_free_block(H, ~out.clamped))
     return BoxQP(out.d, ~out.clamped, factor_array(L), out.ok & ok, out.converged, out.steps)
-
-
-class _State(NamedTuple):
-    d: Any  # [m] the iterate, in the box
-    grad: Any  # [m] g + H d
-    clamped: Any  # [m] bool at d
-    done: Any  # converged, or the line search found no decrease
-    converged: Any
-    ok: Any
-    steps: Any
 
 
 def free_solve(qp: BoxQP, B):
