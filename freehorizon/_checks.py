@@ -241,7 +241,7 @@ def check_fits(capacity: int, n: int, m: int, *, second_order: bool, batch: int 
     if second_order:
         fix = f"at most about {largest(True)} here, or {largest(False)} with Options(second_order=False)"
     else:
-        fix = f"at most about {largest(False)} here; about {largest(True)} with the DDP phase on, the default"
+        fix = f"at most about {largest(False)} here"
     raise ValueError(
         f"`{name}` = {capacity} needs about {need / gib:.3g} GiB for the solver's arrays "
         f"({capacity} stages of n = {n} states, m = {m} controls"

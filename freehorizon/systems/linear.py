@@ -18,6 +18,16 @@ class LinearDynamics:
     def __call__(self, x, u):
         return self.A @ x + self.B @ u
 
+    @property
+    def state_dim(self) -> int:
+        """n, the size of x (Problem checks it against len(x0))."""
+        return int(self.A.shape[0])
+
+    @property
+    def control_dim(self) -> int:
+        """m, the size of u (Problem checks it against control_dim)."""
+        return int(self.B.shape[1])
+
 
 def linear_dynamics(A, B) -> LinearDynamics:
     A = np.asarray(A, dtype=np.float64)

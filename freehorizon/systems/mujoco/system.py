@@ -19,7 +19,7 @@ from typing import Callable
 import numpy as np
 
 from freehorizon import ilqr
-from freehorizon._checks import (as_vector, check_beta, check_bounds, check_choice, check_controls, check_horizon, check_int,
+from freehorizon._checks import (as_vector, check_beta, check_bounds, check_choice, check_fits, check_controls, check_horizon, check_int,
                                  check_scalar)
 from freehorizon.systems.mujoco.backend import MujocoBackend, advance, get_state, linearize, set_state
 from freehorizon.systems.mujoco.costs import CompiledCost, QuadraticCost
@@ -292,6 +292,8 @@ class MujocoSystem:
         T_max.
         """
         T_max = check_int(T_max, "T_max")
+        check_fits(T_max, self.tangent_dim, self.control_dim, second_order=False, batch=self.line_search_batch,
+                   name="T_max")
         out, c = [], SMALLEST_CAPACITY
         while c < T_max:
             out.append(c)
@@ -324,6 +326,7 @@ class MujocoSystem:
         Solution.xs are full states (qpos, qvel, act); K acts on tangent differences ``x (-) xs[k]``.
         """
         T, capacity = check_horizon(T, capacity)
+        check_fits(capacity, self.tangent_dim, self.control_dim, second_order=False, batch=self.line_search_batch)
         m = self.control_dim
         if extends is not None:
             if us_init is not None:
