@@ -125,7 +125,8 @@ def run(
         f"{u_free:.4g} rad: the limit is {'active' if u_free > steer_max else 'INACTIVE'}), acceleration unbounded; "
         f"{repeats} timed solves per solver after the first call and {warmup} warm-up, interleaved.",
         f"freehorizon tight = rtol {TIGHT.rtol:g}, gtol {TIGHT.gtol:g}, utol {TIGHT.utol:g}; IPOPT tol {IPOPT_TOL:g}, "
-        "exact Hessian, MUMPS, NLP expanded to SX, the limit as variable bounds on every delta_k.",
+        "exact Hessian, MUMPS, NLP expanded to SX, the limit as variable bounds on every delta_k (IPOPT relaxes "
+        "them by its bound_relax_factor, 1e-8 rad here, so its plans may steer up to D + 1e-8).",
     ]
     if missing:
         notes.append(missing)

@@ -44,7 +44,7 @@ def limits_command(
     """T* and J^M of the car against a limit on one input; write result.json, limits.md, limits.png."""
     check_arg(case in CASES, "--case", f"be one of {', '.join(map(str, sorted(CASES)))}", case)
     check_arg(input_name in UNITS, "--input", "be 'steer' or 'accel'", input_name)
-    Ls = limits_experiment.DEFAULT_LIMITS[input_name] if limits is None else comma_list(limits, float, "limits")
+    Ls = limits_experiment.DEFAULT_LIMITS[input_name] if limits is None else comma_list(limits, float, "--limits")
     top = math.pi / 2 if input_name == "steer" else math.inf
     check_arg(len(Ls) > 0 and all(0 < L < top for L in Ls), "--limits",
               f"be limits in (0, {'pi/2' if input_name == 'steer' else 'inf'}) {UNITS[input_name]}",
