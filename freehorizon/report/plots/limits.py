@@ -26,6 +26,8 @@ def limits_figure(rows, input_name: str, path=None, *, title: str = ""):
         if free is not None and getattr(free, key) is not None:
             ax.axhline(getattr(free, key), color="k", lw=1, ls="--", label="unbounded")
         ax.set_xscale("log")
+        ax.minorticks_off()  # the log axis's own labels (2x10^-2, 3x10^-2, ...) overlap: label the limits
+        ax.set_xticks([r.limit for r in bounded], [f"{r.limit:g}" for r in bounded], rotation=45)
         ax.set_xlabel(f"limit on |{input_name}|")
         ax.set_ylabel(label)
         ax.legend()
