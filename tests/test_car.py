@@ -1,4 +1,4 @@
-"""The paper's car: derivatives, stationarity at T*, the search, Lemma 3 (Bellman)."""
+"""The paper's car: derivatives, stationarity at T*, the search against independent cold solves, Lemma 3."""
 
 import json
 
@@ -11,7 +11,7 @@ import freehorizon as fh
 from freehorizon.horizon import acocp_cost, acocp_cost_of
 from freehorizon.systems.car import CASES, car, car_dynamics, car_running_cost
 from objective import total_cost
-from twins import central_jacobian
+from twins import car_cold_sweep, central_jacobian, rollout
 
 
 def test_car_jacobians_equal_central_differences():
@@ -48,15 +48,73 @@ def test_paper_grid_first_hitting_time(case, expected_grid):
     assert all(row.phi_T > 0.1 for row in res.table[:-1])
 
 
-def test_exact_search_equals_brute_force_with_same_rule(car1_search, car2_search):
-    for brute, case in ((car1_search, 1), (car2_search, 2)):
-        fast = fh.first_hitting_time(car(case), brute.T_max)
-        assert fast.T_star == brute.T_star
-        assert fast.T_star == min(row.T for row in brute.table if row.phi_T <= 0.1)
-        assert abs(fast.J_M - brute.J_M) <= 1e-9 * brute.J_M
-        # everything below T* was solved and missed
-        assert [row.T for row in fast.table] == list(range(1, fast.T_star + 1))
-        assert all(row.phi_T > 0.1 for row in fast.table[:-1])
+CAR_T_MAX = 100  # conftest's: every car search and solve here runs in the one program of capacity 100
+# Horizons below T* compared with independent solves: T*-5..T*, where phi(x^T_T) approaches M.
+NEAR = 5
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_cold_search_rows_equal_independent_cold_solves(case):
+    """Under COLD (``replace(AUTHORS_RULE, warm="cold")``) x^T is the iLQR solve of horizon T from
+    zero controls, whatever the search did before it. So each row of a COLD search must equal
+    ``fh.solve(problem, T)`` from zero controls (the same compiled program: capacity T_max) bit
+    for bit, and the plan of that solve, rolled out by the dynamics alone, must miss Omega_M at
+    every T < T* and end in it at T*."""
+    p = car(case)
+    res = car_cold_sweep(case, CAR_T_MAX)
+    T_star = res.T_star
+    assert [row.T for row in res.table] == list(range(1, CAR_T_MAX + 1))
+    assert all(row.phi_T > p.M for row in res.table[: T_star - 1])  # every shorter horizon solved and missed
+    assert res.table[T_star - 1].phi_T <= p.M
+    for T in range(max(1, T_star - NEAR), T_star + 1):
+        sol = fh.solve(p, T, capacity=CAR_T_MAX)
+        row = res.table[T - 1]
+        assert (row.J_T, row.phi_T, row.running, row.iterations, row.status) == (
+            sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status), T
+        xs = rollout(car_dynamics, p.x0, sol.us)
+        np.testing.assert_allclose(xs, sol.xs, rtol=1e-10, atol=1e-10)
+        assert (p.phi(xs[-1]) <= p.M) is (T == T_star), (T, p.phi(xs[-1]))
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_authors_rule_keeps_the_cheaper_of_warm_and_cold_at_restarts(case):
+    """Under AUTHORS_RULE x^T is the warm chain's solve, except at the restart horizons (T = 1 and
+    multiples of 10), where the solve from zero controls replaces it when its J_T is strictly
+    lower. So at every restart horizon T <= T* the row's J_T is at most the cold solve's, and a
+    row labelled ``cold`` is that solve bit for bit; T* is the first row in Omega_M."""
+    p = car(case)
+    res = fh.first_hitting_time(p, CAR_T_MAX, rule=fh.AUTHORS_RULE)
+    assert [row.T for row in res.table] == list(range(1, res.T_star + 1))
+    assert all(row.phi_T > p.M for row in res.table[:-1]) and res.table[-1].phi_T <= p.M
+    for row in res.table:
+        if not fh.AUTHORS_RULE.restarts_at(row.T):
+            assert row.start == "warm"
+            continue
+        cold = fh.solve(p, row.T, capacity=CAR_T_MAX)
+        assert row.J_T <= cold.total_cost, row
+        if row.start == "cold":
+            assert (row.J_T, row.phi_T, row.iterations) == (cold.total_cost, cold.terminal_cost, cold.iterations)
+
+
+def test_default_search_hit_holds_on_the_rolled_out_plan(car1_search, car2_search):
+    """Under the default Rule x^T is the warm chain's (with restarts), so a row need not equal a
+    cold solve; what must hold is the hit: phi(x_T) > M in every row T < T*, and the returned
+    plan, rolled out by the dynamics alone from x0, ends in Omega_M at T* with the row's costs."""
+    for res, case in ((car1_search, 1), (car2_search, 2)):
+        p = car(case)
+        T_star, sol = res.T_star, res.solution
+        assert [row.T for row in res.table] == list(range(1, CAR_T_MAX + 1))  # stop_at_hit=False
+        assert all(row.phi_T > p.M for row in res.table[: T_star - 1]) and res.table[T_star - 1].phi_T <= p.M
+        assert sol.T == T_star and sol.us.shape == (T_star, 2)
+        xs = rollout(car_dynamics, p.x0, sol.us)
+        np.testing.assert_allclose(xs, sol.xs, rtol=1e-10, atol=1e-10)
+        phi = p.phi(xs[-1])
+        assert phi <= p.M
+        running = sum(float(car_running_cost(jnp.asarray(x), jnp.asarray(u))) for x, u in zip(xs[:-1], sol.us))
+        row = res.table[T_star - 1]
+        assert abs(running - row.running) <= 1e-9 * row.running and abs(phi - row.phi_T) <= 1e-9
+        if res.check.adopted is None:  # the first hit returned as it is: J^M = running + M (phi <= M)
+            assert res.J_M == pytest.approx(running + p.M, rel=1e-9)
 
 
 def test_past_T_star_the_cost_flattens_to_the_reference(car1_search):

@@ -4,11 +4,14 @@
     riccati(A, B, Q, R, S, x0, T, beta)     its discounted solution by the textbook recursion
     central_jacobian(step, x, u, ...)       A, B of a step by central differences in the tangent space
     perturbed(result, problem, du0)         a plan with a wrong first control, re-rolled
+    rollout(step, x0, us)                   xs [T+1, n] of a plan by the dynamics alone, step by step
+    car_cold_sweep(case, T_max)             the car's cold sweep T = 1..T_max, solved once per session
 """
 
 from __future__ import annotations
 
 import dataclasses
+import functools
 from typing import Callable, NamedTuple
 
 import jax
@@ -17,7 +20,9 @@ import numpy as np
 
 import freehorizon as fh
 from freehorizon.horizon import HorizonResult, acocp_cost
+from freehorizon.certify import COLD
 from freehorizon.problem import Problem
+from freehorizon.systems.car import car
 from freehorizon.systems.linear import linear_dynamics
 
 
@@ -135,4 +140,33 @@ def perturbed(result: HorizonResult, problem: Problem, du0) -> HorizonResult:
     new = dataclasses.replace(sol, xs=xs, us=us, running_cost=running, terminal_cost=phi,
                               total_cost=running + problem.beta**sol.T * phi)
     J_M = acocp_cost(running, phi, sol.T, problem.beta, problem.M)
-    return dataclasses.replace(result, solution=new, J_M=J_M)
+    # The wrong plan usually ends outside Omega_M, which HorizonResult refuses to hold as a hit:
+    # built without that check, since the certificates are what must refuse it here.
+    fields = {f.name: getattr(result, f.name) for f in dataclasses.fields(result)}
+    return _unchecked(HorizonResult, **dict(fields, solution=new, J_M=J_M))
+
+
+def _unchecked(cls, **fields):
+    """An instance of the frozen dataclass ``cls`` with ``fields``, built without its __post_init__."""
+    obj = object.__new__(cls)
+    for f in dataclasses.fields(cls):
+        object.__setattr__(obj, f.name, fields[f.name])
+    return obj
+
+
+def rollout(step: Callable, x0, us) -> np.ndarray:
+    """xs [T+1, n] with xs[0] = x0 and xs[k+1] = step(xs[k], us[k]) for us [T, m]: the plan's states
+    from the dynamics alone (one jitted step at a time), never from a solver's own rollout."""
+    f = jax.jit(step)
+    xs = [np.asarray(x0, dtype=np.float64)]
+    for u in np.asarray(us, dtype=np.float64):
+        xs.append(np.asarray(f(jnp.asarray(xs[-1]), jnp.asarray(u))))
+    return np.stack(xs)
+
+
+@functools.lru_cache(maxsize=None)
+def car_cold_sweep(case: int, T_max: int) -> HorizonResult:
+    """``first_hitting_time(car(case), T_max, rule=COLD, stop_at_hit=False)``: every T = 1..T_max
+    solved from zero controls alone (certify's ``COLD``), once per test session (several modules
+    read it; the result is frozen). Under COLD no horizon depends on another, or on M."""
+    return fh.first_hitting_time(car(case), T_max, rule=COLD, stop_at_hit=False)
