@@ -7,7 +7,7 @@ from typing import Any, NamedTuple
 import jax
 import numpy as np
 
-from freehorizon._checks import as_vector, check_controls, check_horizon, check_int
+from freehorizon._checks import as_vector, check_controls, check_fits, check_horizon, check_int
 from freehorizon.ilqr.backend import Backend, Derivatives
 from freehorizon.ilqr.iterate import _iterate
 from freehorizon.ilqr.options import Options
@@ -54,6 +54,8 @@ def solve(
     options = _check_options(options)
     blocked = capacity is not None
     T, capacity = check_horizon(T, capacity)
+    check_fits(capacity, problem.state_dim, problem.control_dim, second_order=options.second_order,
+               name="capacity" if blocked else "T")
     x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=problem.state_dim)
     x0 = np.asarray(x0, np.float64)
     us_pad = _padded_controls(us_init, extends, T, problem.control_dim, capacity)

@@ -305,7 +305,7 @@ class MujocoSystem:
         capacity = check_int(capacity, "capacity")
         b = self._backends.get(capacity)
         if b is None:
-            b = self._backends[capacity] = MujocoBackend(self, capacity)
+            b = self._backends[capacity] = MujocoBackend(self, capacity, u_min=self.u_min, u_max=self.u_max)
         return b
 
     def solve(self, T: int, us_init=None, *, options: ilqr.Options | None = None, capacity: int | None = None,
