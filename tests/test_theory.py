@@ -1,8 +1,10 @@
 """The paper's theory as measured facts: D-ACOCP's discount, LQR terminal ingredients, certificates.
 
 Known answers: a numpy discounted Riccati twin (``twins.riccati``, written from the textbook
-recursion, not from the solver), the DARE (scipy), the PBH test, the Bellman equation of AC-OCP.
-All random problems are seeded.
+recursion, not from the solver), the DARE (scipy), the PBH test; the paper's statements as
+inequalities on computed solutions: Theorem 1's two bounds on an LQ problem, Lemma 2 and the
+Bellman equation (Lemma 3) of AC-OCP on the car, whose searches start at T = 1. No number the
+code produced is asserted; all random problems are seeded.
 """
 
 from __future__ import annotations
@@ -13,8 +15,9 @@ import scipy.linalg
 
 import freehorizon as fh
 from freehorizon import certify, lqr
+from freehorizon.certify import COLD
 from freehorizon.systems.car import car
-from twins import perturbed, random_lq, riccati
+from twins import car_cold_sweep, perturbed, random_lq, riccati
 
 # ----------------------------------------------------------------------------- D-ACOCP against the twin
 
@@ -109,26 +112,73 @@ def test_pendulum_lqr_terminal_reaches_long_horizon_cost():
     assert sw.T_short is not None and sw.T_short <= 20
 
 
+# ----------------------------------------------------------------------------- Theorem 1 on an LQ problem
+
+
+def test_acocp_cost_converges_to_the_dare_value_as_M_shrinks():
+    """Theorem 1 on a linear-quadratic problem, where J*(x) = 0.5 x'Px is known (the DARE) and
+    iLQR solves every FH-OCP globally. With x^T the plan at the first hit T*(M) and x* the
+    infinite-horizon optimal trajectory (u = -K x), the two halves of the paper's proof read
+
+        J^M - J*  >=  M - 0.5 x_T*' P x_T*                   (the plan, then the optimal tail)
+        J^M - J*  <=  M + phi(x*_T*) - 0.5 x*_T*' P x*_T* - phi(x_T*)   (x* cut at T*, in FH-OCP)
+
+    so |J^M - J*| <= M + phi(x*_T*) + 0.5 x_T*' P x_T* -> 0 as M -> 0; and T*(M) grows as M
+    shrinks (Omega_M shrinks; under the cold rule x^T does not depend on M). 1e-9 relative:
+    round-off of a Newton step."""
+    T_max = 25
+    base, (A, B, Q, R, S, x0) = random_lq(5, unstable=True)
+    P = scipy.linalg.solve_discrete_are(A, B, Q, R)
+    K = np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    J_star = 0.5 * x0 @ P @ x0
+    x_opt = [x0]
+    for _ in range(T_max):
+        x_opt.append((A - B @ K) @ x_opt[-1])
+    sweep = fh.first_hitting_time(base, T_max, rule=COLD, stop_at_hit=False)
+    tol = 1e-9 * J_star
+    T_prev, widths = 0, []
+    for M in (1e-1, 1e-2, 1e-3, 1e-4, 1e-6, 1e-8):
+        hit = next(row for row in sweep.table if row.phi_T <= M)
+        assert hit.T >= T_prev  # T*(M) is monotone
+        T_prev = hit.T
+        sol = fh.solve(base, hit.T, capacity=T_max)
+        assert sol.running_cost == hit.running
+        J_M = hit.running + M  # acocp_cost: phi(x_T*) <= M
+        xT, xs_T = sol.xs[-1], x_opt[hit.T]
+        gap = J_M - J_star
+        assert gap >= M - 0.5 * xT @ P @ xT - tol, M
+        assert gap <= M + 0.5 * xs_T @ S @ xs_T - 0.5 * xs_T @ P @ xs_T - 0.5 * xT @ S @ xT + tol, M
+        widths.append(M + 0.5 * xs_T @ S @ xs_T + 0.5 * xT @ P @ xT)
+        assert abs(gap) <= widths[-1] + tol
+    assert widths[-1] < 1e-6 * J_star  # the bound itself goes to 0: J^M -> J*
+
+
 # ----------------------------------------------------------------------------- certificates on the car
 
-# The fast tests search a window of horizons: T* from T_min = T*_known - 7 (cold rule: every T from
-# zero controls; the first hits 77 and 39 were measured with the full cold search from T = 1,
-# docs/theory.md), and every fresh search from T* - k - 1 - 3. The full searches run in the slow tests
-# and in `freehorizon certify car`.
-T_MAX = 90
-WINDOW = 3
+# The car searches and fresh searches run the cold rule of the certificates (certify.COLD: every T
+# from zero controls alone) from T = 1, so no hit below the searched range can hide; T_MAX is the
+# capacity of conftest's car searches, so all of them run in one compiled program.
+T_MAX = 100
 
 
-@pytest.fixture(scope="module", params=[(1, 70, 77), (2, 32, 39)], ids=["case1", "case2"])
+@pytest.fixture(scope="module", params=[1, 2], ids=["case1", "case2"])
 def car_plan(request):
-    case, T_min, T_expected = request.param
+    case = request.param
     problem = car(case)
-    result = fh.first_hitting_time(problem, T_MAX, rule=fh.Rule(warm="cold", T_min=T_min))
-    assert result.T_star == T_expected
-    steps = (0, T_expected // 4, T_expected // 2, 3 * T_expected // 4, T_expected - 2)
-    samples = certify.fresh_values(problem, result, steps=steps, T_max=T_MAX, rule=fh.Rule(warm="cold"),
-                                   window=WINDOW)
+    result = car_cold_sweep(case, T_MAX)
+    T = result.T_star
+    steps = (0, T // 4, T // 2, 3 * T // 4, T - 2)
+    samples = certify.fresh_values(problem, result, steps=steps, T_max=T_MAX)
     return problem, result, samples
+
+
+def test_the_car_sweep_hits_first_at_T_star(car_plan):
+    # Lemma 1 / Lemma 2's T(Omega_M): every horizon T = 1..T*-1 was solved and missed Omega_M.
+    problem, result, _ = car_plan
+    rows = result.table
+    assert [row.T for row in rows] == list(range(1, T_MAX + 1))
+    assert all(row.phi_T > problem.M for row in rows[: result.T_star - 1])
+    assert rows[result.T_star - 1].phi_T <= problem.M and result.J_M == rows[result.T_star - 1].running + problem.M
 
 
 def test_bellman_and_clf_certificates_pass_on_the_car(car_plan):
@@ -136,7 +186,8 @@ def test_bellman_and_clf_certificates_pass_on_the_car(car_plan):
     bell = certify.bellman_certificate(problem, result, samples=samples)
     assert bell.passed, bell.message
     assert bell.max_relative < 1e-6
-    # The fresh search from xs[k+1] finds the plan's own remaining horizon (principle of optimality).
+    # The fresh search from xs[k+1] (from T = 1) finds the plan's own remaining horizon
+    # (principle of optimality: the plan's tail is the FH-OCP optimum of the shorter horizon).
     assert bell.fresh_T_star == tuple(result.T_star - k - 1 for k in samples.steps)
     clf = certify.clf_certificate(problem, result, samples=samples)
     assert clf.passed, clf.message
@@ -148,51 +199,68 @@ def test_certificates_fail_on_a_perturbed_plan(car_plan):
     # value V_0 exceeds the Bellman backup c_0 + J^M(x_1) by far more than the tolerance.
     problem, result, _ = car_plan
     bad = perturbed(result, problem, [0.2, 0.02])
-    bell = certify.bellman_certificate(problem, bad, steps=(0,), T_max=T_MAX, rule=fh.Rule(warm="cold"),
-                                       window=WINDOW)
+    bell = certify.bellman_certificate(problem, bad, steps=(0,), T_max=T_MAX)
     assert not bell.passed
     assert bell.residual[0] > 1e-3 * bell.V[0]
 
 
-def test_hitting_time_certificate_on_case2():
-    # Lemma 2 under the cold rule on T = 32..60: the first hit T* = 39 is the cheapest feasible T
-    # (docs/theory.md lists the margins).
-    rep = certify.hitting_time_certificate(car(2), T_MAX, rule=fh.Rule(warm="cold", T_min=32))
-    assert rep.T_star == 39 and rep.passed, rep.message
-    assert abs(rep.J_star - 4.805) < 1e-3
+def _lemma2_costs(sweep, M):
+    """J^M(T) = running + max(phi, M) of every feasible row (phi <= M), computed from the rows."""
+    return {row.T: row.running + max(row.phi_T, M) for row in sweep.table if row.phi_T <= M}
+
+
+@pytest.mark.parametrize("case", [1, 2])
+def test_hitting_time_certificate_at_the_papers_M(case):
+    # Lemma 2 at the paper's M = 0.1 (Table I) on the cold sweep T = 1..T_MAX: the first hit is
+    # the cheapest feasible horizon, and the certificate says so with the rows' own costs.
+    problem, sweep = car(case), car_cold_sweep(case, T_MAX)
+    rep = certify.hitting_time_certificate(problem, T_MAX, sweep=sweep)
+    costs = _lemma2_costs(sweep, problem.M)
+    assert rep.T_star == min(costs) == sweep.T_star and rep.J_star == costs[rep.T_star] == sweep.J_M
+    assert rep.passed, rep.message
+    assert rep.J_star <= min(costs.values()) * (1 + rep.rtol)
 
 
 def test_hitting_time_certificate_reports_a_failure():
-    # A rule under which a later horizon is cheaper must be reported as a failure: M large enough
-    # that the first hit is on the expensive early part of the case-1 sweep (T = 24, phi = 9.4,
-    # J^M = 300.9) while later feasible horizons cost down to about 297.2 (running 287.2 + M).
-    rep = certify.hitting_time_certificate(car(1, M=10.0), 90, rule=fh.Rule(warm="cold", T_min=20))
-    assert rep.T_star == 24
-    assert not rep.passed and rep.J_best < rep.J_star - 1
+    # At M = 10 the case-1 sweep first enters Omega_M on its early, expensive branch while a later
+    # feasible horizon is cheaper: Lemma 2 does not hold for these local optima, and the
+    # certificate must say so. Under the cold rule the rows do not depend on M (checked on the
+    # search up to the first hit), so the M = 0.1 sweep serves M = 10.
+    problem, sweep = car(1, M=10.0), car_cold_sweep(1, T_MAX)
+    short = fh.first_hitting_time(problem, T_MAX, rule=COLD)
+    assert [r.as_dict() for r in short.table] == [r.as_dict() for r in sweep.table[: short.T_star]]
+    rep = certify.hitting_time_certificate(problem, T_MAX, sweep=sweep)
+    costs = _lemma2_costs(sweep, problem.M)
+    assert rep.T_star == min(costs) == short.T_star and rep.J_star == costs[rep.T_star]
+    assert rep.J_best == min(costs.values()) < rep.J_star * (1 - rep.rtol)
+    assert not rep.passed and "Lemma 2 fails" in rep.message
 
 
 def test_m_convergence_report_on_case2():
-    # Theorem 1 on case 2: J^M(x0) approaches the horizon-500 reference as M decreases; at
-    # M = 1e-3 the gap is 5.8e-3 relative, inside the report's default rtol = 1e-2 (it plateaus
-    # there: docs/theory.md explains why and that this disagrees with Theorem 1's limit). Fast test: the cold sweep starts at
-    # T = 32 (below the measured first hit 39 of the largest M; under the cold rule T*(M) only grows
-    # as M shrinks, so the window loses no hit); the full sweep from T = 1 is the slow test.
+    # Theorem 1 on case 2, from the cold sweep T = 1..T_MAX: T*(M) only grows as M shrinks
+    # (Omega_M shrinks and the rows do not depend on M), T*(0.1) is the sweep's own first hit,
+    # and J^M at the smallest M lies within the report's default rtol = 1e-2 of the horizon-500
+    # reference (docs/theory.md: the gap plateaus below that, short of Theorem 1's limit).
     problem = car(2)
-    sweep = fh.first_hitting_time(problem, T_MAX, rule=fh.Rule(warm="cold", T_min=32), stop_at_hit=False)
+    sweep = car_cold_sweep(2, T_MAX)
     rep = certify.m_convergence(problem, (0.1, 0.01, 0.001), T_max=T_MAX, T_ref=500, sweep=sweep)
     assert rep.passed, rep.message
-    assert rep.T_star[0] == 39
-    assert list(rep.T_star) == sorted(rep.T_star)  # T*(M) is monotone in M under the cold rule
+    assert rep.T_star[0] == sweep.T_star
+    assert list(rep.T_star) == sorted(rep.T_star)
+    for M, T, J in zip(rep.M, rep.T_star, rep.J_M):
+        assert T == min(_lemma2_costs(sweep, M)) and J == _lemma2_costs(sweep, M)[T]
 
 
 # ----------------------------------------------------------------------------- slow: the full searches
 
 
 @pytest.mark.slow
-@pytest.mark.parametrize("case,T_expected", [(1, 77), (2, 39)])
-def test_full_certificates_on_the_car(case, T_expected):
-    cert = certify.certify(car(case), 150, rule=fh.Rule(warm="cold"), every=10)
-    assert cert.T_star == T_expected
+@pytest.mark.parametrize("case", [1, 2])
+def test_full_certificates_on_the_car(case):
+    # T_max = 150 and fresh searches from T = 1 at every 10th step; the first hit is the fast
+    # sweep's (a row does not depend on T_max under the cold rule).
+    cert = certify.certify(car(case), 150, rule=COLD, every=10)
+    assert cert.T_star == car_cold_sweep(case, T_MAX).T_star
     assert cert.bellman.passed, cert.bellman.message
     assert cert.clf.passed, cert.clf.message
     assert cert.hitting_time.passed, cert.hitting_time.message
