@@ -10,7 +10,7 @@ The layers, lowest first (a package's modules share its layer):
     4  horizon                      AC-OCP: the first-hitting-time search
     5  lqr
     6  simulate
-    7  policy, mpc, certify
+    7  policy, mpc, certify, batch
     8  systems                      the registry and the models (MuJoCo included)
     9  experiments                  the paper's experiments, returning frozen results
     10 report                       serialization, figures, video
@@ -39,7 +39,7 @@ LAYERS = {
     "horizon": 4,
     "lqr": 5,
     "simulate": 6,
-    "policy": 7, "mpc": 7, "certify": 7,
+    "policy": 7, "mpc": 7, "certify": 7, "batch": 7,
     "systems": 8,
     "experiments": 9,
     "report": 10,
