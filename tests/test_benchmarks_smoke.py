@@ -103,15 +103,37 @@ def test_acocp_benchmark_runs(tmp_path):
 
 
 def test_horizon_search_benchmark_runs(tmp_path):
-    """Tiny size: the exact scan and cold brute force agree on T* and the time split adds up."""
+    """Tiny size: the benchmark's counts of warm and cold solves and their iterations are those of
+    the searches it times, checked against the rows of the same searches run here.
+
+    Under AUTHORS_RULE the first horizon T_min has no warm start (its solve is the cold start),
+    every later horizon one warm solve, each restart horizon (a multiple of 10) one more solve from
+    zero controls; a row keeps the cheaper one, so the cold solve's iterations come from solving it
+    here when the warm solve won the row. Brute force is a cold solve of every T up to T_max.
+    """
     from benchmarks import horizon_search
 
-    out = horizon_search.main(["--case", "2", "--t-max", "41", "--repeats", "1", "--no-append"], results=tmp_path / "R.md")
+    t_max = 41
+    out = horizon_search.main(["--case", "2", "--t-max", str(t_max), "--repeats", "1", "--no-append"],
+                              results=tmp_path / "R.md")
     r = out[2]
-    assert r.T_exact == r.T_brute == 39
-    assert r.warm_solves + r.cold_solves >= 39  # every horizon 1..T* solved at least once
+    p = carmod.car(2)
+    exact = fh.first_hitting_time(p, t_max, rule=horizon_search.EXACT_RULE)
+    rows = exact.table
+    restarts = [row for row in rows[1:] if horizon_search.EXACT_RULE.restarts_at(row.T)]
+    cold = {row.T: fh.solve(p, row.T, capacity=t_max) for row in restarts}  # zero controls, the same program
+    assert (r.warm_solves, r.cold_solves) == (len(rows) - 1, 1 + len(restarts))
+    won_cold = [row for row in restarts if row.start == "cold"]
+    assert r.cold_iterations == rows[0].iterations + sum(c.iterations for c in cold.values())
+    warm_rows = sum(row.iterations for row in rows[1:] if row.start == "warm")
+    if won_cold:  # the warm solve that lost such a row is not in the rows: at least one iteration each
+        assert r.warm_iterations >= warm_rows + len(won_cold)
+    else:
+        assert r.warm_iterations == warm_rows
+    # brute force: the first T whose cold solve ends in Omega_M, the same T* as the exact scan here
+    first_cold = next(T for T in range(1, t_max + 1) if fh.solve(p, T, capacity=t_max).terminal_cost <= p.M)
+    assert r.T_brute == first_cold and r.T_exact == exact.T_star
     assert 0 < r.warm_s + r.cold_s <= r.split_s  # the split's solves lie inside its run
-    assert 0 < r.bound_s and r.max_ratio > 0
     assert not (tmp_path / "R.md").exists()
 
 
