@@ -1,6 +1,7 @@
 """CLI: the MuJoCo fish and swimmers (freehorizon.experiments.mujoco.sweep).
 
-    freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--box] [--video] [--json] [--out DIR]
+    freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--box] [--max-iter 100]
+                           [--rtol 1e-6] [--rtol-window 3] [--gtol 1e-6] [--video] [--json] [--out DIR]
     freehorizon solve swimmer --links 6 [...]
 
 Each command is one call of :func:`freehorizon.experiments.mujoco.sweep` on the registered
@@ -36,6 +37,9 @@ def _check(substeps: int, config: SweepConfig, threads: int | None) -> None:
     check_arg(config.grid_step >= 1, "--grid-step", "be >= 1", config.grid_step)
     check_arg(config.T_max >= config.grid_step, "--t-max", f"be >= --grid-step ({config.grid_step})", config.T_max)
     check_arg(config.max_iter >= 1, "--max-iter", "be >= 1", config.max_iter)
+    check_arg(config.rtol >= 0, "--rtol", "be >= 0", config.rtol)
+    check_arg(config.rtol_window >= 1, "--rtol-window", "be >= 1", config.rtol_window)
+    check_arg(config.gtol >= 0, "--gtol", "be >= 0", config.gtol)
     check_arg(threads is None or threads >= 1, "--threads", "be >= 1", threads)
 
 
@@ -74,7 +78,10 @@ def solve_fish(
     substeps: int = typer.Option(5, "--substeps", help="Physics steps (0.004 s) per control step."),
     grid_step: int = typer.Option(25, "--grid-step", help="Coarse-pass spacing in control steps."),
     t_max: int = typer.Option(400, "--t-max", help="Largest horizon searched (control steps)."),
-    max_iter: int = typer.Option(30, "--max-iter", help="iLQR iterations per horizon."),
+    max_iter: int = typer.Option(100, "--max-iter", help="iLQR iterations per horizon (the budget)."),
+    rtol: float = typer.Option(1e-6, "--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative."),
+    rtol_window: int = typer.Option(3, "--rtol-window", help="Consecutive small steps that stop a horizon (1..10)."),
+    gtol: float = typer.Option(1e-6, "--gtol", help="Converged: the model's first-order decrease below gtol (1 + |J|)."),
     exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
     threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
     seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
@@ -86,11 +93,12 @@ def solve_fish(
 ) -> None:
     """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
     check_arg(case in (1, 2), "--case", "be 1 or 2", case)
-    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
+    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
+                         rtol_window=rtol_window, gtol=gtol)
     _check(substeps, config, threads)
     folder = _open(Path(out or f"results/fish-case{case}"),
                    {"command": "solve fish", "case": case, "substeps": substeps, "grid_step": grid_step,
-                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
+                    "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
     from freehorizon.systems.fish import fish  # imports mujoco, an optional dependency
 
     system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash)
@@ -102,7 +110,10 @@ def solve_swimmer(
     substeps: int = typer.Option(10, "--substeps", help="Physics steps (0.002 s) per control step."),
     grid_step: int = typer.Option(25, "--grid-step", help="Coarse-pass spacing in control steps."),
     t_max: int = typer.Option(500, "--t-max", help="Largest horizon searched (control steps)."),
-    max_iter: int = typer.Option(30, "--max-iter", help="iLQR iterations per horizon."),
+    max_iter: int = typer.Option(100, "--max-iter", help="iLQR iterations per horizon (the budget)."),
+    rtol: float = typer.Option(1e-6, "--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative."),
+    rtol_window: int = typer.Option(3, "--rtol-window", help="Consecutive small steps that stop a horizon (1..10)."),
+    gtol: float = typer.Option(1e-6, "--gtol", help="Converged: the model's first-order decrease below gtol (1 + |J|)."),
     exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
     threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
     seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
@@ -114,11 +125,12 @@ def solve_swimmer(
 ) -> None:
     """AC-OCP on dm_control's swimmer: the nose to the target; write a results folder."""
     check_arg(links in (3, 6), "--links", "be 3 or 6", links)
-    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter)
+    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
+                         rtol_window=rtol_window, gtol=gtol)
     _check(substeps, config, threads)
     folder = _open(Path(out or f"results/swimmer{links}"),
                    {"command": "solve swimmer", "links": links, "substeps": substeps, "grid_step": grid_step,
-                    "t_max": t_max, "max_iter": max_iter, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
+                    "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
     from freehorizon.systems.swimmer import swimmer  # imports mujoco, an optional dependency
 
     system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash)

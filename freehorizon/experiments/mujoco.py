@@ -39,15 +39,28 @@ class SweepConfig:
     """Settings of the MuJoCo sweeps; ranges in comments.
 
     grid_step: coarse-pass spacing in control steps (1..100). T_max: largest horizon (>= grid_step).
-    exact: run the 1-step pass below the grid hit. max_iter: iLQR iterations per horizon (10..200):
-    the fish's line search takes small steps (swimming through the drag model is far from
-    quadratic), so convergence to rtol is not reached in budget; rows record the status.
+    exact: run the 1-step pass below the grid hit. max_iter: iLQR iterations per horizon, the
+    budget (10..1000). rtol, rtol_window, gtol: the stopping rule for finite-difference
+    derivatives (:class:`freehorizon.ilqr.Options`): CONVERGED once ``rtol_window`` (1..10)
+    consecutive accepted steps each lowered J by less than ``rtol`` (1e-8..1e-4) relative *and*
+    were predicted by the model to lower it by less than that, or once the plan is stationary
+    (the model's first-order decrease -sum k'Qu <= gtol (1 + |J|), 1e-8..1e-4). Forward
+    differences give A to ~3e-5 relative, so the model's slope is exact to ~1e-5 relative and
+    the default rtol = gtol = 1e-12 of :class:`Options` can never be met; 1e-6 asks for a
+    plan whose steps no longer change J in its sixth digit. Rows record the status.
     """
 
     grid_step: int = 25
     T_max: int = 400
     exact: bool = True
-    max_iter: int = 40
+    max_iter: int = 100
+    rtol: float = 1e-6
+    rtol_window: int = 3
+    gtol: float = 1e-6
+
+    def options(self) -> Options:
+        """The iLQR Options of every horizon of the sweep."""
+        return Options(max_iter=self.max_iter, rtol=self.rtol, rtol_window=self.rtol_window, gtol=self.gtol)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -123,7 +136,7 @@ def sweep(system, *, config: SweepConfig | None = None, out: str | Path | None =
     horizon's :class:`ProgressEvent` with stage ``"grid pass"`` or ``"exact pass"``.
     """
     config = SweepConfig() if config is None else config
-    options = Options(max_iter=config.max_iter)
+    options = config.options()
     t0 = time.perf_counter()
     folder = None if out is None else Path(out)
     grid = first_hitting_time(system, config.T_max, rule=Rule(grid_step=config.grid_step), options=options,

@@ -70,6 +70,7 @@ class _Carry(NamedTuple):
     clamped: Any  # [Tp, m] its clamped controls (None without limits)
     gains_at_plan: Any  # K, k are those of a backward pass at (xs, us) with mu and ddp_phase
     prev_rel_decrease: Any  # relative decrease of the last accepted step (inf before the first)
+    small_steps: Any  # consecutive accepted steps (to the last) whose relative decrease is below rtol
 
 
 class _Trial(NamedTuple):
@@ -224,13 +225,28 @@ def _next_mu(xp, options: Options, mu, accepted, hold):
     return xp.where(accepted, mu_down, xp.where(hold, mu, mu_up))
 
 
-def _status(xp, options: Options, carry: _Carry, step: _Step, stationary, mu):
-    """Converged (stationary, or an accepted step with a relative decrease below ``rtol`` or a
-    control change below ``utol``), no descent (mu past ``mu_max``), the iteration limit, or
-    running."""
+def _small_steps(xp, options: Options, carry: _Carry, step: _Step, ls: _Trial):
+    """The run of consecutive small accepted steps, this one included: +1 after such a step, 0
+    after a larger accepted one, kept when none was accepted.
+
+    A step is small when its relative decrease is below ``rtol``; with ``rtol_window`` > 1 its
+    predicted decrease (the model's, at the accepted alpha) must be below ``rtol |J|`` too, so
+    a run of steps that the model expected to gain more (a poor model, not a converged plan)
+    does not stop the solve.
+    """
+    small = step.rel < options.rtol
+    if options.rtol_window > 1:
+        small = small & (ls.expected < options.rtol * xp.maximum(xp.abs(carry.J), REL_DECREASE_FLOOR))
+    return xp.where(step.accepted, xp.where(small, carry.small_steps + 1, 0), carry.small_steps)
+
+
+def _status(xp, options: Options, carry: _Carry, step: _Step, stationary, mu, small_steps):
+    """Converged (stationary; or an accepted step that ends a run of ``rtol_window`` accepted
+    steps with relative decreases below ``rtol``, or whose control change is below ``utol``),
+    no descent (mu past ``mu_max``), the iteration limit, or running."""
     du = xp.max(xp.abs(step.us - carry.us))
     small_step = du <= options.utol * (1.0 + xp.max(xp.abs(carry.us)))
-    converged = stationary | (step.accepted & ((step.rel < options.rtol) | small_step))
+    converged = stationary | (step.accepted & ((small_steps >= options.rtol_window) | small_step))
     failed = ~step.accepted & ~stationary & (mu > options.mu_max)
     out_of_iterations = carry.it + 1 >= options.max_iter
     return xp.where(
@@ -287,6 +303,7 @@ def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) ->
         clamped=jnp.zeros(us0.shape, bool) if backend.traceable and bounded else None,
         gains_at_plan=xp.asarray(False),
         prev_rel_decrease=xp.asarray(np.inf),
+        small_steps=xp.asarray(0),
     )
 
 
@@ -315,6 +332,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
         ddp_failed = carry.ddp_phase & ~new.accepted & ~stationary
         mu = _next_mu(xp, options, carry.mu, new.accepted, stationary | ddp_failed)
         accepted_batch = ls.i - 1
+        small_steps = _small_steps(xp, options, carry, new, ls)
         return _Carry(
             xs=new.xs,
             us=new.us,
@@ -324,7 +342,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
             D=_derivatives_after(backend, xp, carry, new, T, refresh),
             mu=mu,
             it=carry.it + 1,
-            status=_status(xp, options, carry, new, stationary, mu),
+            status=_status(xp, options, carry, new, stationary, mu, small_steps),
             trace=_record(
                 carry.trace, carry.it, J=new.J, mu=carry.mu,
                 alpha=xp.where(new.accepted, ls.alpha, 0.0), expected=xp.where(new.accepted, ls.expected, 0.0),
@@ -338,6 +356,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
             clamped=bw.clamped,
             gains_at_plan=stationary,  # then xs, us, mu and the phase are those of bw
             prev_rel_decrease=xp.where(new.accepted, new.rel, carry.prev_rel_decrease),
+            small_steps=small_steps,
         )
 
     running = lambda carry: carry.status == Status.RUNNING.value  # noqa: E731

@@ -25,11 +25,15 @@ class Options:
     Ranges (a value outside is a ``ValueError`` naming the field): max_iter an integer in
     [1, ``MAX_ITER``]; rtol, gtol, utol, ddp_switch, curvature_refresh finite and >= 0; alphas
     a non-empty sequence in (0, 1]; armijo in (0, 1); 0 < mu_min < mu_max, both finite;
-    mu_factor > 1; ddp_alpha in (0, 1]; second_order a bool. Numbers are floats or ints, never
+    mu_factor > 1; ddp_alpha in (0, 1]; second_order a bool; rtol_window an integer >= 1. Numbers are floats or ints, never
     bools or strings (``second_order="no"`` would be truthy).
 
     max_iter: iteration limit (>= 1). rtol: stop when the relative cost decrease of an accepted
-    step falls below it. gtol: stop when the model's predicted first-order decrease
+    step falls below it (``rtol_window`` = 1). rtol_window: with > 1, stop when that many
+    consecutive accepted steps had both their relative decrease and their predicted one
+    (relative to J) below rtol: the rule for derivatives by finite differences, whose crawling
+    steps alternate between small and smaller decreases and whose model can predict gains that
+    the true cost does not show (MuJoCo's sweeps: rtol = 1e-6 over 3 steps). gtol: stop when the model's predicted first-order decrease
     ``-sum beta^k k'Qu`` falls below ``gtol * (1 + |J|)`` (the plan is stationary). utol: stop
     when the largest control change of an accepted step is below ``utol * (1 + max|u|)``.
     alphas: line-search step sizes, tried largest first; the first accepted wins. armijo: the
@@ -62,6 +66,7 @@ class Options:
     ddp_switch: float = 1e-3
     ddp_alpha: float = 0.5
     curvature_refresh: float = 1e-6
+    rtol_window: int = 1
 
     def __post_init__(self):
         max_iter = check_int(self.max_iter, "max_iter")
@@ -72,6 +77,7 @@ class Options:
                 f"[max_iter + 1] alone would take {gib:.3g} GiB. Use a smaller `max_iter` (the default is 200)."
             )
         object.__setattr__(self, "max_iter", max_iter)
+        object.__setattr__(self, "rtol_window", check_int(self.rtol_window, "rtol_window"))
         for name in ("rtol", "gtol", "utol", "curvature_refresh", "ddp_switch"):
             object.__setattr__(self, name, check_scalar(getattr(self, name), name, nonnegative=True))
         if isinstance(self.alphas, (str, bytes)) or not hasattr(self.alphas, "__iter__"):

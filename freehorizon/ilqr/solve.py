@@ -110,19 +110,24 @@ class _Linearization(NamedTuple):
     """What a continuation needs of a solve: its first derivatives, and what they belong to."""
 
     D: Derivatives  # first derivatives only: the curvature is recomputed when a DDP phase starts
-    program: Any
-    data: Any
+    program: Any  # the compiled program (solve), or the backend (solve_backend)
+    data: Any  # the program's captured data (None for a backend)
     x0: np.ndarray
 
 
 def solve_backend(
-    backend: Backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None
+    backend: Backend, x0, T: int, us_init, *, beta: float = 1.0, options: Options | None = None,
+    previous: Derivatives | None = None, start: int = 0,
 ) -> Solution:
     """The same iLQR over any :class:`Backend` (e.g. MuJoCo's C library), driven from Python.
 
     x0 [nx] is the backend's start state; ``us_init`` [T, m] is padded to ``backend.capacity``
     (and projected onto the box of a backend with limits, ``backend.u_min``, ``backend.u_max``);
-    ``K`` of the result acts on the backend's tangent space.
+    ``K`` of the result acts on the backend's tangent space. ``previous``, ``start``: a
+    continuation, as for :func:`solve`'s ``extends``: ``previous`` holds the derivatives
+    (``Solution._linearization.D`` of a solve by this function) along a plan whose stages
+    k < ``start`` are those of the rollout of ``us_init``, which the caller guarantees; the
+    backend may take those stages from it. The result's ``_linearization`` holds its own.
     """
     options = _check_options(options)
     T = check_int(T, "T")
@@ -133,10 +138,12 @@ def solve_backend(
         raise ValueError(f"`us_init` must have shape (T, m) with T = {T}; got {us_init.shape}.")
     us_pad = np.zeros((backend.capacity, us_init.shape[1]))
     us_pad[:T] = check_controls(us_init, "us_init", T=T, m=us_init.shape[1])
-    out = _pack_meta(*_iterate(backend, options, as_vector(x0, "x0"), us_pad, T, beta), continuation=False)
+    start = check_int(start, "start", min=0)
+    x0 = as_vector(x0, "x0")
+    out = _pack_meta(*_iterate(backend, options, x0, us_pad, T, beta, previous, start), continuation=True)
     u_min = getattr(backend, "u_min", None)
     limits = (None, None) if u_min is None else (np.asarray(u_min, np.float64), np.asarray(backend.u_max, np.float64))
-    return _to_solution(out, T, beta, limits)
+    return _to_solution(out, T, beta, limits, _Linearization(out.D, backend, None, np.asarray(x0, np.float64)))
 
 
 def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Linearization | None = None) -> Solution:

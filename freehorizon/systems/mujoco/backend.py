@@ -258,25 +258,29 @@ class MujocoBackend:
     def derivatives(self, xs, us, T, second=False, *, start=0, previous=None) -> ilqr.Derivatives:
         """The Gauss-Newton model along (xs [Tp+1, nx], us [Tp, m]) on stages k < T.
 
-        ``second`` (DDP terms) is ignored: MuJoCo gives no second derivatives of f. ``start``
-        and ``previous`` (the JAX backend's reuse of a continuation's stages k < start) are
-        ignored: :meth:`MujocoSystem.solve` continues a solution by its controls alone, so this
-        backend is never handed derivatives to reuse, and recomputing a stage gives the same
-        numbers (f is pure).
+        ``second`` (DDP terms) is ignored: MuJoCo gives no second derivatives of f. With
+        ``previous`` (a continuation: derivatives along a plan whose stages k < ``start`` are
+        these xs, us, which :meth:`MujocoSystem.solve` checks bit for bit) stages k < start are
+        copied from it (any capacity >= start) and only stages start..T-1 are computed: the same
+        numbers, f being pure.
         """
         xs, us = np.asarray(xs, dtype=np.float64), np.asarray(us, dtype=np.float64)
         T = int(T)
+        start = 0 if previous is None else min(int(start), T)
         Tp, n, m = self.capacity, self.n, self.m
-        self.stats["derivative_stages"] += T
+        self.stats["derivative_stages"] += T - start
         fx = np.zeros((Tp, n, n))
         fx[T:] = np.eye(n)
         fu = np.zeros((Tp, n, m))
         cx, cu = np.zeros((Tp, n)), np.zeros((Tp, m))
         cxx, cuu, cux = np.zeros((Tp, n, n)), np.zeros((Tp, m, m)), np.zeros((Tp, m, n))
         out = (fx, fu, cx, cu, cxx, cuu)
-        blocks = np.linspace(0, T, self.threads + 1).astype(int)
-        if self.threads == 1 or not self._parallel(T):
-            self._derivative_block(0, 0, T, xs, us, out)
+        if start:
+            for a, b in zip(out + (cux,), previous[:7]):  # fx .. cux: the stage fields
+                a[:start] = np.asarray(b)[:start]
+        blocks = np.linspace(start, T, self.threads + 1).astype(int)
+        if self.threads == 1 or not self._parallel(T - start):
+            self._derivative_block(0, start, T, xs, us, out)
         elif self._forked:
             self._get_workers().derivatives(xs, us, blocks, out, lambda lo, hi: self._derivative_block(0, lo, hi, xs, us, out))
         else:

@@ -320,8 +320,11 @@ class MujocoSystem:
           capacity: the padded horizon (>= T, default T); picks the cached backend.
           x0: a start state overriding the system's.
           extends: a Solution at another horizon: start from its controls padded with zeros (or
-            cut) to T, as ``us_init`` (the initial-guess rules apply). Its derivatives are not
-            reused (the backend recomputes every stage; the result is the same).
+            cut) to T, as ``us_init`` (the initial-guess rules apply). When it is a solve of this
+            system from the same x0 and beta and the rollout of the start reproduces its states
+            bit for bit on the stages they share (:meth:`_shared_stages`), its derivatives of
+            those stages are reused and only the new ones computed: the result is the same as
+            from ``us_init``, one linearization cheaper (a 1-step chain linearizes one stage).
 
         Solution.xs are full states (qpos, qvel, act); K acts on tangent differences ``x (-) xs[k]``.
         """
@@ -336,4 +339,27 @@ class MujocoSystem:
             us_init[: min(T, prev.shape[0])] = prev[:T]
         us = self.initial_guess.resolve(us_init, T, m)
         x0 = self.x0 if x0 is None else as_vector(x0, "x0", size=self.state_dim)
-        return ilqr.solve_backend(self.backend(capacity), x0, T, us, beta=self.beta, options=options)
+        backend = self.backend(capacity)
+        start = 0 if extends is None else self._shared_stages(backend, extends, x0, us)
+        previous = extends._linearization.D if start else None
+        return ilqr.solve_backend(backend, x0, T, us, beta=self.beta, options=options, previous=previous, start=start)
+
+    def _shared_stages(self, backend: MujocoBackend, extends: ilqr.Solution, x0, us) -> int:
+        """How many leading stages of ``extends``' derivatives a solve from ``us`` [T, m] may reuse.
+
+        Those of a solve of this system (any capacity) from the same x0 and beta, on the stages
+        k < min(extends.T, T) when the start's controls there are extends' and its rollout
+        reproduces extends' states bit for bit (then each stage's (x, u), hence its derivatives,
+        are the same numbers); else 0 (all recomputed).
+        """
+        lin = extends._linearization
+        other = None if lin is None else getattr(lin.program, "system", None)
+        if other is not self or extends.beta != self.beta or not np.array_equal(lin.x0, x0):
+            return 0
+        start = min(extends.T, us.shape[0])
+        if not np.array_equal(us[:start], extends.us[:start]):
+            return 0
+        us_pad = np.zeros((backend.capacity, us.shape[1]))
+        us_pad[:start] = us[:start]
+        prefix = backend.rollout(x0, us_pad, start, self.beta)
+        return start if np.array_equal(prefix.xs[: start + 1], extends.xs[: start + 1]) else 0
