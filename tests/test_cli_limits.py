@@ -19,6 +19,7 @@ from freehorizon import ilqr
 from freehorizon.cli import app
 from freehorizon.commands._common import RESULT, STARTED, open_results
 from freehorizon.experiments import car as car_experiment
+from freehorizon.experiments import limits as limits_experiment
 
 
 def _invoke(args, **kwargs):
@@ -139,10 +140,56 @@ def test_solve_car_passes_the_limits_to_the_experiment(tmp_path, monkeypatch, ar
     assert started == {"command": "solve car", "case": case, "t_max": 150, **limits}
 
 
+def _fake_experiment(case, input, limits, T_max):  # noqa: A002 - the experiment's keyword
+    """A LimitsExperiment as ``run`` returns it: the unbounded row, then one row per limit (the
+    tightest not reached), without solving anything."""
+    rows = [limits_experiment.LimitRow(math.inf, 77, 287.0, 0.09, "REACHED", 0.05, 1.0)]
+    for i, L in enumerate(limits):
+        reached = i < len(limits) - 1
+        rows.append(limits_experiment.LimitRow(L, 77 + i if reached else None, 288.0 + i if reached else None,
+                                               0.09 if reached else None, "REACHED" if reached else "NOT_REACHED",
+                                               L if reached else None, 2.0))
+    return limits_experiment.LimitsExperiment(case, input, T_max, tuple(rows), ())
+
+
+@pytest.mark.parametrize("args, input_name, limits", [
+    ([], "steer", limits_experiment.DEFAULT_LIMITS["steer"]),
+    (["--input", "accel"], "accel", limits_experiment.DEFAULT_LIMITS["accel"]),
+    (["--case", "2", "--limits", "0.04, 0.02", "--t-max", "90"], "steer", (0.04, 0.02)),
+])
+def test_experiment_limits_maps_its_flags_and_writes_three_files(tmp_path, monkeypatch, args, input_name, limits):
+    """The flags reach ``experiments.limits.run`` 1:1 (the default limits when none are given, as
+    the settings record them); the folder holds limits.md (one line per row), limits.png and
+    result.json, whose rows are the experiment's with inf written as null."""
+    seen = {}
+
+    def run(case, **kwargs):
+        seen.update(kwargs, case=case)
+        return _fake_experiment(case, kwargs["input"], kwargs["limits"], kwargs["T_max"])
+
+    monkeypatch.setattr(limits_experiment, "run", run)
+    out = tmp_path / "lim"
+    r = _invoke(["experiment", "limits", *args, "--json", "--out", str(out)])
+    assert r.exit_code == 0, r.output
+    case, t_max = (2, 90) if "--case" in args else (1, 300)
+    assert seen == {"case": case, "input": input_name, "limits": limits, "T_max": t_max, "progress": seen["progress"]}
+    stored = json.loads((out / RESULT).read_text())
+    assert json.loads(r.stdout) == stored
+    assert sorted(p.name for p in out.iterdir()) == ["limits.md", "limits.png", RESULT]
+    assert stored["settings"] == {"command": "experiment limits", "case": case, "input": input_name,
+                                  "limits": list(limits), "t_max": t_max}
+    assert [row["limit"] for row in stored["rows"]] == [None, *limits]
+    assert stored["rows"][-1]["status"] == "NOT_REACHED" and stored["rows"][-1]["T_star"] is None
+    table = (out / "limits.md").read_text().strip().splitlines()
+    assert len(table) == 2 + 1 + len(limits) and table[2].startswith("| none |")
+    assert (out / "limits.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
+
+
+@pytest.mark.slow
 def test_experiment_limits_writes_the_table_figure_and_result(tmp_path):
     """Car case 2 (T* = 39 unbounded, steering at most ~2e-4 rad) with an active steering limit:
     the folder holds the three files, the rows are the unbounded problem then the limit, and each
-    reached plan keeps |delta| <= its limit."""
+    plan keeps |delta| <= its limit."""
     limit = 1e-4
     out = tmp_path / "lim"
     r = _invoke(["experiment", "limits", "--case", "2", "--limits", f"{limit}", "--t-max", "45", "--json",
@@ -158,8 +205,10 @@ def test_experiment_limits_writes_the_table_figure_and_result(tmp_path):
     assert [row["limit"] for row in rows] == [None, limit]  # inf is written as null
     free, limited = rows
     assert free["status"] == "REACHED" and free["max_abs_input"] > limit  # the limit is active
-    if limited["status"] == "REACHED":
-        assert limited["max_abs_input"] <= limit
+    assert limited["status"] == "REACHED" and limited["max_abs_input"] <= limit
+    # A weaker actuator cannot do better (the box's plans are plans of the open problem); both are
+    # the same rule's local optima, so this holds to round-off only where the rule finds the branch.
+    assert limited["J_M"] >= free["J_M"] * (1 - 1e-12)
     table = (out / "limits.md").read_text().strip().splitlines()
     assert len(table) == 2 + len(rows) and table[2].startswith("| none |") and table[3].startswith(f"| {limit:g} |")
     assert (out / "limits.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
@@ -176,6 +225,7 @@ def test_solve_car_with_a_steering_limit_keeps_every_control_in_the_box(tmp_path
     assert r.exit_code == 0, r.output
     stored = json.loads((out / RESULT).read_text())
     assert stored["settings"] == {"command": "solve car", "case": 2, "t_max": 60, "steer_max": limit}
+    assert stored["T_star"] is not None, stored["status"]
     assert stored["limits"]["steer_max"] == limit and stored["limits"]["max_abs_u"][1] <= limit
     with open(out / "trajectory.csv", newline="") as fh:
         deltas = [float(row["delta"]) for row in csv.DictReader(fh) if row["delta"]]
