@@ -23,6 +23,7 @@ import freehorizon
 from freehorizon import systems
 from freehorizon.cache import CacheWarning
 from freehorizon.commands import car, limits, mpc, mujoco, theory
+from freehorizon.commands import map as map_commands
 
 BAD_ARGUMENT_EXIT = 2  # click's exit code for usage errors
 
@@ -68,6 +69,7 @@ def main(
 app.add_typer(solve_app, name="solve")
 app.add_typer(experiment_app, name="experiment")
 app.add_typer(certify_app, name="certify")
+app.add_typer(map_commands.app, name="map")
 
 
 @app.command("list")
