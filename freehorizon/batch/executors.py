@@ -22,6 +22,7 @@ from __future__ import annotations
 import contextlib
 import dataclasses
 import logging
+import os
 import uuid
 from typing import Any, Iterator, Sequence
 
@@ -36,6 +37,20 @@ class ChunkTask:
     start: int
     stop: int
     x0s: np.ndarray = dataclasses.field(repr=False)
+
+
+# XLA's own CPU thread pool off in a worker: "one thread each" holds for the solver too, so N
+# workers use N cores and no worker competes with the others for them.
+SINGLE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
+
+
+def local_cluster(workers: int):
+    """A ``LocalCluster`` of ``workers`` processes with one thread each (XLA single-threaded too)."""
+    from distributed import LocalCluster
+
+    flags = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), SINGLE_THREAD_XLA) if f)
+    return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
+                        silence_logs=logging.ERROR, env={"XLA_FLAGS": flags})
 
 
 def solve_chunk_task(system, x0s: np.ndarray, T_max: int, rule, options, keep_plans: bool):
@@ -122,7 +137,7 @@ def open_executor(*, workers: int | None = None, scheduler: str | None = None) -
     """The executor of the command-line flags, closed on exit.
 
     ``workers`` (``--cluster local:N``): a ``LocalCluster`` of that many worker processes with
-    one thread each, started here and shut down on exit. ``scheduler`` (``--scheduler
+    one thread each (:func:`local_cluster`), started here and shut down on exit. ``scheduler`` (``--scheduler
     ADDRESS``): a client of the running scheduler at that address (the cluster stays up).
     Neither: :class:`InProcess`. Both: a ValueError (one cluster at a time).
     """
@@ -133,13 +148,12 @@ def open_executor(*, workers: int | None = None, scheduler: str | None = None) -
         yield InProcess()
         return
     try:
-        from distributed import Client, LocalCluster
+        from distributed import Client
     except ImportError:
         raise ValueError("`--cluster` and `--scheduler` need dask.distributed: pip install 'freehorizon[batch]'.") \
             from None
     if workers is not None:
-        with LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                          silence_logs=logging.ERROR) as cluster, Client(cluster) as client:
+        with local_cluster(workers) as cluster, Client(cluster) as client:
             yield Dask(client)
         return
     try:
