@@ -15,6 +15,7 @@ REL_DECREASE_FLOOR = 1e-300  # floor of |J| in the relative decrease (J_old - J)
 RESUME_BATCHES_ABOVE = 1  # the line search restarts this many batches above the last accepted one
 UNROLLED_CHOLESKY_MAX_M = 4  # largest m whose Quu + mu I is solved by an unrolled Cholesky
 MAX_ITER = 100_000  # largest Options.max_iter: the trace holds TRACE_BYTES_PER_ITER for each of max_iter + 1
+OFF_BY_DEFAULT = ("rtol_window",)  # fields left out of repr(Options) at their defaults
 TRACE_BYTES_PER_ITER = 8 * 8  # Trace: 8 fields of float64 per iteration (on the device, and again on the host)
 
 
@@ -67,6 +68,12 @@ class Options:
     ddp_alpha: float = 0.5
     curvature_refresh: float = 1e-6
     rtol_window: int = 1
+
+    def __repr__(self) -> str:
+        # The fields in OFF_BY_DEFAULT appear only when set: checkpoints and stores key their
+        # settings on this repr, so options that are off by default leave those keys unchanged.
+        shown = [f for f in dataclasses.fields(self) if f.name not in OFF_BY_DEFAULT or getattr(self, f.name) != f.default]
+        return f"Options({', '.join(f'{f.name}={getattr(self, f.name)!r}' for f in shown)})"
 
     def __post_init__(self):
         max_iter = check_int(self.max_iter, "max_iter")
