@@ -35,12 +35,16 @@ def _axes_of(result, names):
     return grid.values[0], grid.values[1], names
 
 
+def _edges(v: np.ndarray) -> tuple[float, float]:
+    return float(v[0] - (v[1] - v[0]) / 2), float(v[-1] + (v[-1] - v[-2]) / 2)
+
+
 def _frame(ax, xs, ys, names, target, title):
     if target is not None:
         ax.plot([target[0]], [target[1]], "k*", ms=10, label="target")
         ax.legend(loc="upper right", fontsize=8)
-    ax.set_xlim(xs[0], xs[-1])
-    ax.set_ylim(ys[0], ys[-1])
+    ax.set_xlim(*_edges(xs))  # each start is the centre of its cell
+    ax.set_ylim(*_edges(ys))
     ax.set_xlabel(names[0])
     ax.set_ylabel(names[1])
     ax.set_title(title)
