@@ -195,3 +195,25 @@ def test_value_function_leave_one_out_sees_curvature():
                         1.0, grid=grid)
     loo = batch.value_function().loo_error
     assert loo["points"] == 4 and loo["max"] == pytest.approx(0.2**2, rel=1e-12)
+
+
+def test_solve_fixed_vmapped_equals_one_solve_per_start():
+    # The vmapped program is the one-horizon program of freehorizon.solve; lanes that stop early
+    # keep their carry, so each lane is its own solve: same iterations and status, numbers to
+    # round-off (batched kernels: not bit for bit).
+    from freehorizon.batch.fixed import solve_fixed
+    from freehorizon.systems import make
+
+    problem = make("unicycle")
+    rng = np.random.default_rng(4)
+    x0s = np.column_stack([rng.uniform(-2, 2, 5), rng.uniform(-2, 2, 5), rng.uniform(-np.pi, np.pi, 5)])
+    batch = solve_fixed(problem, 30, x0s, lanes=2)  # 3 calls, the last padded
+    for i, x0 in enumerate(x0s):
+        sol = problem.solve(30, x0=x0)
+        assert batch.iterations[i] == sol.iterations and batch.status[i] == sol.status.value, i
+        assert abs(batch.total[i] - sol.total_cost) <= 1e-12 * abs(sol.total_cost), i
+        np.testing.assert_allclose(batch.us[i], sol.us, rtol=0, atol=1e-10 * (1 + np.max(np.abs(sol.us))))
+        np.testing.assert_allclose(batch.xs[i], sol.xs, rtol=0, atol=1e-10 * (1 + np.max(np.abs(sol.xs))))
+    assert batch.converged.all()
+    with pytest.raises(ValueError, match="`x0s`"):
+        solve_fixed(problem, 30, np.array([[np.nan, 0.0, 0.0]]))
