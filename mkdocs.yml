@@ -15,6 +15,9 @@ theme:
     - navigation.sections
     - content.code.copy
 
+extra:
+  generator: false      # no "Made with" link out of the site
+
 hooks:
   - docs/_hooks.py
 

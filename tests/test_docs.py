@@ -121,3 +121,7 @@ def test_mkdocs_build_strict(tmp_path):
         assert (site / page).exists(), f"{page} missing from the built site"
     # the API reference is generated from the docstrings, not empty stubs
     assert "first_hitting_time" in (site / "api" / "horizon" / "index.html").read_text()
+    # the site loads nothing from outside itself and links nowhere outside (no web fonts, no footer link)
+    outside = {m for page in site.rglob("*.html")
+               for m in re.findall(r"(?:href|src)=\"((?:https?:)?//[^\"]*)", page.read_text())}
+    assert outside == set()
