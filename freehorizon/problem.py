@@ -100,6 +100,10 @@ class Problem:
       starts: the system's own initial guesses for the restart horizons of a search
         (:mod:`freehorizon.horizon.starts` values, e.g. the car's hard steers); a Rule tries
         them after its own starts (``Rule(system_starts=False)`` leaves them out).
+      u_min: lower box limits on the controls, u_min <= u_k for every k ([m] or a scalar;
+        -inf leaves a side open; None: unbounded). Stored as a float64 [m] array.
+      u_max: upper box limits, u_k <= u_max (inf open; None: unbounded). :attr:`bounded` says
+        whether any limit is finite; the solver is then control-limited DDP (docs/solver.md).
 
     Construction evaluates f, c and phi once at ``(x0, 0)`` and raises a ``ValueError`` that
     names the argument when a shape, a declared size (a quadratic cost's Q, R, S) or a dtype

@@ -118,12 +118,15 @@ class MujocoSystem:
       model: the ``mujoco.MjModel`` (see :func:`load_model`, :func:`suite_model`); RK4 is
         rejected (``mjd_transitionFD`` does not support it).
       x0: initial state (qpos, qvel, act) [nq + nv + na]; qpos quaternions are normalized.
-      running_cost, terminal_cost: :class:`QuadraticCost` (the terminal one without R).
-      M: terminal-set level, Omega_M = {phi <= M} (> 0). beta: discount in (0, 1].
+      running_cost: the :class:`QuadraticCost` c(x, u).
+      terminal_cost: the :class:`QuadraticCost` phi(x) (without R).
+      M: terminal-set level, Omega_M = {phi <= M} (> 0).
+      beta: discount in (0, 1].
       substeps: physics steps per control step (>= 1); the control step is
         ``substeps * model.opt.timestep`` seconds.
       centered: centered finite differences in ``mjd_transitionFD`` (2x the cost, error
-        O(eps^2) instead of O(eps)). fd_eps: the difference step.
+        O(eps^2) instead of O(eps)).
+      fd_eps: the difference step.
       threads: parallel workers for derivatives and line searches (default: the CPU count).
       parallel: "process" (default where the OS can fork) runs workers 1..threads-1 as forked
         processes; "thread" as threads, which share one core (calls into mujoco's Python
@@ -131,9 +134,10 @@ class MujocoSystem:
       line_search_batch: step sizes tried at once per line-search trial (default: threads).
       squash: ctrl = sigma(u) on ctrl-limited actuators (u itself unbounded); False: ctrl = u,
         kept inside the box [u_min, u_max] by the box-constrained iLQR.
-      u_min, u_max: box limits on u ([m] or scalars, +-inf open). Default (None): with
+      u_min: lower box limits on u ([m] or a scalar, -inf open). Default (None): with
         ``squash=False`` the model's ``ctrlrange`` on ctrl-limited actuators (open on the
         others); with the squash unbounded (sigma already maps every u into the range).
+      u_max: upper box limits on u (inf open); the same default.
       initial_guess: the :class:`InitialGuess` (default: zeros, used as given).
       name: a label.
 
