@@ -20,6 +20,7 @@ from freehorizon.cli import app
 from freehorizon.commands._common import RESULT, STARTED, open_results
 from freehorizon.experiments import car as car_experiment
 from freehorizon.experiments import limits as limits_experiment
+from freehorizon.systems.car import M
 
 
 def _invoke(args, **kwargs):
@@ -206,9 +207,12 @@ def test_experiment_limits_writes_the_table_figure_and_result(tmp_path):
     free, limited = rows
     assert free["status"] == "REACHED" and free["max_abs_input"] > limit  # the limit is active
     assert limited["status"] == "REACHED" and limited["max_abs_input"] <= limit
-    # A weaker actuator cannot do better (the box's plans are plans of the open problem); both are
-    # the same rule's local optima, so this holds to round-off only where the rule finds the branch.
-    assert limited["J_M"] >= free["J_M"] * (1 - 1e-12)
+    # At one horizon the box's plans are plans of the open problem, so its FH-OCP cost sum c + phi
+    # (= J^M - M + phi inside Omega_M) cannot be lower. J^M itself (sum c + M) may be: the FH-OCP
+    # optimum trades running cost for phi, and the box's plan ends with a larger phi.
+    if limited["T_star"] == free["T_star"]:
+        fh_cost = {k: r["J_M"] - M + r["phi_T_star"] for k, r in (("free", free), ("limited", limited))}
+        assert fh_cost["limited"] >= fh_cost["free"] * (1 - 1e-9)
     table = (out / "limits.md").read_text().strip().splitlines()
     assert len(table) == 2 + len(rows) and table[2].startswith("| none |") and table[3].startswith(f"| {limit:g} |")
     assert (out / "limits.png").read_bytes()[:8] == b"\x89PNG\r\n\x1a\n"
