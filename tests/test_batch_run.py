@@ -269,3 +269,10 @@ def test_map_car_writes_its_arrays_and_figures_and_resumes(tmp_path):
     assert again.exit_code == 0, again.output
     with np.load(out / "map.npz") as z:
         np.testing.assert_array_equal(z["T_star"], T)
+        J = z["J_M"]
+    # the cluster is not a setting of the folder; the map on a LocalCluster is the in-process one
+    on_cluster = _invoke([*args, "--force", "--cluster", "local:2"])
+    assert on_cluster.exit_code == 0, on_cluster.output
+    with np.load(out / "map.npz") as z:
+        np.testing.assert_array_equal(z["T_star"], T)
+        np.testing.assert_array_equal(z["J_M"], J)

@@ -44,6 +44,9 @@ class ChunkTask:
 SINGLE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_threads=1"
 
 
+CONNECT_TIMEOUT_S = 10  # how long `--scheduler` waits for the scheduler to answer
+
+
 def local_cluster(workers: int):
     """A ``LocalCluster`` of ``workers`` processes with one thread each (XLA single-threaded too)."""
     from distributed import LocalCluster
@@ -157,7 +160,7 @@ def open_executor(*, workers: int | None = None, scheduler: str | None = None) -
             yield Dask(client)
         return
     try:
-        client = Client(scheduler, timeout=30)
+        client = Client(scheduler, timeout=CONNECT_TIMEOUT_S)
     except (OSError, TimeoutError, ValueError) as exc:
         raise ValueError(f"`--scheduler` {scheduler!r}: cannot connect ({exc}); pass the address of a running "
                          "dask scheduler (tcp://HOST:PORT).") from None
