@@ -36,8 +36,8 @@ CHECKPOINT = "checkpoint"
 def solve_car(
     case: int = typer.Option(1, "--case", help="1: x0 = (6, -6, pi/3, 10); 2: x0 = (10.46, 6.46, 1.26, -0.33)."),
     t_max: int = typer.Option(150, "--t-max", help=f"Largest horizon searched (>= {GRID_STEP}, the grid pass's step)."),
-    accel_max: float = typer.Option(None, "--accel-max", help="Acceleration limit |a| <= A (m/s^2, > 0; default none)."),
-    steer_max: float = typer.Option(None, "--steer-max", help="Steering limit |delta| <= D (rad, in (0, pi/2); default none)."),
+    accel_max: float = typer.Option(None, "--accel-max", help="Acceleration limit |a| <= A (m/s^2, > 0; default: none)."),
+    steer_max: float = typer.Option(None, "--steer-max", help="Steering limit |delta| <= D (rad, < pi/2; default: none)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/car-case<N>[-accel<A>][-steer<D>])."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
     as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
@@ -67,10 +67,10 @@ def solve_car(
     e = result.exact
     lines = []
     if limits:
-        us = None if e.solution is None else e.solution.us
-        payload["limits"] = {**limits, "max_abs_u": None if us is None else [float(v) for v in abs(us).max(axis=0)]}
-        lines.append(f"  limits            {', '.join(f'{k} = {v:g}' for k, v in limits.items())}; "
-                     f"plan's max |a|, |delta|: {payload['limits']['max_abs_u']}")
+        peak = None if e.solution is None else [float(v) for v in abs(e.solution.us).max(axis=0)]
+        payload["limits"] = {**limits, "max_abs_u": peak}  # the plan's max |a|, max |delta|
+        lines.append(f"  limits            {', '.join(f'{k} = {v:g}' for k, v in limits.items())}"
+                     + ("" if peak is None else f"; the plan's max |a| {peak[0]:.4g}, max |delta| {peak[1]:.4g}"))
     summary = "\n".join([
         f"car case {case}: {e.status.message}",
         *lines,
