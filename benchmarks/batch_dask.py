@@ -1,7 +1,7 @@
 """A value map on a Dask LocalCluster: 1 worker vs 2 workers on the same 1,000-start car map.
 
-    python -m benchmarks.batch_dask [--starts 1000] [--t-max 150] [--chunk-size 25] [--rule default|scan]
-                                    [--workers 1 2] [--quick] [--no-append]
+    python -m benchmarks.batch_dask [--starts 1000] [--t-max 150] [--chunk-size 25]
+                                    [--rule default|scan] [--workers 1 2] [--quick] [--no-append]
 
 The map: the car's starts on a regular grid of p_x in [0, 20] m, p_y in [-10, 15] m (heading 0,
 speed 0; ``--starts`` rounded to a grid of 40 x 25 for 1,000), searched by
@@ -9,8 +9,9 @@ speed 0; ``--starts`` rounded to a grid of 40 x 25 for 1,000), searched by
 ``LocalCluster`` of 1 and then 2 worker processes (one thread each, XLA single-threaded:
 :func:`freehorizon.batch.executors.local_cluster`). Both runs use the same chunks. Before the
 timed run every worker solves the first chunk and a start that runs to T_max (compiling every
-program the map uses), so the wall time is the map's; the warm-up is reported apart. The speed-up is t(1 worker) / t(2 workers) in the same
-run, and the two maps must be equal bit for bit. Goal: >= 1.8x on 2 cores.
+program the map uses), so the wall time is the map's; the warm-up is reported apart. The
+speed-up is t(1 worker) / t(2 workers) in the same run, and the two maps must be equal bit for
+bit. Goal: >= 1.8x on 2 cores.
 
 ``--rule default`` is the library's default Rule (restarts from the cold start and the
 reference every 10 horizons, the car's corner starts); ``scan`` the warm 1-step scan alone

@@ -186,8 +186,8 @@ def test_a_driver_killed_by_sigkill_resumes_to_the_identical_map(tmp_path, chunk
 @pytest.mark.slow
 def test_a_dask_local_cluster_gives_the_in_process_map_also_when_a_worker_is_killed(tmp_path, chunked):
     distributed = pytest.importorskip("distributed")
-    with distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None) as cluster, \
-            distributed.Client(cluster) as client:
+    cluster = distributed.LocalCluster(n_workers=2, threads_per_worker=1, processes=True, dashboard_address=None)
+    with cluster, distributed.Client(cluster) as client:
         on_dask = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, executor=client)
         _same_map(on_dask, chunked)
         # one start per chunk; when the first chunk is back, SIGKILL a worker that is solving one

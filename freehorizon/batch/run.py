@@ -157,9 +157,11 @@ def _solve(system, executor, x0s: np.ndarray, bounds, results: dict, store: Chun
 
 
 def _check_chunk(result, bounds: tuple[int, int]) -> None:
-    if not isinstance(result, BatchResult) or len(result) != bounds[1] - bounds[0]:
-        raise TypeError(f"solve_chunk returned {type(result).__name__} of {len(result) if hasattr(result, '__len__') else '?'} "
-                        f"starts for rows {bounds[0]}:{bounds[1]}; expected a BatchResult of {bounds[1] - bounds[0]}")
+    k = bounds[1] - bounds[0]
+    if not isinstance(result, BatchResult) or len(result) != k:
+        size = len(result) if hasattr(result, "__len__") else "?"
+        raise TypeError(f"solve_chunk returned {type(result).__name__} of {size} starts for rows "
+                        f"{bounds[0]}:{bounds[1]}; expected a BatchResult of {k}")
 
 
 def _assemble(system, x0s: np.ndarray, bounds, results: dict, *, T_max: int, grid, keep_plans: bool) -> BatchResult:
