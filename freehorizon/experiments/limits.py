@@ -3,10 +3,12 @@
 For each limit L of the list, AC-OCP is solved on the car of case ``case`` with |u_i| <= L on the
 chosen input i (``"steer"``: delta, ``"accel"``: a; the other input unbounded), by the default
 :class:`~freehorizon.horizon.Rule` and the box-constrained iLQR, and compared with the unbounded
-problem. A weaker actuator cannot be faster: the feasible plans of a tighter box are feasible
-for a looser one, so the globally optimal J^M can only grow as L shrinks; the computed values
-are local optima of the search, so the table records them as found (``monotone`` says whether
-they are ordered as the global optima must be).
+problem. The feasible plans of a tighter box are feasible for a looser one, so the *global*
+AC-OCP optimum can only grow as L shrinks. The computed J^M need not: it is sum c + M of the
+FH-OCP optimum at T*, which minimizes sum c + phi, so a tighter box can trade a little phi for a
+little running cost (car case 2 with |delta| <= 1e-4: 4.8052787 against 4.8052846 open, both
+T* = 39), and each value is a local optimum of the search. The table records the values as
+found; ``monotone`` says whether J^M is ordered as the global optima are.
 
 The default steering limits are read against the unbounded plan: with the paper's R (100 on
 delta) case 1 steers at most 0.047 rad and case 2 at most 0.0002 rad, so limits of tenths of a
