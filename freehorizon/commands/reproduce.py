@@ -1,0 +1,124 @@
+"""`freehorizon reproduce [--quick] [--only car,mpc,...] [--out DIR] [--force]`: every experiment, one report.
+
+Runs the parts of :data:`freehorizon.report.reproduce.PARTS` (all, or those ``--only`` names, in
+the registry's order), each in its own results folder ``DIR/<part>/``
+(:func:`freehorizon.commands._common.open_results`: files renamed into place, ``result.json``
+written last), then writes ``DIR/report.md`` and ``DIR/report.html`` (figures embedded) over
+every part the folder holds. Resumable: a part whose ``result.json`` holds these settings is
+skipped (its stored result is read back), an unfinished one resumes at its first unfinished step.
+Every ``--only`` name and every part folder is checked before any work: a part folder of other
+settings (a quick run's, an older configuration's) is refused unless ``--force``, which redoes it.
+A part that cannot run here (a missing optional dependency) is reported as skipped, with why.
+``--quick``: small horizons and coarse grids (under 3 minutes on 2 cores), for checking the
+report's structure; its numbers are not the paper's. Progress: one bar per part on stderr.
+"""
+
+from __future__ import annotations
+
+import json
+import os
+import time
+from pathlib import Path
+
+import typer
+
+from freehorizon.commands._common import RESULT, ResultsFolder, _stored_settings, open_results, rich_progress
+from freehorizon.report import reproduce as reproduce_report
+
+DEFAULT_OUT = {False: Path("results/reproduce"), True: Path("results/reproduce-quick")}
+
+
+def parse_only(text: str | None) -> tuple[str, ...]:
+    """``"car,mpc"`` -> the parts in the registry's order; an unknown or empty list is a ValueError naming ``--only``."""
+    known = tuple(reproduce_report.PARTS)
+    if text is None:
+        return known
+    names = [v.strip() for v in text.split(",") if v.strip()]
+    unknown = [v for v in names if v not in known]
+    if not names or unknown:
+        raise ValueError(f"`--only` must be a comma-separated list of parts from {', '.join(known)}; got {text!r}")
+    return tuple(v for v in known if v in names)
+
+
+def part_settings(name: str, quick: bool) -> dict:
+    """The settings a part's folder records: the command, the part, the mode and the part's config."""
+    return {"command": "reproduce", "part": name, "quick": quick,
+            "config": reproduce_report.PARTS[name].config(quick)}
+
+
+def _complete(folder: Path, settings: dict) -> reproduce_report.PartResult | None:
+    """The stored result of a part folder complete with ``settings``, else None."""
+    if _stored_settings(folder / RESULT) != json.loads(json.dumps(settings)):
+        return None
+    return reproduce_report.PartResult.from_dict(json.loads((folder / RESULT).read_text()))
+
+
+def _check_root(root: Path) -> None:
+    """Refuse (ValueError naming ``--out``) a report folder that is a file or cannot be created or written."""
+    try:
+        if root.exists() and not root.is_dir():
+            raise ValueError(f"`--out` {root} is a file; pass a folder (new or one this command wrote).")
+        root.mkdir(parents=True, exist_ok=True)
+    except OSError as exc:
+        raise ValueError(f"`--out` {root} cannot be created ({exc.strerror or type(exc).__name__}); "
+                         "pass a writable folder.") from None
+    if not os.access(root, os.W_OK | os.X_OK):
+        raise ValueError(f"`--out` {root} cannot be written; pass a writable folder.")
+
+
+def reproduce_command(
+    quick: bool = typer.Option(False, "--quick", help="Small horizons and coarse grids (under 3 minutes): checks "
+                               "the report's structure; the numbers are not the paper's."),
+    only: str = typer.Option(None, "--only", help="Comma-separated parts to run: "
+                             + ", ".join(reproduce_report.PARTS) + " (default: all)."),
+    out: Path = typer.Option(None, "--out", help="Report folder (default results/reproduce, or "
+                             "results/reproduce-quick with --quick): report.md, report.html, one folder per part."),
+    force: bool = typer.Option(False, "--force", help="Redo the selected parts whose folders hold other settings."),
+) -> None:
+    """Every experiment of the paper and of this project; one report (paper's number, ours, ratio, verdict)."""
+    t0 = time.perf_counter()
+    names = parse_only(only)
+    root = Path(out) if out is not None else DEFAULT_OUT[quick]
+    _check_root(root)
+    parts = reproduce_report.PARTS
+    todo, done, missing = {}, {}, {}
+    for name in names:  # every check before any work
+        settings = part_settings(name, quick)
+        stored = _complete(root / name, settings)
+        if stored is not None:
+            done[name] = stored
+        elif parts[name].missing():
+            missing[name] = parts[name].missing()
+        else:
+            todo[name] = open_results(root / name, settings, force=force,
+                                      checkpoints=(reproduce_report.STEPS, reproduce_report.CHECKPOINT))
+    for name in done:
+        typer.echo(f"{name}: complete in {root / name}, skipped")
+    with rich_progress() as progress:
+        for name, folder in todo.items():
+            result = parts[name].run(quick, folder, progress)
+            files = sorted(p for p in folder.path.iterdir() if p.is_file() and not p.name.startswith("."))
+            done[name] = result
+            folder.finish(result, files, False, result.summary())
+    results = []
+    for name in parts:  # the report covers every part the folder holds with this mode's settings
+        if name in done:
+            results.append(done[name])
+        elif name in missing:
+            results.append(reproduce_report.PartResult(name, parts[name].title, quick, (), (), (), 0.0,
+                                                       skipped=missing[name]))
+        else:
+            stored = _complete(root / name, part_settings(name, quick))
+            if stored is not None:
+                results.append(stored)
+    for name, why in missing.items():
+        typer.echo(f"{name}: skipped ({why})", err=True)
+    command = " ".join(["freehorizon reproduce", *(["--quick"] if quick else []),
+                        *([f"--only {','.join(names)}"] if only is not None else []), f"--out {root}"])
+    wall = time.perf_counter() - t0
+    writer = ResultsFolder(root, {})
+    writer.write_text("report.md", reproduce_report.report_markdown(results, quick=quick, command=command,
+                                                                    wall_seconds=wall))
+    writer.write_text("report.html", reproduce_report.report_html(results, root, quick=quick, command=command,
+                                                                  wall_seconds=wall))
+    typer.echo(f"wrote {root / 'report.md'} and {root / 'report.html'} ({wall:.0f} s)")
