@@ -30,7 +30,7 @@ checks that first by the PBH test (every eigenvalue lambda of sqrt(beta) A with 
 must have rank [A - lambda/sqrt(beta) I, B] = n) and raises :class:`NotStabilizableError`
 otherwise: the paper's car at its target is such a system (its heading and lateral position
 cannot be moved by the linearization at v = 0), and the error says to use a heuristic
-quadratic phi instead.
+quadratic phi instead and, for the closed loop, to pass ``terminal=`` to the Policy.
 """
 
 from __future__ import annotations
@@ -172,7 +172,7 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
     Raises:
       ValueError: if (x_goal, u_goal) is not an equilibrium of f or not a stationary point of c.
       NotStabilizableError: if the linearization fails the PBH test; its message names the
-        problem and suggests a heuristic quadratic phi.
+        problem, suggests a heuristic quadratic phi and names ``terminal=`` for the policy.
     """
     x_goal, u_goal = _default_goal(problem, x_goal, u_goal)
     beta = problem.beta if beta is None else check_beta(beta)
@@ -185,7 +185,10 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
             f"{[complex(round(z.real, 6), round(z.imag, 6)) for z in bad]} of A fail the PBH test "
             "(rank [A - lambda I, B] < n). There is no LQR cost-to-go to use as phi (Remark 1 does not "
             "apply, e.g. a nonholonomic system). Use a heuristic quadratic terminal cost instead, e.g. "
-            "`freehorizon.quadratic_terminal_cost(S, x_goal)` with a diagonal S as in the paper's car."
+            "`freehorizon.quadratic_terminal_cost(S, x_goal)` with a diagonal S as in the paper's car. "
+            "For the policy after T*, pass `terminal=` to freehorizon.Policy (any u = terminal(x, k), e.g. a "
+            "brake) or Problem(terminal_policy=...); without one, Policy brakes to rest "
+            "(freehorizon.policy.BrakeToRest) and warns once."
         )
     sb = np.sqrt(beta)
     try:

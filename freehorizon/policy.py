@@ -11,12 +11,26 @@ plan's gains of a control clamped at its bound are zero (the box-constrained swe
 feedback moves only the free controls and the clip saturates them the way the solver's forward
 pass does. With no noise and no model mismatch the plant follows the plan exactly (x_k = xs[k],
 so the feedback term is zero). After T* the paper only needs *some* policy pi that keeps Omega_M
-forward invariant (assumption A3). The terminal policy is the problem's own
-(``Problem.terminal_policy``: a system whose goal admits no LQR brings one, e.g. the car's
-brake in :mod:`freehorizon.systems.car`), else :func:`lqr_terminal_policy`: u = u_goal - K (x -
-x_goal), the discrete-time LQR of the linearization at the goal (the predecessor paper's
-choice), from :func:`freehorizon.lqr.lqr_terminal`. That exists only where the linearization is
-stabilizable; its PBH check raises otherwise.
+forward invariant (assumption A3). The terminal policy is, in this order (:func:`default_terminal`):
+
+1. the problem's own (``Problem.terminal_policy``: e.g. the car's brake in
+   :mod:`freehorizon.systems.car`);
+2. :func:`lqr_terminal_policy`: u = u_goal - K (x - x_goal), the discrete-time LQR of the
+   linearization at the goal (the predecessor paper's choice), from
+   :func:`freehorizon.lqr.lqr_terminal`, where that linearization is stabilizable;
+3. else (a nonholonomic system: a car, a unicycle at rest cannot move sideways to first order)
+   :class:`BrakeToRest`, with a one-time :class:`TerminalPolicyWarning` that names ``terminal=``:
+
+       u = argmin_u |g(f(x, u))|^2,   g(y) = f(y, u_rest) - y   (the motion of y under u_rest)
+
+   the control after which the state no longer moves under the rest control u_rest (the running
+   cost's ``u_target``, else 0), by Gauss-Newton in u within the box. On the car this is its brake
+   (a = -v / dt, steering 0: a test checks it); on a kinematic unicycle it is u = 0. Like the
+   brake, it keeps x in Omega_M when the plan ends near the goal with a small speed (the state
+   travels one braking step, then stays); it is not invariant on all of Omega_M. Pass
+   ``terminal=`` (any ``u = terminal(x, k)``, e.g. an :class:`freehorizon.mpc.MPC`) or
+   ``Problem(terminal_policy=...)`` to choose another, or add ``resolve=Resolve()`` to re-solve
+   AC-OCP whenever the state leaves Omega_M after the plan.
 
 Optional *event-triggered re-solve* (:class:`Resolve`): when, after the plan ends, the state is
 outside Omega_M, or when within the plan ``||x - xs[k]||_2 > drift_tol``, the policy solves
@@ -30,17 +44,29 @@ from __future__ import annotations
 
 import dataclasses
 import time
+import warnings
 from typing import Callable
 
+import jax
+import jax.numpy as jnp
 import numpy as np
 
 from freehorizon._checks import check_int, check_scalar
 from freehorizon.horizon import HorizonResult, HorizonStatus, Rule, first_hitting_time
 from freehorizon.ilqr import Options, Solution
-from freehorizon.lqr import LinearPolicy, lqr_terminal
+from freehorizon.lqr import LinearPolicy, NotStabilizableError, lqr_terminal
 from freehorizon.problem import Problem
 
 # ----------------------------------------------------------------------------- terminal policies
+
+
+REST_ITERATIONS = 10  # Gauss-Newton steps of BrakeToRest (the car's motion is linear in a: one suffices)
+REST_STEP_SIZES = (1.0, 0.5, 0.25, 0.125, 0.0625, 0.0)  # each step keeps the best of these fractions (0: stay)
+REST_DAMPING = 1e-10  # Levenberg term, relative to the largest diagonal entry of J'J: a flat input stays put
+
+
+class TerminalPolicyWarning(UserWarning):
+    """A Policy chose its terminal policy itself (:class:`BrakeToRest`); pass ``terminal=`` to choose one."""
 
 
 def lqr_terminal_policy(problem: Problem, x_goal=None, u_goal=None) -> LinearPolicy:
@@ -48,20 +74,106 @@ def lqr_terminal_policy(problem: Problem, x_goal=None, u_goal=None) -> LinearPol
 
     Raises its :class:`~freehorizon.lqr.NotStabilizableError` (a ValueError) where the
     linearization is not stabilizable (the car at rest): pass a nonlinear terminal policy then,
-    e.g. ``Problem(terminal_policy=...)`` or an MPC controller.
+    ``Policy(..., terminal=...)``, ``Problem(terminal_policy=...)``, or :class:`BrakeToRest`.
     """
     return lqr_terminal(problem, x_goal, u_goal).policy
 
 
-def default_terminal(problem: Problem) -> Callable:
-    """``problem.terminal_policy`` when the problem has one, else the LQR policy at the goal.
+_REST_PROGRAMS: dict = {}  # one compiled BrakeToRest program per dynamics function
 
-    The goal is the running cost's ``x_target`` / ``u_target`` (see :func:`freehorizon.lqr.lqr_terminal`);
-    raises a ValueError asking for ``terminal=`` when there is none or no LQR exists.
+
+def _rest_program(f: Callable) -> Callable:
+    """jit of ``(x, u_rest, u_min, u_max) -> u``: Gauss-Newton on r(u) = g(f(x, u)), g(y) = f(y, u_rest) - y."""
+    program = _REST_PROGRAMS.get(f)
+    if program is not None:
+        return program
+
+    def motion(x, u, u_rest):
+        y = f(x, u)
+        return f(y, u_rest) - y
+
+    jac = jax.jacfwd(motion, argnums=1)
+    fractions = jnp.asarray(REST_STEP_SIZES)
+
+    def run(x, u_rest, u_min, u_max):
+        def gauss_newton_step(_, u):
+            r, J = motion(x, u, u_rest), jac(x, u, u_rest)  # r [n], J [n, m]
+            JtJ = J.T @ J
+            mu = REST_DAMPING * (1.0 + jnp.max(jnp.diag(JtJ)))
+            du = -jnp.linalg.solve(JtJ + mu * jnp.eye(u.shape[0]), J.T @ r)
+            tries = jnp.clip(u[None, :] + fractions[:, None] * du[None, :], u_min, u_max)
+            costs = jax.vmap(lambda v: jnp.sum(motion(x, v, u_rest) ** 2))(tries)
+            return tries[jnp.argmin(jnp.where(jnp.isfinite(costs), costs, jnp.inf))]
+
+        return jax.lax.fori_loop(0, REST_ITERATIONS, gauss_newton_step, jnp.clip(u_rest, u_min, u_max))
+
+    program = _REST_PROGRAMS[f] = jax.jit(run)
+    return program
+
+
+@dataclasses.dataclass(frozen=True, eq=False)
+class BrakeToRest:
+    """u = argmin_u |f(f(x, u), u_rest) - f(x, u)|^2 within [u_min, u_max]: come to rest in one step.
+
+    The control after which the state no longer moves under ``u_rest`` (where one step cannot
+    stop it, the least motion). Solved by :data:`REST_ITERATIONS` Gauss-Newton steps from
+    u_rest, each keeping the best of the step fractions :data:`REST_STEP_SIZES`, so u is a pure
+    function of x; an input the motion does not depend on (the car's steering at a stop) stays
+    at u_rest. ``dynamics``: f(x [n], u [m]) -> [n], JAX-traceable; ``u_rest`` [m];
+    ``u_min``, ``u_max`` [m] the box. :meth:`of` builds it for a Problem. ``k`` is ignored.
+    """
+
+    dynamics: Callable
+    u_rest: np.ndarray
+    u_min: np.ndarray
+    u_max: np.ndarray
+
+    @classmethod
+    def of(cls, problem: Problem) -> "BrakeToRest":
+        """For ``problem``: its f and box, u_rest = the running cost's ``u_target`` (else 0) in the box."""
+        u_rest = getattr(problem.running_cost, "u_target", None)
+        u_rest = np.zeros(problem.control_dim) if u_rest is None else np.asarray(u_rest, dtype=np.float64)
+        if u_rest.shape != (problem.control_dim,):
+            u_rest = np.zeros(problem.control_dim)
+        return cls(problem.dynamics, np.clip(u_rest, problem.u_min, problem.u_max), problem.u_min, problem.u_max)
+
+    def __call__(self, x, k=None) -> np.ndarray:
+        program = _rest_program(self.dynamics)
+        return np.asarray(program(jnp.asarray(x, jnp.float64), jnp.asarray(self.u_rest), jnp.asarray(self.u_min),
+                                  jnp.asarray(self.u_max)))
+
+
+_WARNED: set = set()  # (problem name, reason): each default choice is announced once per process
+
+
+def default_terminal(problem: Problem) -> Callable:
+    """``problem.terminal_policy`` when it has one, else the LQR policy at the goal, else :class:`BrakeToRest`.
+
+    The goal is the running cost's ``x_target`` / ``u_target`` (see :func:`freehorizon.lqr.lqr_terminal`).
+    Where no LQR policy exists (its ValueError: a linearization that is not stabilizable, as for
+    every nonholonomic system, no ``x_target``, a goal that is no equilibrium), the policy brakes
+    to rest and a :class:`TerminalPolicyWarning`, once per problem name and reason, says so and
+    names ``terminal=``.
     """
     if problem.terminal_policy is not None:
         return problem.terminal_policy
-    return lqr_terminal_policy(problem)
+    try:
+        return lqr_terminal_policy(problem)
+    except ValueError as exc:
+        rest = BrakeToRest.of(problem)
+        reason = ("its linearization at the goal is not stabilizable" if isinstance(exc, NotStabilizableError)
+                  else str(exc).split(". ")[0].rstrip("."))
+        key = (problem.name, type(exc).__name__, reason)
+        if key not in _WARNED:
+            _WARNED.add(key)
+            warnings.warn(TerminalPolicyWarning(
+                f"Problem {problem.name!r} has no terminal policy and no LQR one ({reason}). After T* the "
+                f"Policy brakes to rest: freehorizon.policy.BrakeToRest, the control after which the state no "
+                f"longer moves under u_rest = {rest.u_rest.tolist()} (on a car: a = -v / dt). To choose "
+                "another, pass `terminal=` (Policy.from_horizon(problem, res, terminal=pi), any u = pi(x, k)) "
+                "or Problem(terminal_policy=pi); add `resolve=Resolve()` to re-solve when x leaves Omega_M."
+            ), stacklevel=3)
+        return rest
 
 
 # ----------------------------------------------------------------------------- the policy
@@ -118,7 +230,8 @@ class Policy:
     Args:
       problem: the Problem the plan solves (its M defines Omega_M for re-solves).
       solution: the FH-OCP :class:`~freehorizon.Solution` at T* (``HorizonResult.solution``).
-      terminal: ``u = terminal(x, k)`` for k >= T*; default :func:`default_terminal`.
+      terminal: ``u = terminal(x, k)`` for k >= T*; default :func:`default_terminal` (the
+        problem's own, the LQR policy, else :class:`BrakeToRest` with a one-time warning).
       resolve: a :class:`Resolve` rule, or None for no re-solve (then the policy is a pure
         function of (x, k)).
       feedback: False drops the gains (u = us[k], open loop).

@@ -8,26 +8,27 @@ from __future__ import annotations
 
 import json
 import os
+import sys
 
 import pytest
 import typer
 from typer.testing import CliRunner
 
 from freehorizon import ilqr, systems
-from freehorizon.cli import app
+from freehorizon.cli import SOLVE_COMMANDS, app
 from freehorizon.commands._common import RESULT, STARTED, comma_list, open_results, rich_progress
 from freehorizon.progress import ProgressEvent
 
 EXPECTED = {
-    "solve": {"car", "fish", "swimmer", "pendulum", "cartpole"},
-    "experiment": {"mpc", "disturbance", "discount", "m-convergence"},
+    "solve": {"car", "fish", "swimmer", "pendulum", "cartpole", "unicycle"},
+    "experiment": {"mpc", "disturbance", "discount", "m-convergence", "limits"},
     "certify": {"car"},
 }
 
 
 def test_every_command_is_registered():
     root = typer.main.get_command(app)
-    assert set(root.commands) == {"list", *EXPECTED}
+    assert {"list", "map", *EXPECTED} <= set(root.commands)
     for group, names in EXPECTED.items():
         assert set(root.commands[group].commands) == names, group
 
@@ -137,6 +138,23 @@ BAD_ARGUMENTS = [
     (["experiment", "m-convergence", "--Ms", "0"], "`--Ms`"),
     (["solve", "fish", "--t-max", "10"], "`--t-max`"),
     (["solve", "swimmer", "--links", "4"], "`--links`"),
+    (["solve", "car", "--x0", "6,-6,1.05"], "`--x0`"),  # 3 numbers for 4 states
+    (["solve", "car", "--x0", "-6,-6,1.05,10,0"], "`--x0`"),  # a leading minus is a value, not an option
+    (["solve", "car", "--x0", "6,-6,nan,10"], "`--x0`"),
+    (["solve", "car", "--x0", "6,-6,inf,10"], "`--x0`"),
+    (["solve", "car", "--x0", "6,-6,north,10"], "`--x0`"),
+    (["solve", "car", "--x0", "6,-6,1,10", "--case", "2"], "`--case`"),
+    (["solve", "car", "--grid-to", "5"], "`--grid-to`"),
+    (["solve", "car", "--grid-to", "200"], "`--grid-to`"),  # beyond --t-max = 150
+    (["solve", "pendulum", "--x0", "1"], "`--x0`"),
+    (["solve", "cartpole", "--x0", "0,0,3.14,nan"], "`--x0`"),
+    (["solve", "unicycle", "--x0", "1,0"], "`--x0`"),
+    (["solve", "unicycle", "--t-max", "0"], "`--t-max`"),
+    (["solve", "car", "--t-max", "abc"], "`--t-max`"),  # click's own usage errors: one line too
+    (["solve", "car", "--case", "one"], "`--case`"),
+    (["solve", "car", "--bogus"], "--bogus"),
+    (["solve", "carr"], "carr"),
+    (["--bogus", "solve", "car"], "--bogus"),
 ]
 
 
@@ -174,10 +192,78 @@ def test_a_folder_of_other_settings_is_refused_before_any_work(tmp_path):
     assert json.loads((out / RESULT).read_text())["settings"]["case"] == 1
 
 
-def test_list_names_the_registered_systems():
+def test_list_names_every_registered_system_with_a_solve_command_that_parses():
     r = _invoke(["list"])
-    assert r.exit_code == 0 and r.stdout.splitlines() == list(systems.names())
-    assert {"car-case1", "car-case2"} <= set(r.stdout.splitlines())
+    assert r.exit_code == 0, r.output
+    rows = [line.split(None, 1) for line in r.stdout.splitlines()]
+    assert [name for name, _ in rows] == list(systems.names())
+    assert set(SOLVE_COMMANDS) == set(systems.names())  # a new system needs its command here
+    for name, command in rows:
+        assert command == f"freehorizon {SOLVE_COMMANDS[name]}"
+        # The command exists and takes these options: parsed (not run) with --help appended.
+        parsed = _invoke([*command.split()[1:], "--help"])
+        assert parsed.exit_code == 0 and "Usage" in parsed.stdout, (command, parsed.output)
+
+
+def test_root_flags_are_accepted_after_the_subcommand(tmp_path):
+    (tmp_path / "file").write_text("")
+    env = {"FREEHORIZON_CACHE_DIR": str(tmp_path / "file")}  # an unusable cache folder: warns when on
+    on = CliRunner().invoke(app, ["list"], env=env)
+    assert on.exit_code == 0 and on.stderr.startswith("warning: compilation cache off")
+    for args in (["list", "--no-cache"], ["--no-cache", "list"]):
+        off = CliRunner().invoke(app, args, env=env)
+        assert off.exit_code == 0 and off.stderr == "" and off.stdout == on.stdout, args
+    # After a subcommand's own options too; the bad --case proves the line was parsed and checked.
+    r = CliRunner().invoke(app, ["solve", "car", "--case", "3", "--no-cache"], env=env)
+    _assert_one_line_error(r, "`--case`")
+
+
+def test_a_usage_error_names_the_commands_help():
+    r = _invoke(["solve", "car", "--t-max", "abc"])
+    _assert_one_line_error(r, "`--t-max`", "integer", "solve car --help`")
+
+
+def test_a_group_without_a_command_still_prints_its_help():
+    r = _invoke(["solve"])
+    assert "Usage" in r.output and "car" in r.output
+
+
+def test_solve_fish_without_the_mujoco_extra_says_how_to_install_it(tmp_path, monkeypatch):
+    monkeypatch.setitem(sys.modules, "dm_control", None)  # find_spec: not installed
+    for args in (["solve", "fish"], ["solve", "swimmer"]):
+        r = _invoke([*args, "--out", str(tmp_path / "out")])
+        _assert_one_line_error(r, 'pip install "freehorizon[mujoco]"', "dm_control")
+        assert not (tmp_path / "out").exists()
+
+
+def test_ctrl_c_leaves_the_car_folder_resumable(tmp_path, monkeypatch):
+    from freehorizon.commands import car as car_command
+
+    def interrupted(*args, **kwargs):
+        raise KeyboardInterrupt
+
+    monkeypatch.setattr(car_command.car_experiment, "run", interrupted)
+    out = tmp_path / "car"
+    r = _invoke(["solve", "car", "--case", "2", "--out", str(out)])
+    assert r.exit_code == 130
+    lines = r.stderr.strip().splitlines()
+    assert len(lines) == 1 and lines[0].startswith("interrupted:") and "rerun" in lines[0], r.stderr
+    assert (out / STARTED).exists() and not (out / RESULT).exists()  # unfinished: the same flags resume
+    open_results(out, {"command": "solve car", "case": 2, "t_max": 150})  # not refused
+
+
+def test_x0_and_grid_to_are_settings_of_the_folder(tmp_path):
+    out = tmp_path / "car"
+    open_results(out, {"command": "solve car", "x0": [6.0, -6.0, 1.0, 10.0], "t_max": 150}).finish({}, [], True, "")
+    traced = ilqr.compile_count()
+    r = _invoke(["solve", "car", "--x0", "6,-6,1.5,10", "--out", str(out)])
+    _assert_one_line_error(r, "`--out`", "x0")
+    r = _invoke(["solve", "car", "--out", str(out)])  # the case's start is another start
+    _assert_one_line_error(r, "`--out`", "case")
+    assert ilqr.compile_count() == traced
+    # grid_to, like t_max, only extends or cuts the checkpointed sweep: given or not, no refusal.
+    open_results(out, {"command": "solve car", "x0": [6.0, -6.0, 1.0, 10.0], "t_max": 150, "grid_to": 60},
+                 may_differ=("t_max", "grid_to"))
 
 
 @pytest.mark.parametrize("args", [["solve", "car", "--help"], ["list"], ["--help"]])

@@ -17,12 +17,14 @@
   and its ``--out`` before it computes anything.
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
+- :func:`parse_x0` parses ``--x0`` ("6,-6,1.05,10"): exactly the state's entries, each finite.
 """
 
 from __future__ import annotations
 
 import contextlib
 import json
+import math
 import os
 import shutil
 import tempfile
@@ -150,9 +152,9 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
     (``result.json``) or an unfinished run (``.started.json``) of other settings, unless
     ``force``: then those markers and the ``checkpoints`` subfolders are removed first. The
     same settings rerun: a complete result is replaced (a note on stderr), an unfinished run
-    resumes from its ``checkpoints``. ``may_differ``: settings whose change is a rerun of the same
-    settings, because the checkpoints handle it (``t_max``: the stored horizons are replayed, the
-    sweep extended). ``settings`` must be JSON values (the command's flags).
+    resumes from its ``checkpoints``. ``may_differ``: settings whose change (or absence on either
+    side) is a rerun of the same settings, because the checkpoints handle it (``t_max``: the stored
+    horizons are replayed, the sweep extended). ``settings`` must be JSON values (the command's flags).
     """
     path = Path(out)
     settings = json.loads(json.dumps(settings))
@@ -170,7 +172,8 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
         stored = _stored_settings(path / marker)
         if stored is None:
             continue
-        stored = {**stored, **{k: settings[k] for k in may_differ if k in stored and k in settings}}
+        stored = {**{k: v for k, v in stored.items() if k not in may_differ},
+                  **{k: settings[k] for k in may_differ if k in settings}}
         if stored != settings and not force:
             changed = ("settings not recorded: another command or version" if "unreadable" in stored else
                        ", ".join(f"{k}: {stored.get(k, '-')!r} -> {settings.get(k, '-')!r}"
@@ -235,3 +238,15 @@ def comma_list(text: str, kind: Callable[[str], T], name: str) -> tuple[T, ...]:
     except ValueError:
         raise ValueError(f"`{name}` must be a comma-separated list of {kind.__name__}; got {text!r}") from None
 
+
+
+def parse_x0(text: str, names: Sequence[str]) -> tuple[float, ...]:
+    """``--x0 "6,-6,1.05,10"`` -> the start, one finite number per state entry ``names``; else a ValueError."""
+    rule = f"be {len(names)} finite numbers {','.join(names)} separated by commas"
+    try:
+        values = tuple(float(v) for v in text.split(","))
+    except ValueError:
+        raise ValueError(f"`--x0` must {rule}; got {text!r}") from None
+    check_arg(len(values) == len(names), "--x0", f"{rule} ({len(values)} given)", text)
+    check_arg(all(math.isfinite(v) for v in values), "--x0", rule, text)
+    return values

@@ -14,11 +14,13 @@ of other flags (``--substeps``, ``--seed-padding``, ``--box`` included) is refus
 which removes its checkpoints. Progress (rich, with ETA) goes to stderr, so ``--json``
 prints exactly one JSON object on stdout (without the plan's ``xs``/``us``, which
 ``result.json`` keeps). Without OpenGL, ``--video`` prints why and the rest of the run is
-unaffected.
+unaffected. Without the MuJoCo extra (``mujoco``, ``dm_control``) a command says, in one line
+with exit code 2 and before any work, to ``pip install "freehorizon[mujoco]"``.
 """
 
 from __future__ import annotations
 
+import importlib.util
 from pathlib import Path
 
 import typer
@@ -30,6 +32,15 @@ from freehorizon.report.serialize import to_jsonable
 
 
 CHECKPOINTS = ("grid", "exact")
+EXTRA_MODULES = ("mujoco", "dm_control")  # the packages of the `mujoco` extra
+
+
+def _require_extra(command: str) -> None:
+    """Raise the one-line ValueError naming the install command when the MuJoCo extra is missing."""
+    missing = [name for name in EXTRA_MODULES if importlib.util.find_spec(name) is None]
+    if missing:
+        raise ValueError(f"`{command}` needs the MuJoCo extra ({', '.join(missing)} not installed): "
+                         'pip install "freehorizon[mujoco]"')
 
 
 def _check(substeps: int, config: SweepConfig, threads: int | None) -> None:
@@ -96,6 +107,7 @@ def solve_fish(
     config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
                          rtol_window=rtol_window, gtol=gtol)
     _check(substeps, config, threads)
+    _require_extra("solve fish")
     folder = _open(Path(out or f"results/fish-case{case}"),
                    {"command": "solve fish", "case": case, "substeps": substeps, "grid_step": grid_step,
                     "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
@@ -128,6 +140,7 @@ def solve_swimmer(
     config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
                          rtol_window=rtol_window, gtol=gtol)
     _check(substeps, config, threads)
+    _require_extra("solve swimmer")
     folder = _open(Path(out or f"results/swimmer{links}"),
                    {"command": "solve swimmer", "links": links, "substeps": substeps, "grid_step": grid_step,
                     "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)

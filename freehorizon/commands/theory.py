@@ -1,7 +1,7 @@
 """CLI: the theory checks (LQR-terminal systems, certificates, M -> 0, the discount).
 
-    freehorizon solve pendulum [--start down|75deg] [--json] [--out DIR]
-    freehorizon solve cartpole [--json] [--out DIR]
+    freehorizon solve pendulum [--start down|75deg] [--x0 THETA,OMEGA] [--json] [--out DIR]
+    freehorizon solve cartpole [--x0 P,V,THETA,OMEGA] [--json] [--out DIR]
     freehorizon certify car --case 1 [--t-max 150] [--warm cold] [--every 5] [--window W] [--json] [--out DIR]
     freehorizon experiment discount [--n-grid 5] [--betas 1,0.999,0.99,0.97,0.95] [--json] [--out DIR]
     freehorizon experiment m-convergence [--cases 1,2] [--t-max 150] [--json] [--out DIR]
@@ -11,7 +11,10 @@ Each maps 1:1 onto one library call (:func:`freehorizon.experiments.theory.syste
 :func:`~freehorizon.experiments.theory.m_convergence_experiment`) and writes a results folder
 (``result.json`` and PNG figures; checked before any work, ``result.json`` written last marks it
 complete: :func:`freehorizon.commands._common.open_results`). Progress goes to stderr;
-``--json`` prints one JSON object on stdout.
+``--json`` prints one JSON object on stdout. ``--x0`` replaces a system's start (one finite
+number per state entry); the sweep is then :func:`~freehorizon.experiments.theory.lqr_sweep` on
+``systems.make(name, x0=...)`` with the LQR of that problem (:func:`freehorizon.lqr.lqr_terminal`),
+and the start is a setting of the folder.
 """
 
 from __future__ import annotations
@@ -23,7 +26,7 @@ import time
 import typer
 
 from freehorizon import certify as certificates
-from freehorizon.commands._common import check_arg, comma_list, open_results, rich_progress
+from freehorizon.commands._common import check_arg, comma_list, open_results, parse_x0, rich_progress
 from freehorizon.experiments import theory as theory_experiment
 from freehorizon.report.plots import theory as theory_plots
 from freehorizon.report.serialize import to_jsonable
@@ -46,11 +49,24 @@ def _timed(result, t0: float) -> dict:
     return {**to_jsonable(result), "wall_s": time.perf_counter() - t0}
 
 
-def _solve_system(name: str, json_out: bool, out, force: bool) -> None:
-    folder = open_results(pathlib.Path(out or f"results/{name}"), {"command": "solve", "system": name}, force=force)
+STATES = {"pendulum": ("theta", "omega"), "cartpole": ("p", "v", "theta", "omega")}
+
+
+def _solve_system(name: str, json_out: bool, out, force: bool, x0: str | None = None) -> None:
+    start = None if x0 is None else parse_x0(x0, STATES[name.split("-")[0]])
+    settings = {"command": "solve", "system": name, **({} if start is None else {"x0": list(start)})}
+    label = name if start is None else f"{name.split('-')[0]}-x0_" + "_".join(f"{v:g}" for v in start)
+    folder = open_results(pathlib.Path(out or f"results/{label}"), settings, force=force)
     t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        sw = theory_experiment.system_sweep(name, progress=progress)
+        if start is None:
+            sw = theory_experiment.system_sweep(name, progress=progress)
+        else:
+            from freehorizon import systems
+            from freehorizon.lqr import lqr_terminal
+
+            problem = systems.make(name, x0=start)
+            sw = theory_experiment.lqr_sweep(problem, lqr_terminal(problem), progress=progress)
     with folder.staged() as staging:
         theory_plots.plot_lqr_sweep([sw], staging / "sweep.png")
     folder.finish(_timed(sw, t0), folder.moved(["sweep.png"]), json_out, _sweep_summary(sw))
@@ -58,22 +74,24 @@ def _solve_system(name: str, json_out: bool, out, force: bool) -> None:
 
 def solve_pendulum(
     start: str = typer.Option("down", help="Start: 'down' (hanging) or '75deg'."),
+    x0: str = typer.Option(None, "--x0", help="Start theta,omega (rad, rad/s; theta = 0 hanging) instead of --start."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/pendulum[-75deg])."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Pendulum swing-up with the LQR terminal cost: T sweep, transfer + LQR tail vs the 150-step reference."""
     check_arg(start in ("down", "75deg"), "--start", "be 'down' or '75deg'", start)
-    _solve_system("pendulum" if start == "down" else f"pendulum-{start}", json_out, out, force)
+    _solve_system("pendulum" if start == "down" else f"pendulum-{start}", json_out, out, force, x0)
 
 
 def solve_cartpole(
+    x0: str = typer.Option(None, "--x0", help="Start p,v,theta,omega (m, m/s, rad, rad/s; theta = pi hanging)."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/cartpole)."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Cart-pole swing-up with the LQR terminal cost: T sweep, transfer + LQR tail vs the 150-step reference."""
-    _solve_system("cartpole", json_out, out, force)
+    _solve_system("cartpole", json_out, out, force, x0)
 
 
 def certify_car(

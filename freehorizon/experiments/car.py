@@ -1,10 +1,14 @@
 """The paper's car experiment (Section V-B, Fig. 2 a-d): T* per case, cost vs T, the reference.
 
 ``run(case)`` returns a frozen :class:`CarExperiment`: the exact first-hitting-time search
-(1-step resolution), the paper's 10-step grid sweep continued to ``T_max`` (the curves past
-T*), and the infinite-horizon reference (horizon 500, no terminal cost). ``as_dict()`` is the
-summary that ``result.json`` holds; with ``checkpoint_dir`` a killed run resumes from its stored
-horizons; ``trajectory_csv`` is the plan at T* as CSV; the figures are
+(1-step resolution), the paper's 10-step grid sweep continued past T* to ``grid_to`` (the
+curves past T*), and the infinite-horizon reference (horizon 500, no terminal cost).
+``x0=`` replaces the case's start. The grid sweep's last horizon is ``grid_to`` (at most
+``T_max``); by default :func:`default_grid_to`: 2 T* rounded up to the grid, at most T_max
+(T_max where the exact search does not reach Omega_M), so the curves show as much past T* as
+before it and a large T_max costs only the exact search. ``as_dict()`` is the summary that
+``result.json`` holds; with ``checkpoint_dir`` a killed (or interrupted) run resumes from its
+stored horizons; ``trajectory_csv`` is the plan at T* as CSV; the figures are
 :mod:`freehorizon.report.plots.car`.
 """
 
@@ -13,24 +17,45 @@ from __future__ import annotations
 import csv
 import dataclasses
 import io
+import math
 import time
 from pathlib import Path
 
-from freehorizon._checks import check_int
+import numpy as np
+
+from freehorizon._checks import as_vector, check_int
 from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
 from freehorizon.ilqr import Options, Solution
-from freehorizon.progress import Progress, report
+from freehorizon.progress import Progress, ProgressEvent, report
 from freehorizon.systems.car import car
+
+GRID_STAGE = "grid sweep"  # the progress stage of the grid sweep (one event per solved horizon)
+
+
+def default_grid_to(T_star: int | None, T_max: int, grid_step: int) -> int:
+    """The grid sweep's last horizon by default: 2 T* rounded up to the grid, at most T_max (T_max without T*)."""
+    if T_star is None:
+        return T_max
+    return min(T_max, grid_step * math.ceil(2 * T_star / grid_step))
 
 
 @dataclasses.dataclass(frozen=True)
 class CarExperiment:
-    case: int
+    case: int | None  # None when ``x0`` gave the start
     exact: HorizonResult
-    grid: HorizonResult  # grid sweep to T_max (not stopped at the hit)
+    grid: HorizonResult  # grid sweep to grid_to (not stopped at the hit)
     T_star_grid: int | None
     reference: Solution
     seconds: dict
+    x0: np.ndarray | None = None  # the start, when not a case's
+    grid_to: int | None = None  # the grid sweep's last horizon asked for
+
+    @property
+    def label(self) -> str:
+        """``case 1`` or ``x0 = (6, -6, 1.05, 10)``, for titles."""
+        if self.x0 is None:
+            return f"case {self.case}"
+        return "x0 = (" + ", ".join(f"{v:g}" for v in self.x0) + ")"
 
     def as_dict(self) -> dict:
         """The summary written to ``result.json`` (plain values; ``to_jsonable`` converts the rest)."""
@@ -38,6 +63,7 @@ class CarExperiment:
         return {
             "system": "car",
             "case": self.case,
+            **({} if self.x0 is None else {"x0": [float(v) for v in self.x0]}),
             "T_star": e.T_star,
             "T_star_grid": self.T_star_grid,
             "J_M": e.J_M,
@@ -49,6 +75,7 @@ class CarExperiment:
             "M": e.M,
             "T_max": e.T_max,
             "per_T": e.table,
+            "grid_to": self.grid_to,
             "per_T_grid": self.grid.table,
             "seconds": self.seconds,
         }
@@ -57,8 +84,10 @@ class CarExperiment:
 def run(
     case: int = 1,
     *,
+    x0=None,
     T_max: int = 150,
     grid_step: int = 10,
+    grid_to: int | None = None,
     reference_T: int = 500,
     accel_max: float | None = None,
     steer_max: float | None = None,
@@ -66,18 +95,32 @@ def run(
     checkpoint_dir=None,
     progress: Progress | None = None,
 ) -> CarExperiment:
-    """The exact search (events of stage "horizon"), the grid sweep ("grid sweep") and the reference.
+    """The reference ("reference"), the exact search ("horizon") and the grid sweep ("grid sweep").
 
-    ``checkpoint_dir``: a folder for the per-T checkpoints of both searches (``exact/``,
-    ``grid/``; :func:`~freehorizon.horizon.first_hitting_time`): a killed run called again with
-    the same arguments replays the stored horizons and returns the identical result (the
-    reference is solved again, deterministically). ``T_max`` must reach the grid's first
-    horizon, ``grid_step``; it is checked before anything is solved. ``accel_max``,
-    ``steer_max``: the actuator limits of :func:`~freehorizon.systems.car.car` (None: unbounded).
+    Each search sends one progress event per solved horizon. ``x0`` [4]: the start (p_x, p_y,
+    theta, v) instead of ``case``'s. ``grid_to``: the grid sweep's last horizon, in
+    [grid_step, T_max]; None: :func:`default_grid_to`. ``checkpoint_dir``: a folder for the
+    per-T checkpoints of both searches (``exact/``, ``grid/``;
+    :func:`~freehorizon.horizon.first_hitting_time`): a run killed or interrupted (Ctrl-C, a
+    KeyboardInterrupt out of any search) and called again with the same arguments replays the
+    stored horizons and returns the identical result (the reference is solved again,
+    deterministically; another ``T_max`` or ``grid_to`` extends or cuts the replayed sweeps).
+    ``T_max`` must reach the grid's first horizon, ``grid_step``; the arguments are checked
+    before anything is solved. ``accel_max``, ``steer_max``: the actuator limits of
+    :func:`~freehorizon.systems.car.car` (None: unbounded).
     """
-    problem = car(case, accel_max=accel_max, steer_max=steer_max)
+    if x0 is not None:
+        x0 = as_vector(x0, "x0", size=4)
+        if not np.all(np.isfinite(x0)):
+            raise ValueError(f"`x0` must be finite (p_x, p_y, theta, v); got {x0.tolist()}")
+    problem = car(case, x0=x0, accel_max=accel_max, steer_max=steer_max)
     check_int(grid_step, "grid_step", min=1)
     check_int(T_max, "T_max", min=grid_step)
+    if grid_to is not None:
+        check_int(grid_to, "grid_to", min=grid_step)
+        if grid_to > T_max:
+            raise ValueError(f"`grid_to` must be <= `T_max` = {T_max} (the grid sweep stays within the search); "
+                             f"got {grid_to}")
     check_int(reference_T, "reference_T", min=1)
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     t0 = time.perf_counter()
@@ -89,20 +132,30 @@ def run(
     exact = first_hitting_time(problem, T_max, reference=reference, options=options,
                                checkpoint_dir=None if folder is None else folder / "exact", progress=progress)
     t2 = time.perf_counter()
-    report(progress, "grid sweep", 0, 1, f"T = {grid_step}, {2 * grid_step}, ... <= {T_max}")
-    grid = first_hitting_time(problem, T_max, rule=Rule(grid_step=grid_step), stop_at_hit=False,
+    last = default_grid_to(exact.T_star, T_max, grid_step) if grid_to is None else grid_to
+    report(progress, GRID_STAGE, 0, last // grid_step, f"T = {grid_step}, {2 * grid_step}, ... <= {last}")
+    grid = first_hitting_time(problem, last, rule=Rule(grid_step=grid_step), stop_at_hit=False,
                               reference=reference, options=options,
-                              checkpoint_dir=None if folder is None else folder / "grid")
+                              checkpoint_dir=None if folder is None else folder / "grid",
+                              progress=None if progress is None else _as_stage(progress, GRID_STAGE))
     t3 = time.perf_counter()
-    report(progress, "grid sweep", 1, 1, f"T* on the grid: {grid.T_star}")
     return CarExperiment(
-        case=case,
+        case=None if x0 is not None else case,
         exact=exact,
         grid=grid,
         T_star_grid=grid.T_star,
         reference=reference,
         seconds={"reference": t1 - t0, "exact_search": t2 - t1, "grid_sweep": t3 - t2},
+        x0=x0,
+        grid_to=last,
     )
+
+
+def _as_stage(progress: Progress, stage: str) -> Progress:
+    """``progress`` receiving a search's events under ``stage`` (its own bar, not the exact search's)."""
+    def renamed(event: ProgressEvent) -> None:
+        progress(dataclasses.replace(event, stage=stage))
+    return renamed
 
 
 def trajectory_csv(exp: CarExperiment) -> str:
