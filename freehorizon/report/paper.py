@@ -162,21 +162,21 @@ PROJECT: dict[str, Reference] = {
     "theory case 2: J^M at M = 0.1 (cold rule)": _cost(4.8053, _THEORY, 5),
     **{f"discount 5x5 starts, T_max = 120, beta = {b:g}: starts reaching Omega_M": _doc(v, _THEORY)
        for b, v in ((1.0, 17), (0.999, 17), (0.99, 17), (0.97, 13), (0.95, 9))},
-    "fish case 1: T* (1-step)": _doc(142, _MUJOCO, known=UNCONVERGED),
-    "fish case 1: T* (grid)": _doc(150, _MUJOCO, known=UNCONVERGED),
-    "fish case 1: J^M": _cost(53.53, _MUJOCO, 4, known=UNCONVERGED),
-    "fish case 2: T* (1-step)": _doc(954, _MUJOCO, known=UNCONVERGED),
-    "fish case 2: T* (grid)": _doc(1000, _MUJOCO, known=UNCONVERGED),
-    "fish case 2: J^M": _cost(1045.29, _MUJOCO, 6, known=UNCONVERGED),
-    "swimmer6: T* (grid)": _doc(3000, _MUJOCO, known=UNCONVERGED),
-    "swimmer6: T* (1-step)": _doc(2901, _MUJOCO, known=UNCONVERGED),
+    "fish case 1 (grid 25, 30 iterations): T* (1-step)": _doc(142, _MUJOCO, known=UNCONVERGED),
+    "fish case 1 (grid 25, 30 iterations): T* (grid)": _doc(150, _MUJOCO, known=UNCONVERGED),
+    "fish case 1 (grid 25, 30 iterations): J^M": _cost(53.53, _MUJOCO, 4, known=UNCONVERGED),
+    "fish case 2 (grid 50, 20 iterations): T* (1-step)": _doc(954, _MUJOCO, known=UNCONVERGED),
+    "fish case 2 (grid 50, 20 iterations): T* (grid)": _doc(1000, _MUJOCO, known=UNCONVERGED),
+    "fish case 2 (grid 50, 20 iterations): J^M": _cost(1045.29, _MUJOCO, 6, known=UNCONVERGED),
+    "swimmer6 (grid 100, 30 iterations): T* (grid)": _doc(3000, _MUJOCO, known=UNCONVERGED),
+    "swimmer6 (grid 100, 30 iterations): T* (1-step)": _doc(2901, _MUJOCO, known=UNCONVERGED),
     "fish case 1 without phi, T = 400: ends in Omega_M": Reference(True, _MUJOCO, kind="same", why_tol="a yes/no claim"),
     **{f"limits case 1, {name}: J^M does not fall as the limit tightens": Reference(
         True, "freehorizon/experiments/limits.py: a tighter box cannot lower the global optimum", kind="same",
         why_tol="a yes/no claim", known="the search returns local optima, which need not be ordered as the "
                                         "global optima are (freehorizon/experiments/limits.py)")
        for name in ("steer", "accel")},
-    "swimmer3: reaches Omega_M by T_max": Reference(False, _MUJOCO, kind="same", why_tol="a yes/no claim",
+    "swimmer3 (grid 100, 30 iterations): reaches Omega_M by T = 1500": Reference(False, _MUJOCO, kind="same", why_tol="a yes/no claim",
                                                     known=UNCONVERGED),
 }
 

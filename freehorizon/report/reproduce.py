@@ -352,8 +352,8 @@ def _run_disturbance(quick: bool, out, progress: Progress | None) -> PartResult:
 
 def _theory_config(quick: bool) -> dict:
     if quick:
-        return {"systems": ["pendulum"], "Ts": [5, 10, 15], "T_ref": 50, "m_cases": [2], "Ms": [0.3, 0.1],
-                "m_T_max": 45, "m_T_ref": 200, "betas": [1.0, 0.95], "n_grid": 2, "discount_T_max": 40}
+        return {"systems": ["pendulum"], "Ts": [5, 10, 15], "T_ref": 150, "m_cases": [2], "Ms": [0.3, 0.1],
+                "m_T_max": 40, "m_T_ref": 200, "betas": [1.0, 0.95], "n_grid": 3, "discount_T_max": 40}
     from freehorizon.experiments.theory import DEFAULT_BETAS, DEFAULT_MS
 
     return {"systems": ["pendulum", "pendulum-75deg", "cartpole"], "Ts": [5, 10, 15, 20, 25, 30, 40, 50, 60, 80, 100,
@@ -419,7 +419,7 @@ def _run_theory(quick: bool, out, progress: Progress | None) -> PartResult:
 
 def _limits_config(quick: bool) -> dict:
     if quick:
-        return {"runs": [[2, "steer", [0.0001]]], "T_max": 60}
+        return {"runs": [[2, "steer", [0.0001]]], "T_max": 40}
     from freehorizon.experiments.limits import DEFAULT_LIMITS
 
     return {"runs": [[1, "steer", list(DEFAULT_LIMITS["steer"])], [1, "accel", list(DEFAULT_LIMITS["accel"])]],
@@ -486,7 +486,9 @@ def _sweep_step(system_of, config, out, step: str):
     return compute
 
 
-def _mujoco_rows(name: str, d: dict) -> list[Row]:
+def _mujoco_rows(name: str, config: dict, d: dict) -> list[Row]:
+    """T* of both passes and J^M, named with the settings that define them (grid step, iteration budget)."""
+    name = f"{name} (grid {config['grid_step']}, {config['max_iter']} iterations)"
     return _rows((f"{name}: T* (grid)", d["T_grid"]), (f"{name}: T* (1-step)", d["T_star"]), (f"{name}: J^M", d["J_M"]))
 
 
@@ -499,7 +501,7 @@ def _run_fish(quick: bool, out, progress: Progress | None) -> PartResult:
     for case, config in cfg["cases"].items():
         d = steps(f"case{case}", _sweep_step(lambda case=case: fish(int(case), substeps=cfg["substeps"]), config, out,
                                              f"case{case}"))
-        rows += _mujoco_rows(f"fish case {case}", d)
+        rows += _mujoco_rows(f"fish case {case}", config, d)
     if cfg["no_terminal_cost"] is not None:
         from freehorizon.experiments.mujoco import no_terminal_cost
 
@@ -529,8 +531,9 @@ def _run_swimmer(quick: bool, out, progress: Progress | None) -> PartResult:
     for links, config in cfg["links"].items():
         d = steps(f"swimmer{links}", _sweep_step(lambda links=links: swimmer(int(links)), config, out,
                                                  f"swimmer{links}"))
-        rows += _mujoco_rows(f"swimmer{links}", d)
-        rows += _rows((f"swimmer{links}: reaches Omega_M by T_max", d["T_grid"] is not None))
+        rows += _mujoco_rows(f"swimmer{links}", config, d)
+        rows += _rows((f"swimmer{links} (grid {config['grid_step']}, {config['max_iter']} iterations): reaches "
+                       f"Omega_M by T = {config['T_max']}", d["T_grid"] is not None))
     notes = ("dm_control's swimmers, the nose to the XML's target; zero padding of warm starts (the authors' rule), "
              "30 iterations per horizon (docs/mujoco.md).",)
     return steps.result("MuJoCo swimmers, 3 and 6 links (this project)", quick, rows, notes)

@@ -1,0 +1,195 @@
+"""`freehorizon reproduce`: the verdict rules, the report's structure, resuming and skipping, bad flags.
+
+The fast CLI test runs ``--quick --only car,theory`` once into a temporary folder (about a minute on
+2 cores, compilation included) and checks the report: one section per part, every row with the
+paper's (or documented) number, ours, the ratio ours / reference and a verdict, the HTML with its
+figures embedded; a rerun runs no part; a part with a deleted step resumes at that step only.
+"""
+
+from __future__ import annotations
+
+import base64
+import dataclasses
+import json
+import re
+
+import pytest
+from typer.testing import CliRunner
+
+from freehorizon.cli import app
+from freehorizon.report import paper
+from freehorizon.report import reproduce as rp
+
+runner = CliRunner()
+PNG = b"\x89PNG\r\n\x1a\n"
+
+
+# ----------------------------------------------------------------------------- the verdict rules
+
+
+@pytest.fixture
+def refs(monkeypatch):
+    table = {
+        "exact": paper.Reference(80, "test"),
+        "one per cent": paper.Reference(100.0, "test", tol=1e-2, known="a documented reason"),
+        "above": paper.Reference(1.0, "test", kind="above", tol=1e-3),
+        "below": paper.Reference(1.0, "test", kind="below"),
+        "claim": paper.Reference(False, "test", kind="same"),
+    }
+    for key, ref in table.items():
+        monkeypatch.setitem(paper.PAPER, key, ref)
+    monkeypatch.setitem(paper.PROJECT, "exact", paper.Reference(81, "docs"))
+    return table
+
+
+def _verdict(quantity, ours):
+    (row,) = rp.compare(quantity, ours)[:1]
+    return row
+
+
+def test_verdicts_follow_each_references_rule(refs):
+    assert _verdict("exact", 80).verdict == "reproduced"
+    assert _verdict("exact", 81).verdict == "differs"
+    assert _verdict("one per cent", 100.99).verdict == "reproduced"
+    row = _verdict("one per cent", 101.01)
+    assert row.verdict == "differs" and "a documented reason" in row.why
+    assert row.ratio == pytest.approx(1.0101)
+    assert _verdict("above", 1.002).verdict == "reproduced"
+    assert _verdict("above", 1.0005).verdict == "differs"  # within the tolerance is not "costlier"
+    assert _verdict("below", 0.5).verdict == "reproduced" and _verdict("below", 1.0).verdict == "differs"
+    assert _verdict("claim", False).verdict == "reproduced" and _verdict("claim", False).ratio is None
+    assert _verdict("claim", True).verdict == "differs"
+    missing = _verdict("exact", None)
+    assert missing.verdict == "differs" and "not obtained" in missing.why and missing.ratio is None
+    (new,) = rp.compare("no such quantity", 3.0)
+    assert new.verdict == "new" and new.reference is None and new.ratio is None
+
+
+def test_a_quantity_with_a_paper_and_a_documented_value_gets_a_row_for_each(refs):
+    paper_row, docs_row = rp.compare("exact", 81)
+    assert (paper_row.source, paper_row.verdict) == ("test", "differs")
+    assert (docs_row.source, docs_row.verdict) == ("docs", "reproduced")
+
+
+def test_a_reference_rule_is_checked_when_it_is_made():
+    with pytest.raises(ValueError, match="`kind`"):
+        paper.Reference(1.0, "x", kind="close")
+    with pytest.raises(ValueError, match="`value`"):
+        paper.Reference(0.0, "x")  # a ratio to zero
+    with pytest.raises(ValueError, match="`tol`"):
+        paper.Reference(1.0, "x", tol=-1.0)
+
+
+def test_the_papers_table_ii_and_t_star_are_exact():
+    for case, row in ((1, (80, 70, 130, 130)), (2, (40, 60, 90, 90))):
+        for policy, value in zip(("ours", "MPC-20", "MPC-40", "MPC-80"), row):
+            ref = paper.PAPER[f"mpc case {case}: {policy} transfer time (10-step grid)"]
+            assert (ref.value, ref.kind, ref.tol) == (value, "equal", 0.0) and "Table II" in ref.source
+    assert paper.PAPER["car case 1: T* (10-step grid)"].value == 80
+
+
+# ----------------------------------------------------------------------------- the command
+
+
+def test_bad_only_is_a_one_line_error(tmp_path):
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,nope", "--out", str(tmp_path / "r")])
+    assert res.exit_code == 2
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and "`--only`" in lines[0] and "nope" in lines[0]
+    assert not (tmp_path / "r").exists() or not any((tmp_path / "r").iterdir())
+
+
+def test_out_that_is_a_file_is_refused_before_any_work(tmp_path):
+    (tmp_path / "file").write_text("x")
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--out", str(tmp_path / "file")])
+    assert res.exit_code == 2 and "`--out`" in res.output
+
+
+def _sections(md: str) -> dict[str, str]:
+    parts = re.split(r"^## (\S+)$", md, flags=re.M)
+    return dict(zip(parts[1::2], parts[2::2]))
+
+
+def _table_rows(section: str) -> list[list[str]]:
+    lines = [ln for ln in section.splitlines() if ln.startswith("| ") and not ln.startswith("| quantity")]
+    return [[c.strip() for c in re.split(r"(?<!\\)\|", ln)[1:-1]] for ln in lines]
+
+
+@pytest.fixture(scope="module")
+def quick_run(tmp_path_factory):
+    out = tmp_path_factory.mktemp("reproduce")
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,theory", "--out", str(out)])
+    assert res.exit_code == 0, res.output
+    return out
+
+
+def test_quick_report_has_a_section_per_part_and_complete_rows(quick_run):
+    md = (quick_run / "report.md").read_text()
+    sections = _sections(md)
+    assert list(sections) == ["car", "theory"]
+    for name, body in sections.items():
+        rows = _table_rows(body)
+        assert rows, name
+        for quantity, reference, source, ours, ratio, verdict, why in rows:
+            assert verdict in rp.VERDICTS and why
+            if verdict == "new":
+                assert (reference, ratio) == ("-", "-")
+            elif ratio != "-":  # the ratio is ours / the reference
+                assert float(ratio) == pytest.approx(float(ours) / float(reference), rel=1e-5)
+        stored = json.loads((quick_run / name / "result.json").read_text())
+        assert len(stored["rows"]) == len(rows)
+    # car case 2 is the paper's case whose T* the quick run does reach: the grid value is the paper's 40
+    car_rows = {r[0]: r for r in _table_rows(sections["car"])}
+    assert car_rows["car case 2: T* (10-step grid)"][5] == "reproduced"
+
+
+def test_quick_report_html_embeds_every_figure(quick_run):
+    md = (quick_run / "report.md").read_text()
+    page = (quick_run / "report.html").read_text()
+    linked = re.findall(r"!\[[^\]]*\]\(([^)]+)\)", md)
+    embedded = re.findall(r"src='data:image/png;base64,([^']+)'", page)
+    assert linked and len(embedded) == len(linked)
+    for path, data in zip(linked, embedded):
+        assert base64.b64decode(data) == (quick_run / path).read_bytes()
+        assert base64.b64decode(data).startswith(PNG)
+    assert "src='car/" not in page and "src='theory/" not in page  # nothing outside the file
+
+
+def test_rerun_skips_every_finished_part(quick_run, monkeypatch):
+    def boom(*args, **kwargs):
+        raise AssertionError("a finished part ran again")
+
+    monkeypatch.setattr(rp, "PARTS", {k: dataclasses.replace(p, run=boom) for k, p in rp.PARTS.items()})
+    before = {p: p.stat().st_mtime_ns for p in quick_run.glob("*/result.json")}
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,theory", "--out", str(quick_run)])
+    assert res.exit_code == 0, res.output
+    assert "car: complete" in res.output and "theory: complete" in res.output
+    assert {p: p.stat().st_mtime_ns for p in quick_run.glob("*/result.json")} == before
+    assert list(_sections((quick_run / "report.md").read_text())) == ["car", "theory"]
+
+
+def test_an_unfinished_part_resumes_at_its_first_unfinished_step(quick_run, monkeypatch):
+    from freehorizon.experiments import theory as theory_experiment
+
+    rows_before = json.loads((quick_run / "theory" / "result.json").read_text())["rows"]
+    (quick_run / "theory" / "result.json").unlink()
+    (quick_run / "theory" / rp.STEPS / "discount.json").unlink()
+
+    def boom(*args, **kwargs):
+        raise AssertionError("a finished step ran again")
+
+    monkeypatch.setattr(theory_experiment, "system_sweep", boom)
+    monkeypatch.setattr(theory_experiment, "m_convergence_experiment", boom)
+    calls = []
+    discount = theory_experiment.discount_experiment
+    monkeypatch.setattr(theory_experiment, "discount_experiment", lambda *a, **k: calls.append(1) or discount(*a, **k))
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "theory", "--out", str(quick_run)])
+    assert res.exit_code == 0, res.output
+    assert calls == [1]
+    assert json.loads((quick_run / "theory" / "result.json").read_text())["rows"] == rows_before
+    assert list(_sections((quick_run / "report.md").read_text())) == ["car", "theory"]  # car is still reported
+
+
+def test_a_folder_of_other_settings_is_refused_without_force(quick_run):
+    res = runner.invoke(app, ["reproduce", "--only", "car", "--out", str(quick_run)])  # the full run's settings
+    assert res.exit_code == 2 and "`--out`" in res.output and "`--force`" in res.output
