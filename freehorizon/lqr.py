@@ -15,10 +15,19 @@ whose solution is ``w = -K e`` with value ``e'Pe``; P solves the discrete algebr
 equation of ``(sqrt(beta) A, sqrt(beta) B, Q, R, N')`` (:func:`scipy.linalg.solve_discrete_are`)
 and ``K = (R + beta B'PB)^-1 (beta B'PA + N)``. So
 
-    phi(x) = (x - x_goal)' P (x - x_goal)         (:attr:`LQRTerminal.terminal_cost`)
-    pi(x)  = u_goal - K (x - x_goal)              (:attr:`LQRTerminal.policy`)
+    phi(x) = e(x)' P e(x)         (:attr:`LQRTerminal.terminal_cost`)
+    pi(x)  = u_goal - K e(x)      (:attr:`LQRTerminal.policy`)
+    e(x)   = x - x_goal, with the angles at ``wrap`` reduced to [-pi, pi] (:func:`costs.state_error`)
 
-phi is ``costs.quadratic_terminal_cost(2 P, x_goal)`` (``0.5 e'(2P)e``, the 1/2 convention of
+An angle is wrapped in phi and pi exactly where the running cost wraps it (``c.wrap``; the
+cart-pole's pole angle), so a state a full turn from the goal is at the goal: phi = 0 there and
+pi drives it to that copy of the goal. The wrap does not change the expansion: e(x) = x - x_goal
+on (-pi, pi) bit for bit, with the plain derivatives, and phi and pi are smooth except on the
+ridge where a wrapped angle is pi from the goal (there e jumps from pi to -pi: phi is
+continuous with a kink, pi jumps by 2 pi K[:, i]), far outside any terminal set phi <= M the
+linearization is valid in.
+
+phi is ``costs.quadratic_terminal_cost(2 P, x_goal, wrap=wrap)`` (``0.5 e'(2P)e``, the 1/2 convention of
 :mod:`freehorizon.costs`) and pi a :class:`LinearPolicy`; both are registered JAX pytrees, so a
 new (A, B, Q, R) passes its matrices to the compiled solver as data and compiles nothing new.
 
@@ -43,7 +52,7 @@ import numpy as np
 import scipy.linalg
 
 from freehorizon._checks import as_vector, check_beta
-from freehorizon.costs import QuadraticTerminalCost, quadratic_terminal_cost
+from freehorizon.costs import QuadraticTerminalCost, check_wrap, quadratic_terminal_cost, state_error
 from freehorizon.problem import Problem
 
 UNIT_CIRCLE_MARGIN = 1e-12  # |sqrt(beta) lambda| >= 1 - this counts as on or outside the unit circle
@@ -59,18 +68,20 @@ class NotStabilizableError(ValueError):
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
 class LinearPolicy:
-    """u = pi(x, k) = u_goal - K (x - x_goal) for every k; K [m, n], x_goal [n], u_goal [m].
+    """u = pi(x, k) = u_goal - K e(x) for every k; K [m, n], x_goal [n], u_goal [m].
 
-    NumPy in, NumPy out; JAX-traceable (a pytree: its arrays are data under ``jax.jit``). ``k``
-    is accepted so the policy fits ``u = policy(x, k)`` and ignored.
+    e(x) = x - x_goal with the angles at ``wrap`` reduced to [-pi, pi] (:func:`costs.state_error`).
+    NumPy in, NumPy out; JAX-traceable (a pytree: its arrays are data under ``jax.jit``, ``wrap``
+    is structure). ``k`` is accepted so the policy fits ``u = policy(x, k)`` and ignored.
     """
 
     K: np.ndarray
     x_goal: np.ndarray
     u_goal: np.ndarray
+    wrap: tuple[int, ...] = dataclasses.field(default=(), metadata={"static": True})
 
     def __call__(self, x, k=None):
-        return self.u_goal - self.K @ (x - self.x_goal)
+        return self.u_goal - self.K @ state_error(x, self.x_goal, self.wrap)
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -79,7 +90,8 @@ class LQRTerminal:
 
     A [n, n], B [n, m], Q [n, n], R [m, m], N [m, n]: the linear-quadratic model; P [n, n] the
     DARE solution, K [m, n] the gain, closed_loop_eigenvalues [n] those of A - B K (all inside
-    the unit circle, scaled by sqrt(beta)). ``terminal_cost`` is phi, ``policy`` is pi.
+    the unit circle, scaled by sqrt(beta)). ``terminal_cost`` is phi, ``policy`` is pi; ``wrap``
+    the state indices whose error both wrap to [-pi, pi].
     """
 
     A: np.ndarray
@@ -92,6 +104,7 @@ class LQRTerminal:
     x_goal: np.ndarray
     u_goal: np.ndarray
     beta: float
+    wrap: tuple[int, ...]
     closed_loop_eigenvalues: np.ndarray
     terminal_cost: QuadraticTerminalCost
     policy: LinearPolicy
@@ -160,7 +173,8 @@ def _expansion(problem: Problem, x_goal: np.ndarray, u_goal: np.ndarray):
     return A, B, Q, N, R
 
 
-def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | None = None) -> LQRTerminal:
+def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | None = None,
+                 wrap=None) -> LQRTerminal:
     """Linearize ``problem`` at ``(x_goal, u_goal)`` and return its LQR terminal ingredients.
 
     Args:
@@ -168,6 +182,8 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
       x_goal: the goal state [n]; default ``problem.running_cost.x_target``.
       u_goal: the goal control [m]; default ``problem.running_cost.u_target`` or zeros.
       beta: the discount of the LQR problem; default ``problem.beta``.
+      wrap: state indices (angles) whose error phi and pi wrap to [-pi, pi]; default the running
+        cost's ``wrap`` (``()`` for a running cost without one).
 
     Raises:
       ValueError: if (x_goal, u_goal) is not an equilibrium of f or not a stationary point of c.
@@ -176,6 +192,7 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
     """
     x_goal, u_goal = _default_goal(problem, x_goal, u_goal)
     beta = problem.beta if beta is None else check_beta(beta)
+    wrap = check_wrap(getattr(problem.running_cost, "wrap", ()) if wrap is None else wrap, problem.state_dim)
     A, B, Q, N, R = _expansion(problem, x_goal, u_goal)
     bad = uncontrollable_modes(A, B, beta=beta)
     if bad:
@@ -202,9 +219,9 @@ def lqr_terminal(problem: Problem, x_goal=None, u_goal=None, *, beta: float | No
     P = 0.5 * (P + P.T)
     K = np.linalg.solve(R + beta * B.T @ P @ B, beta * B.T @ P @ A + N)
     return LQRTerminal(
-        A=A, B=B, Q=Q, R=R, N=N, P=P, K=K, x_goal=x_goal, u_goal=u_goal, beta=beta,
+        A=A, B=B, Q=Q, R=R, N=N, P=P, K=K, x_goal=x_goal, u_goal=u_goal, beta=beta, wrap=wrap,
         closed_loop_eigenvalues=np.linalg.eigvals(A - B @ K),
-        terminal_cost=quadratic_terminal_cost(2.0 * P, x_goal),
-        policy=LinearPolicy(K, x_goal, u_goal),
+        terminal_cost=quadratic_terminal_cost(2.0 * P, x_goal, wrap=wrap),
+        policy=LinearPolicy(K, x_goal, u_goal, wrap),
         problem_name=problem.name,
     )

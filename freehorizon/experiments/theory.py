@@ -139,16 +139,24 @@ def lqr_sweep(
                     J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M)
 
 
-def system_sweep(name: str, **kwargs) -> LQRSweep:
-    """:func:`lqr_sweep` on a registered LQR-terminal system: "pendulum", "pendulum-75deg", "cartpole"."""
+def system_sweep(name: str, *, wrap: bool = True, **kwargs) -> LQRSweep:
+    """:func:`lqr_sweep` on a registered LQR-terminal system: "pendulum", "pendulum-75deg", "cartpole".
+
+    ``wrap``: the systems' angle error wrapped to [-pi, pi] in c, phi and the LQR tail (their
+    default, as the authors' code) or, with ``wrap=False``, the plain error (for comparison).
+    """
     from freehorizon import systems
     from freehorizon.systems import cartpole, pendulum
 
     if name not in ("pendulum", "pendulum-75deg", "cartpole"):
         raise ValueError(f"`name` must be 'pendulum', 'pendulum-75deg' or 'cartpole'; got {name!r}")
-    problem = systems.make(name)
-    lqr = cartpole.cartpole_lqr(problem.beta) if name == "cartpole" else pendulum.pendulum_lqr(problem.beta)
-    return lqr_sweep(problem, lqr, **kwargs)
+    if wrap:
+        problem = systems.make(name)
+    else:
+        problem = cartpole.cartpole(wrap=False) if name == "cartpole" else pendulum.pendulum(
+            name.removeprefix("pendulum-") if "-" in name else "down", wrap=False)
+    module = cartpole.cartpole_lqr if name == "cartpole" else pendulum.pendulum_lqr
+    return lqr_sweep(problem, module(problem.beta, wrap=wrap), **kwargs)
 
 
 # ----------------------------------------------------------------------------- 2. M -> 0

@@ -5,8 +5,16 @@ authors' public code, with their sources in docs/parameters.md).
     theta' = omega,   omega' = -(g / l) sin(theta) + u / (m l^2)      (point mass, no friction)
     m = 0.5 kg, l = 0.5 m, g = 9.81 m/s^2; discretized by one classical RK4 step per dt = 0.1 s,
     u held over dt.
-    c(x, u) = 0.5 e'Qe + 0.5 u'Ru,  e = x - (pi, 0),  Q = I, R = 2
-    phi = the LQR cost-to-go of the linearization at the upright goal (:mod:`freehorizon.lqr`)
+    c(x, u) = 0.5 e'Qe + 0.5 u'Ru,  e = (wrap_angle(theta - pi), omega),  Q = I, R = 2
+    wrap_angle(d) = atan2(sin d, cos d) in [-pi, pi]
+    phi(x) = e'Pe, pi(x) = -K e: the LQR cost-to-go and policy of the linearization at the
+    upright goal (:mod:`freehorizon.lqr`), with the same wrapped e
+
+The angle's error is wrapped, as the cart-pole's in the authors' code: theta = -pi and 3 pi are
+upright too, so the swing-up may lift the pendulum either way round. ``wrap=False`` gives the
+plain error e = x - (pi, 0), for comparison. With the wrap, c, phi and pi are smooth except on
+the ridge theta = 0 (mod 2 pi), hanging, where the error jumps from -pi to pi; the start
+``"down"`` lies on it.
 
 Starts: ``start="down"`` x0 = (0, 0) (hanging), ``start="75deg"`` x0 = (75 deg, 0) (at rest,
 75 degrees from hanging: our reading of the predecessor's "second start at 75 degrees").
@@ -31,6 +39,7 @@ DT = 0.1
 GOAL = np.array([np.pi, 0.0])
 Q = np.eye(2)
 R = np.array([[2.0]])
+THETA = 0  # the index of the angle, the state entry whose error wraps
 M = 0.01
 STARTS = {"down": np.array([0.0, 0.0]), "75deg": np.array([np.deg2rad(75.0), 0.0])}
 
@@ -42,22 +51,35 @@ def pendulum_ode(x, u, mass: float = MASS, length: float = LENGTH, gravity: floa
 
 
 pendulum_dynamics = rk4(pendulum_ode, DT)
-pendulum_running_cost = quadratic_running_cost(Q, R, GOAL)
+pendulum_running_cost = quadratic_running_cost(Q, R, GOAL, wrap=(THETA,))
+pendulum_running_cost_unwrapped = quadratic_running_cost(Q, R, GOAL)
 
 
-def pendulum_lqr(beta: float = 1.0) -> LQRTerminal:
-    """The LQR terminal ingredients at the upright goal (phi is a pytree: every beta shares one program)."""
-    base = Problem(pendulum_dynamics, pendulum_running_cost, zero_terminal_cost, GOAL, control_dim=1, M=M, beta=beta,
+def _running_cost(wrap: bool):
+    if not isinstance(wrap, (bool, np.bool_)):
+        raise TypeError(f"`wrap` must be True (the wrapped angle error) or False (the plain one); got {wrap!r}")
+    return pendulum_running_cost if wrap else pendulum_running_cost_unwrapped
+
+
+def pendulum_lqr(beta: float = 1.0, *, wrap: bool = True) -> LQRTerminal:
+    """The LQR terminal ingredients at the upright goal (phi is a pytree: every beta shares one program).
+
+    ``wrap``: phi and pi wrap the angle's error as the running cost does (default) or not.
+    """
+    base = Problem(pendulum_dynamics, _running_cost(wrap), zero_terminal_cost, GOAL, control_dim=1, M=M, beta=beta,
                    name="pendulum")
     return lqr_terminal(base, GOAL, np.zeros(1))
 
 
-def pendulum(start: str = "down", *, x0=None, M: float = M, beta: float = 1.0) -> Problem:
-    """The pendulum swing-up with the LQR terminal cost; ``start`` is "down" or "75deg"."""
+def pendulum(start: str = "down", *, x0=None, M: float = M, beta: float = 1.0, wrap: bool = True) -> Problem:
+    """The pendulum swing-up with the LQR terminal cost; ``start`` is "down" or "75deg";
+    ``wrap=False``: the plain angle error in c and phi."""
     if x0 is None:
         if start not in STARTS:
             raise ValueError(f"`start` must be one of {sorted(STARTS)}; got {start!r}")
         x0 = STARTS[start]
     name = "pendulum" if start == "down" else f"pendulum-{start}"
-    return Problem(pendulum_dynamics, pendulum_running_cost, pendulum_lqr(float(beta)).terminal_cost, x0,
+    if not wrap:
+        name += "-unwrapped"
+    return Problem(pendulum_dynamics, _running_cost(wrap), pendulum_lqr(float(beta), wrap=wrap).terminal_cost, x0,
                    control_dim=1, M=M, beta=beta, name=name)
