@@ -73,6 +73,7 @@ nav:
   - MPC and the closed loop: mpc.md
   - MuJoCo systems: mujoco.md
   - Guarantees: guarantees.md
+  - Architecture: architecture.md
   - Parameters: parameters.md
   - Benchmark log: benchmarks.md
   - Design decisions: decisions.md
