@@ -96,7 +96,8 @@ class Problem:
       name: a label used in reports.
       terminal_policy: ``u = terminal_policy(x, k)``, a policy that keeps x in Omega_M after the
         plan ends (the system's own, e.g. the car's brake); None: the LQR policy at the goal
-        (:func:`freehorizon.policy.lqr_terminal_policy`).
+        (:func:`freehorizon.policy.lqr_terminal_policy`), else, where no LQR policy exists,
+        ``freehorizon.policy.BrakeToRest`` with a one-time warning naming ``terminal=``.
       starts: the system's own initial guesses for the restart horizons of a search
         (:mod:`freehorizon.horizon.starts` values, e.g. the car's hard steers); a Rule tries
         them after its own starts (``Rule(system_starts=False)`` leaves them out).
