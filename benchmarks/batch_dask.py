@@ -64,19 +64,23 @@ def _warm(system, x0s, T_max, rule, options):
 
 def run_on(workers: int, system, spec: GridSpec, *, T_max: int, rule: Rule, chunk_size: int) -> dict:
     """The map on a fresh LocalCluster of ``workers`` processes: warm-up, then the timed run."""
-    from distributed import Client
+    from distributed import Client, get_task_stream
 
     x0s = spec.starts()
     with local_cluster(workers) as cluster, Client(cluster) as client:
         t = time.perf_counter()
         warm = client.run(_warm, system, np.vstack([x0s[:chunk_size], FAR]), T_max, rule, None)
         warm_s = time.perf_counter() - t
+        cpu0 = client.run(time.process_time)
         t = time.perf_counter()
-        result = first_hitting_times(system, None, T_max, grid=spec, rule=rule, executor=Dask(client),
-                                     chunk_size=chunk_size)
+        with get_task_stream(client) as stream:
+            result = first_hitting_times(system, None, T_max, grid=spec, rule=rule, executor=Dask(client),
+                                         chunk_size=chunk_size)
         seconds = time.perf_counter() - t
+        cpu1 = client.run(time.process_time)
+    busy = sum(p["stop"] - p["start"] for task in stream.data for p in task["startstops"] if p["action"] == "compute")
     return {"workers": workers, "seconds": seconds, "warm_s": warm_s, "warm_worker_s": sorted(warm.values()),
-            "result": result}
+            "task_s": busy, "cpu_s": sum(cpu1[a] - cpu0[a] for a in cpu1), "result": result}
 
 
 def main(argv=None, *, results: Path = RESULTS) -> dict:
@@ -105,13 +109,14 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
                    for f in ("T_star", "J_M", "phi_T_star", "status", "iterations"))
         equal &= same
         rows.append([r["workers"], r["seconds"], len(r["result"]) / r["seconds"], base["seconds"] / r["seconds"],
-                     r["warm_s"], "yes" if same else "NO"])
+                     r["task_s"], r["cpu_s"], r["warm_s"], "yes" if same else "NO"])
     N = len(base["result"])
     chunks = -(-N // args.chunk_size)
     counts = base["result"].counts()
     speedup = base["seconds"] / runs[-1]["seconds"] if len(runs) > 1 else float("nan")
     table = markdown_table(["workers", "map wall (s)", "starts / s", f"speed-up vs {base['workers']}",
-                            "warm-up (s, compile)", f"map equal to {base['workers']} worker"], rows)
+                            "task wall, summed (s)", "worker CPU (s)", "warm-up (s, compile)",
+                            f"map equal to {base['workers']} worker"], rows)
     notes = [
         f"{N} car starts on a {spec.shape[0]} x {spec.shape[1]} grid (p_x in {list(X_RANGE)}, p_y in "
         f"{list(Y_RANGE)}, heading 0, speed 0), T_max = {args.t_max}, rule `{args.rule}`, {chunks} chunks of "
@@ -119,6 +124,10 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
         f"Speed-up {speedup:.2f}x (goal >= {GOAL_SPEEDUP}x): t(1 worker) / t(2 workers) in this run.",
         "LocalCluster workers are processes with one thread each and XLA single-threaded; each worker solved "
         "the first chunk and a start that runs to T_max before timing (its compilation: the warm-up column).",
+        "Task wall, summed: the compute time of every chunk task as Dask recorded it, added over workers; "
+        "worker CPU: the CPU seconds the workers' processes used during the map. With free cores both stay "
+        "near the 1-worker map's wall time at any worker count; a summed task wall well above the CPU "
+        "seconds means the workers waited for cores (other jobs on the machine).",
         "The machine is shared and loaded by other jobs (load average below): the ratio is only meaningful "
         "within one run and is capped by the cores the other jobs leave free.",
     ]

@@ -141,6 +141,19 @@ def test_a_damaged_chunk_is_solved_again_and_a_second_writer_is_refused(tmp_path
         _same_map(first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out), chunked)
 
 
+def test_plans_are_stored_and_read_back(tmp_path, chunked):
+    out = tmp_path / "map"
+    fresh = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, keep_plans=True)
+    _same_map(fresh, chunked)
+    stored = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, keep_plans=True)
+    assert stored.plans[3] is None  # the INVALID start has no plan
+    for i, (a, b) in enumerate(zip(fresh.plans[:3], stored.plans[:3])):
+        assert a.shape == (fresh.T_star[i], 2)
+        np.testing.assert_array_equal(a, b)
+    with pytest.raises(ValueError, match="keep_plans"):  # a folder without plans cannot give them
+        first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out)
+
+
 def test_the_starts_and_arguments_are_checked():
     with pytest.raises(ValueError, match="`x0s` must have shape"):
         first_hitting_times(_system(), np.zeros((3, 2)), T_MAX, rule=RULE)
