@@ -155,17 +155,38 @@ def test_quick_report_html_embeds_every_figure(quick_run):
     assert "src='car/" not in page and "src='theory/" not in page  # nothing outside the file
 
 
-def test_rerun_skips_every_finished_part(quick_run, monkeypatch):
+def _forbid(monkeypatch, module, *names):
     def boom(*args, **kwargs):
-        raise AssertionError("a finished part ran again")
+        raise AssertionError("a finished experiment ran again")
 
-    monkeypatch.setattr(rp, "PARTS", {k: dataclasses.replace(p, run=boom) for k, p in rp.PARTS.items()})
+    for name in names:
+        monkeypatch.setattr(module, name, boom)
+
+
+def test_rerun_skips_every_finished_part(quick_run, monkeypatch):
+    from freehorizon.experiments import car as car_experiment
+    from freehorizon.experiments import theory as theory_experiment
+
+    _forbid(monkeypatch, car_experiment, "run")
+    _forbid(monkeypatch, theory_experiment, "system_sweep", "m_convergence_experiment", "discount_experiment")
     before = {p: p.stat().st_mtime_ns for p in quick_run.glob("*/result.json")}
     res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,theory", "--out", str(quick_run)])
     assert res.exit_code == 0, res.output
     assert "car: complete" in res.output and "theory: complete" in res.output
     assert {p: p.stat().st_mtime_ns for p in quick_run.glob("*/result.json")} == before
     assert list(_sections((quick_run / "report.md").read_text())) == ["car", "theory"]
+
+
+def test_a_rerun_derives_the_rows_again_with_the_current_references(quick_run, monkeypatch):
+    from freehorizon.experiments import car as car_experiment
+
+    _forbid(monkeypatch, car_experiment, "run")
+    key = "car case 2: J^M"
+    monkeypatch.setitem(paper.PROJECT, key, paper.Reference(1.0, "a changed reference", tol=1e-3))
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--out", str(quick_run)])
+    assert res.exit_code == 0, res.output
+    row = next(r for r in _table_rows(_sections((quick_run / "report.md").read_text())["car"]) if r[0] == key)
+    assert row[2] == "a changed reference" and row[5] == "differs"
 
 
 def test_an_unfinished_part_resumes_at_its_first_unfinished_step(quick_run, monkeypatch):
@@ -175,11 +196,7 @@ def test_an_unfinished_part_resumes_at_its_first_unfinished_step(quick_run, monk
     (quick_run / "theory" / "result.json").unlink()
     (quick_run / "theory" / rp.STEPS / "discount.json").unlink()
 
-    def boom(*args, **kwargs):
-        raise AssertionError("a finished step ran again")
-
-    monkeypatch.setattr(theory_experiment, "system_sweep", boom)
-    monkeypatch.setattr(theory_experiment, "m_convergence_experiment", boom)
+    _forbid(monkeypatch, theory_experiment, "system_sweep", "m_convergence_experiment")
     calls = []
     discount = theory_experiment.discount_experiment
     monkeypatch.setattr(theory_experiment, "discount_experiment", lambda *a, **k: calls.append(1) or discount(*a, **k))
@@ -193,3 +210,17 @@ def test_an_unfinished_part_resumes_at_its_first_unfinished_step(quick_run, monk
 def test_a_folder_of_other_settings_is_refused_without_force(quick_run):
     res = runner.invoke(app, ["reproduce", "--only", "car", "--out", str(quick_run)])  # the full run's settings
     assert res.exit_code == 2 and "`--out`" in res.output and "`--force`" in res.output
+
+
+def test_a_part_that_cannot_run_here_is_reported_as_skipped_with_why(tmp_path, monkeypatch):
+    def boom(*args, **kwargs):
+        raise AssertionError("a part that cannot run was run")
+
+    why = "freehorizon.batch.first_hitting_times is not importable (test)"
+    monkeypatch.setitem(rp.PARTS, "maps", dataclasses.replace(rp.PARTS["maps"], run=boom, missing=lambda: why))
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "maps", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    assert f"maps: skipped ({why})" in res.output
+    section = _sections((tmp_path / "report.md").read_text())["maps"]
+    assert why in section and not (tmp_path / "maps" / "result.json").exists()
+    assert why in (tmp_path / "report.html").read_text()

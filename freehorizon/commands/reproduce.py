@@ -5,7 +5,9 @@ the registry's order), each in its own results folder ``DIR/<part>/``
 (:func:`freehorizon.commands._common.open_results`: files renamed into place, ``result.json``
 written last), then writes ``DIR/report.md`` and ``DIR/report.html`` (figures embedded) over
 every part the folder holds. Resumable: a part whose ``result.json`` holds these settings is
-skipped (its stored result is read back), an unfinished one resumes at its first unfinished step.
+skipped (no experiment runs; its rows are derived again from its stored step data with the
+current references of :mod:`freehorizon.report.paper`), an unfinished one resumes at its first
+unfinished step.
 Every ``--only`` name and every part folder is checked before any work: a part folder of other
 settings (a quick run's, an older configuration's) is refused unless ``--force``, which redoes it.
 A part that cannot run here (a missing optional dependency) is reported as skipped, with why.
@@ -46,11 +48,11 @@ def part_settings(name: str, quick: bool) -> dict:
             "config": reproduce_report.PARTS[name].config(quick)}
 
 
-def _complete(folder: Path, settings: dict) -> reproduce_report.PartResult | None:
-    """The stored result of a part folder complete with ``settings``, else None."""
-    if _stored_settings(folder / RESULT) != json.loads(json.dumps(settings)):
+def _complete(name: str, folder: Path, quick: bool) -> reproduce_report.PartResult | None:
+    """A part folder complete with this mode's settings, replayed (rows from its stored steps), else None."""
+    if _stored_settings(folder / RESULT) != json.loads(json.dumps(part_settings(name, quick))):
         return None
-    return reproduce_report.PartResult.from_dict(json.loads((folder / RESULT).read_text()))
+    return reproduce_report.replay(reproduce_report.PARTS[name], quick, folder)
 
 
 def _check_root(root: Path) -> None:
@@ -83,14 +85,13 @@ def reproduce_command(
     parts = reproduce_report.PARTS
     todo, done, missing = {}, {}, {}
     for name in names:  # every check before any work
-        settings = part_settings(name, quick)
-        stored = _complete(root / name, settings)
-        if stored is not None:
-            done[name] = stored
-        elif parts[name].missing():
+        stored = None if parts[name].missing() else _complete(name, root / name, quick)
+        if parts[name].missing():
             missing[name] = parts[name].missing()
+        elif stored is not None:
+            done[name] = stored
         else:
-            todo[name] = open_results(root / name, settings, force=force,
+            todo[name] = open_results(root / name, part_settings(name, quick), force=force,
                                       checkpoints=(reproduce_report.STEPS, reproduce_report.CHECKPOINT))
     for name in done:
         typer.echo(f"{name}: complete in {root / name}, skipped")
@@ -107,8 +108,8 @@ def reproduce_command(
         elif name in missing:
             results.append(reproduce_report.PartResult(name, parts[name].title, quick, (), (), (), 0.0,
                                                        skipped=missing[name]))
-        else:
-            stored = _complete(root / name, part_settings(name, quick))
+        elif not parts[name].missing():
+            stored = _complete(name, root / name, quick)
             if stored is not None:
                 results.append(stored)
     for name, why in missing.items():

@@ -79,6 +79,10 @@ PAPER: dict[str, Reference] = {
     **dict(_table2(c, p, v) for c, row in ((1, (80, 70, 130, 130)), (2, (40, 60, 90, 90)))
            for p, v in zip(("ours", "MPC-20", "MPC-40", "MPC-80"), row)),
     # Sec. V-C: which MPC-N converge to the optimal cost (J(T) over a long run / the reference).
+    **{f"mpc case {case}: ours J(200) / reference": Reference(
+        1.0, f"the paper, Fig. 4 ({'a' if case == 1 else 'c'}): ours on the reference line", tol=1e-3, why_tol=CURVE,
+        known="the closed-loop score includes the car's brake after T* (50 v(T*)^2, docs/mpc.md); the paper's "
+              "curve is presumably the plan's FH-OCP cost") for case in (1, 2)},
     "mpc case 1: MPC-20 J(200) / reference": Reference(1.0, _MPC_COST + ": suboptimal", kind="above", tol=1e-3,
                                                          why_tol=CURVE),
     "mpc case 2: MPC-20 J(200) / reference": Reference(1.0, _MPC_COST + ": suboptimal", kind="above", tol=1e-3,

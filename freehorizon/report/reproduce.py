@@ -223,6 +223,24 @@ class Steps:
         return PartResult(self.name, title, quick, tuple(rows), tuple(self.figures), tuple(notes), self.seconds)
 
 
+class _Stored:
+    """A complete part folder, read only: :class:`Steps` reads its steps back; computing one is an error."""
+
+    def __init__(self, path: Path):
+        self.path = Path(path)
+
+    def staged(self):
+        raise RuntimeError(f"{self.path} is marked complete but misses a step's data; rerun the part with `--force`")
+
+    write_text = staged
+
+
+def replay(part: Part, quick: bool, path: Path) -> PartResult:
+    """The PartResult of a complete part folder, its rows derived again from the stored step data
+    with the current references (:mod:`freehorizon.report.paper`): no experiment runs."""
+    return part.run(quick, _Stored(path), None)
+
+
 def _rows(*pairs) -> list[Row]:
     """compare() over (quantity, ours) pairs, flattened."""
     return [row for quantity, ours in pairs for row in compare(quantity, ours)]
@@ -238,7 +256,7 @@ def _ratio(a, b):
 def _car_config(quick: bool) -> dict:
     if quick:
         return {"cases": [2], "T_max": 40, "grid_step": 10, "reference_T": 200}
-    return {"cases": [1, 2], "T_max": 150, "grid_step": 10, "reference_T": 500}
+    return {"cases": [1, 2], "T_max": 150, "grid_step": 10, "reference_T": 500}  # the grid sweep runs to T_max
 
 
 def _run_car(quick: bool, out, progress: Progress | None) -> PartResult:
@@ -250,7 +268,7 @@ def _run_car(quick: bool, out, progress: Progress | None) -> PartResult:
     rows = []
     for case in cfg["cases"]:
         def compute(staging, inner, case=case):
-            exp = car_experiment.run(case, T_max=cfg["T_max"], grid_step=cfg["grid_step"],
+            exp = car_experiment.run(case, T_max=cfg["T_max"], grid_step=cfg["grid_step"], grid_to=cfg["T_max"],
                                      reference_T=cfg["reference_T"],
                                      checkpoint_dir=out.path / CHECKPOINT / f"case{case}", progress=inner)
             figures = car_plots.save_figures(exp, staging)
@@ -616,7 +634,7 @@ def _fmt(v) -> str:
 
 
 def _fmt_ratio(r) -> str:
-    return "-" if r is None else f"{r:.6g}"
+    return "-" if r is None else f"{r:.7g}"
 
 
 ROW_HEADER = ("quantity", "paper / documented", "source", "ours", "ratio", "verdict", "why")
