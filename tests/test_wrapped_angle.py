@@ -1,4 +1,4 @@
-"""Wrapped angle errors: the cart-pole's and the pendulum's c, phi and LQR policy.
+"""Wrapped angle errors: the cart-pole's (its default) and the pendulum's (``wrap=True``) c, phi, pi.
 
     e(x)_i = wrap_angle(x_i - x_target_i) for i in ``wrap``,  wrap_angle(d) = atan2(sin d, cos d)
 
@@ -37,8 +37,13 @@ def _lqr(module, *, wrap=True):
 
 
 def _plain(module):
-    """The same system with the plain angle error in c and phi."""
+    """The system with the plain angle error in c and phi (the pendulum's default)."""
     return module.cartpole(wrap=False) if module is cartpole else module.pendulum(wrap=False)
+
+
+def _wrapped(module):
+    """The system with the wrapped angle error in c and phi (the cart-pole's default)."""
+    return module.cartpole(wrap=True) if module is cartpole else module.pendulum(wrap=True)
 
 
 def _price(problem, us):
@@ -150,7 +155,7 @@ def test_a_full_turn_at_rest_is_in_omega_M(name, start):
     # phi(x) = e'Pe with e the wrapped error: a full turn (or theta = -pi for the pendulum,
     # upright the other way round) at rest is the goal itself up to the round-off of 2 pi.
     module = cartpole if name == "cartpole" else pendulum
-    problem = make(name)
+    problem = _wrapped(module)
     assert problem.phi(start) <= 1e-25 and problem.in_terminal_set(start)
     plain = _plain(module)
     assert not plain.in_terminal_set(start)  # the plain error counts the turn
@@ -165,7 +170,7 @@ def test_lqr_policy_stabilizes_a_full_turn_from_upright(name):
     # policy from 2 pi + e swings the pole a full turn back or loses it: far costlier.
     module = cartpole if name == "cartpole" else pendulum
     index = module.THETA
-    problem, plain = make(name), _plain(module)
+    problem, plain = _wrapped(module), _plain(module)
     ing, ing_plain = _lqr(module), _lqr(module, wrap=False)
     e = 1e-3 * np.random.default_rng(3).normal(size=problem.state_dim)
     x_near, x_turned = module.GOAL + e, module.GOAL + e
@@ -187,6 +192,8 @@ def test_wrap_is_structure_and_is_checked():
     assert len(jax.tree_util.tree_leaves(c_w)) == len(jax.tree_util.tree_leaves(c_p)) == 4
     assert jax.tree_util.tree_structure(c_w) != jax.tree_util.tree_structure(c_p)
     assert fingerprint(c_w) != fingerprint(c_p)
+    assert make("cartpole").running_cost.wrap == make("cartpole").terminal_cost.wrap == (cartpole.THETA,)
+    assert make("pendulum").running_cost.wrap == make("pendulum").terminal_cost.wrap == ()  # its default: plain
     assert fingerprint(make("cartpole")) != fingerprint(cartpole.cartpole(wrap=False))
     assert costs.quadratic_running_cost(np.eye(3), np.eye(1), np.zeros(3), wrap=[2, 0]).wrap == (0, 2)
     with pytest.raises(TypeError, match="`wrap`.*wrap=\\(2,\\)"):
@@ -206,7 +213,7 @@ def test_the_wrapped_swing_up_is_no_costlier(name, T):
     # So the plain optimum U, priced by the wrapped cost, costs no more, and iLQR on the wrapped
     # problem started from U (a descent method) ends no higher: J_wrapped <= J_plain(U).
     module = cartpole if name == "cartpole" else pendulum
-    problem, plain = make(name), _plain(module)
+    problem, plain = _wrapped(module), _plain(module)
     sol_p = fh.solve(plain, T)
     assert sol_p.converged, sol_p.message
     assert abs(sol_p.xs[-1][module.THETA] - module.GOAL[module.THETA]) < np.pi  # the premise: ends near upright

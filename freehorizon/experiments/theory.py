@@ -139,22 +139,25 @@ def lqr_sweep(
                     J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M)
 
 
-def system_sweep(name: str, *, wrap: bool = True, **kwargs) -> LQRSweep:
+def system_sweep(name: str, *, wrap: bool | None = None, **kwargs) -> LQRSweep:
     """:func:`lqr_sweep` on a registered LQR-terminal system: "pendulum", "pendulum-75deg", "cartpole".
 
-    ``wrap``: the systems' angle error wrapped to [-pi, pi] in c, phi and the LQR tail (their
-    default, as the authors' code) or, with ``wrap=False``, the plain error (for comparison).
+    ``wrap``: the angle error in c, phi and the LQR tail wrapped to [-pi, pi] (True) or plain
+    (False); default the system's own (the cart-pole wraps its pole angle, the pendulum does
+    not: ``freehorizon.systems.cartpole``, ``pendulum``).
     """
     from freehorizon import systems
     from freehorizon.systems import cartpole, pendulum
 
     if name not in ("pendulum", "pendulum-75deg", "cartpole"):
         raise ValueError(f"`name` must be 'pendulum', 'pendulum-75deg' or 'cartpole'; got {name!r}")
-    if wrap:
+    if wrap is None:
         problem = systems.make(name)
+        wrap = bool(problem.running_cost.wrap)
+    elif name == "cartpole":
+        problem = cartpole.cartpole(wrap=wrap)
     else:
-        problem = cartpole.cartpole(wrap=False) if name == "cartpole" else pendulum.pendulum(
-            name.removeprefix("pendulum-") if "-" in name else "down", wrap=False)
+        problem = pendulum.pendulum("down" if name == "pendulum" else name.removeprefix("pendulum-"), wrap=wrap)
     module = cartpole.cartpole_lqr if name == "cartpole" else pendulum.pendulum_lqr
     return lqr_sweep(problem, module(problem.beta, wrap=wrap), **kwargs)
 

@@ -5,16 +5,17 @@ authors' public code, with their sources in docs/parameters.md).
     theta' = omega,   omega' = -(g / l) sin(theta) + u / (m l^2)      (point mass, no friction)
     m = 0.5 kg, l = 0.5 m, g = 9.81 m/s^2; discretized by one classical RK4 step per dt = 0.1 s,
     u held over dt.
-    c(x, u) = 0.5 e'Qe + 0.5 u'Ru,  e = (wrap_angle(theta - pi), omega),  Q = I, R = 2
-    wrap_angle(d) = atan2(sin d, cos d) in [-pi, pi]
+    c(x, u) = 0.5 e'Qe + 0.5 u'Ru,  e = x - (pi, 0),  Q = I, R = 2
     phi(x) = e'Pe, pi(x) = -K e: the LQR cost-to-go and policy of the linearization at the
-    upright goal (:mod:`freehorizon.lqr`), with the same wrapped e
+    upright goal (:mod:`freehorizon.lqr`)
 
-The angle's error is wrapped, as the cart-pole's in the authors' code: theta = -pi and 3 pi are
-upright too, so the swing-up may lift the pendulum either way round. ``wrap=False`` gives the
-plain error e = x - (pi, 0), for comparison. With the wrap, c, phi and pi are smooth except on
-the ridge theta = 0 (mod 2 pi), hanging, where the error jumps from -pi to pi; the start
-``"down"`` lies on it.
+The angle's error is the plain difference, as in the predecessor's code of its paper's time
+(its pendulum wrap is commented out; docs/parameters.md), so theta = -pi counts as 2 pi from
+upright. From both starts the swing-up optimum keeps theta in (0, 2 pi), within pi of upright,
+where the wrapped error is the plain one: ``wrap=True`` (e = (wrap_angle(theta - pi), omega),
+wrap_angle(d) = atan2(sin d, cos d) in [-pi, pi], in c, phi and pi) has the same optimum. The
+wrapped costs are smooth except on the ridge theta = 0 (mod 2 pi), hanging, where the error
+jumps from -pi to pi.
 
 Starts: ``start="down"`` x0 = (0, 0) (hanging), ``start="75deg"`` x0 = (75 deg, 0) (at rest,
 75 degrees from hanging: our reading of the predecessor's "second start at 75 degrees").
@@ -61,25 +62,25 @@ def _running_cost(wrap: bool):
     return pendulum_running_cost if wrap else pendulum_running_cost_unwrapped
 
 
-def pendulum_lqr(beta: float = 1.0, *, wrap: bool = True) -> LQRTerminal:
+def pendulum_lqr(beta: float = 1.0, *, wrap: bool = False) -> LQRTerminal:
     """The LQR terminal ingredients at the upright goal (phi is a pytree: every beta shares one program).
 
-    ``wrap``: phi and pi wrap the angle's error as the running cost does (default) or not.
+    ``wrap``: phi and pi wrap the angle's error as the running cost then does (default: plain).
     """
     base = Problem(pendulum_dynamics, _running_cost(wrap), zero_terminal_cost, GOAL, control_dim=1, M=M, beta=beta,
                    name="pendulum")
     return lqr_terminal(base, GOAL, np.zeros(1))
 
 
-def pendulum(start: str = "down", *, x0=None, M: float = M, beta: float = 1.0, wrap: bool = True) -> Problem:
+def pendulum(start: str = "down", *, x0=None, M: float = M, beta: float = 1.0, wrap: bool = False) -> Problem:
     """The pendulum swing-up with the LQR terminal cost; ``start`` is "down" or "75deg";
-    ``wrap=False``: the plain angle error in c and phi."""
+    ``wrap=True``: the wrapped angle error in c and phi."""
     if x0 is None:
         if start not in STARTS:
             raise ValueError(f"`start` must be one of {sorted(STARTS)}; got {start!r}")
         x0 = STARTS[start]
     name = "pendulum" if start == "down" else f"pendulum-{start}"
-    if not wrap:
-        name += "-unwrapped"
+    if wrap:
+        name += "-wrapped"
     return Problem(pendulum_dynamics, _running_cost(wrap), pendulum_lqr(float(beta), wrap=wrap).terminal_cost, x0,
                    control_dim=1, M=M, beta=beta, name=name)
