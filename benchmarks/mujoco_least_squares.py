@@ -145,8 +145,9 @@ def run(case: int, T: int | None, result: Path | None, max_iter: int, threads: i
         payload = json.loads(Path(result).read_text())
         us_fh = np.asarray(payload["us"], dtype=np.float64)
         T = us_fh.shape[0]
-        fh_row = _row(system, f"freehorizon (sweep, {Path(result).parent.name})", us_fh, -1, float(payload["seconds"]),
-                      str(payload["status"]))
+        at_T = [r for r in payload["grid"] + payload["exact"] if r["T"] == T][-1]  # the horizon's row (its last pass)
+        fh_row = _row(system, f"freehorizon (sweep, {Path(result).parent.name})", us_fh, int(at_T["iterations"]),
+                      float(payload["seconds"]), str(at_T["status"]))
     else:
         T = 130 if T is None else T
         t0 = time.perf_counter()
@@ -165,7 +166,7 @@ def run(case: int, T: int | None, result: Path | None, max_iter: int, threads: i
         rows.append(_row(system, name, us, iters, secs, ""))
     J_ls = min(r.J_T for r in rows[1:])
     passed = fh_row.J_T <= (1 + TOLERANCE) * J_ls
-    table = markdown_table(["plan", "J_T", "phi(x_T)", "distance (m)", "iterations", "seconds", "status"],
+    table = markdown_table(["plan", "J_T", "phi(x_T)", "distance (m)", "iterations", "seconds", "iLQR status"],
                            [(r.plan, r.J_T, r.phi_T, r.distance_m, r.iterations, r.seconds, r.message) for r in rows])
     report(f"Fish case {case}: freehorizon vs mujoco.minimize.least_squares at T = {T}", table, notes=[
         f"check J_fh <= {1 + TOLERANCE:g} min J_ls: {fh_row.J_T:.6g} vs {J_ls:.6g}: {'passed' if passed else 'FAILED'}",
