@@ -90,7 +90,8 @@ def test_a_run_stopped_after_a_chunk_resumes_and_solves_only_the_rest(tmp_path, 
         pass
 
     def stop_after_first_chunk(event):
-        raise Killed
+        if event.data is not None:  # chunk event.data is stored
+            raise Killed
 
     with pytest.raises(Killed):
         first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out,
@@ -100,7 +101,7 @@ def test_a_run_stopped_after_a_chunk_resumes_and_solves_only_the_rest(tmp_path, 
     events = []
     resumed = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, progress=events.append)
     assert events[0].done == 2 and "1 chunks stored" in events[0].info  # chunk 0 is read, not solved
-    assert [e.done for e in events] == [2, 4]
+    assert [(e.done, e.data) for e in events] == [(2, None), (3, None), (4, None), (4, 1)]  # starts 3, 4; chunk 1
     _same_map(resumed, chunked)
     # a complete folder is read back whole: the same map, no solve (no progress beyond the stored chunks)
     events.clear()
@@ -176,7 +177,8 @@ _KILLED_CHILD = textwrap.dedent("""
     from freehorizon.systems.car import car
     starts = np.array(json.loads(sys.argv[2]))
     def die(event):
-        os.kill(os.getpid(), signal.SIGKILL)  # the driver dies right after storing its first chunk
+        if event.data is not None:
+            os.kill(os.getpid(), signal.SIGKILL)  # the driver dies right after storing its first chunk
     first_hitting_times(car(x0=starts[0]), starts, int(sys.argv[3]), rule=Rule(starts=ZERO_ONLY, system_starts=False,
                         restart_every=0), chunk_size=2, out=sys.argv[1], progress=die)
 """).replace("import os,", "import json, os,")
@@ -208,7 +210,7 @@ def test_a_dask_local_cluster_gives_the_in_process_map_also_when_a_worker_is_kil
         killed = []
 
         def kill_a_busy_worker(event):
-            if killed:
+            if killed or event.data is None:
                 return
             busy = [addr for addr, keys in client.processing().items() if keys]
             if busy:

@@ -56,22 +56,23 @@ def local_cluster(workers: int):
                         silence_logs=logging.ERROR, env={"XLA_FLAGS": flags})
 
 
-def solve_chunk_task(system, x0s: np.ndarray, T_max: int, rule, options, keep_plans: bool):
+def solve_chunk_task(system, x0s: np.ndarray, T_max: int, rule, options, keep_plans: bool, progress=None):
     """One chunk's searches: what every executor runs, in this process or on a worker."""
     from freehorizon.batch.lanes import solve_chunk
 
-    return solve_chunk(system, x0s, T_max, rule=rule, options=options, keep_plans=keep_plans)
+    return solve_chunk(system, x0s, T_max, rule=rule, options=options, keep_plans=keep_plans, progress=progress)
 
 
 @dataclasses.dataclass(frozen=True)
 class InProcess:
     """Run the chunks here, one after the other, in order (the default executor)."""
 
-    def run(self, system, tasks: Sequence[ChunkTask], *, T_max: int, rule, options,
-            keep_plans: bool) -> Iterator[tuple[int, Any]]:
-        """Yield ``(task.index, BatchResult)`` for each task, in order."""
+    def run(self, system, tasks: Sequence[ChunkTask], *, T_max: int, rule, options, keep_plans: bool,
+            progress=None) -> Iterator[tuple[int, Any]]:
+        """Yield ``(task.index, BatchResult)`` for each task, in order; ``progress`` receives the
+        chunk's own events (``solve_chunk``'s, ``done`` counting the chunk's starts)."""
         for task in tasks:
-            yield task.index, solve_chunk_task(system, task.x0s, T_max, rule, options, keep_plans)
+            yield task.index, solve_chunk_task(system, task.x0s, T_max, rule, options, keep_plans, progress)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -95,12 +96,13 @@ class Dask:
         if not isinstance(self.retries, int) or isinstance(self.retries, bool) or self.retries < 0:
             raise ValueError(f"`retries` must be an int >= 0; got {self.retries!r}")
 
-    def run(self, system, tasks: Sequence[ChunkTask], *, T_max: int, rule, options,
-            keep_plans: bool) -> Iterator[tuple[int, Any]]:
+    def run(self, system, tasks: Sequence[ChunkTask], *, T_max: int, rule, options, keep_plans: bool,
+            progress=None) -> Iterator[tuple[int, Any]]:
         """Submit every task, then yield ``(task.index, BatchResult)`` as each completes.
 
-        Closing the iterator early (an error in the caller, a KeyboardInterrupt) cancels the
-        tasks still pending.
+        ``progress`` is not called: a worker's events stay on the worker (the caller reports each
+        chunk as it comes back). Closing the iterator early (an error in the caller, a
+        KeyboardInterrupt) cancels the tasks still pending.
         """
         from distributed import as_completed
 

@@ -66,8 +66,9 @@ def first_hitting_times(
       grid: the :class:`GridSpec` the starts form (it must give exactly ``x0s``), for
         ``result.on_grid`` and ``result.value_function()``.
       keep_plans: also return (and store) the controls us [T*_i, m] of every start that reached.
-      progress: receives ``ProgressEvent("starts", done, N, info)`` after each chunk (and once
-        for the chunks ``out`` already holds).
+      progress: receives ``ProgressEvent("starts", done, N, info, data=c)`` when chunk c is
+        done (stored, with ``out``), once with ``data=None`` for the chunks ``out`` already
+        holds, and, in process, with ``data=None`` as each start of the running chunk finishes.
     """
     x0s = _check_starts(system, x0s, grid)
     T_max = check_int(T_max, "T_max")
@@ -143,7 +144,11 @@ def _solve(system, executor, x0s: np.ndarray, bounds, results: dict, store: Chun
     if results:
         report(progress, STAGE, done, N, f"{len(results)} chunks stored")
     tasks = [ChunkTask(i, a, b, x0s[a:b]) for i, (a, b) in enumerate(bounds) if i not in results]
-    runs = executor.run(system, tasks, **kwargs)
+
+    def within_chunk(event) -> None:  # a start of the running chunk finished (in process)
+        report(progress, STAGE, done + event.done, N, event.info)
+
+    runs = executor.run(system, tasks, progress=None if progress is None else within_chunk, **kwargs)
     try:
         for i, result in runs:
             _check_chunk(result, bounds[i])
@@ -151,7 +156,8 @@ def _solve(system, executor, x0s: np.ndarray, bounds, results: dict, store: Chun
                 store.save(i, result)
             results[i] = result
             done += len(result)
-            report(progress, STAGE, done, N, f"chunk {i}: {int(np.sum(result.reached))}/{len(result)} reached")
+            report(progress, STAGE, done, N, f"chunk {i}: {int(np.sum(result.reached))}/{len(result)} reached",
+                   data=i)
     finally:
         runs.close()
 
