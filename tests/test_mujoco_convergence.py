@@ -139,3 +139,20 @@ def test_swimmer3_reaches_its_target():
     sol = s.solve(SWIMMER3_T, first.us, options=options)
     assert sol.total_cost <= first.total_cost
     assert sol.terminal_cost <= s.M  # the nose within 5 cm of the target
+
+
+def test_least_squares_benchmark_runs():
+    """The optimality-check benchmark on a short horizon: the residual reproduces freehorizon's J_T
+    (it raises otherwise), and least squares started from freehorizon's plan cannot end above it
+    (Levenberg-Marquardt accepts only decreasing steps)."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from benchmarks.mujoco_least_squares import run
+
+    res = run(1, 8, None, 2, 1, False)
+    fh, seed, from_fh = res.rows
+    assert from_fh.J_T <= fh.J_T * (1 + 1e-12)
+    assert res.J_ls_best == min(seed.J_T, from_fh.J_T)
+    assert res.passed == (fh.J_T <= 1.01 * res.J_ls_best)
