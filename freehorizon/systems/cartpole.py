@@ -13,13 +13,13 @@ authors' public code, with their sources in docs/parameters.md).
     phi(x) = e'Pe, pi(x) = -K e: the LQR cost-to-go and policy of the linearization at the goal
     (:mod:`freehorizon.lqr`), with the same wrapped e
 
-The pole angle's error is wrapped, as in the predecessor's code of its paper's time
-(``compute_state_error.m``, March 2023; docs/parameters.md): a pole turned by a full circle is
-upright, so theta = 2 pi at rest is in Omega_M and the swing-up may lift the pole either way
-round. ``wrap=False`` gives the plain error e = x (theta = 2 pi counts as 2 pi from upright),
-for comparison. With the wrap, c, phi and pi are smooth except on the ridge theta = pi
-(mod 2 pi), the hanging pole, where the error jumps from pi to -pi (c and phi have a kink
-there, pi a jump); the start x0 lies on it.
+The pole angle's error is wrapped, as in the predecessor's code when its cart-pole runs were
+recorded (``compute_state_error.m``, March 2023; docs/parameters.md): a pole turned by a full
+circle is upright, so theta = 2 pi at rest is in Omega_M and the swing-up may lift the pole
+either way round. ``wrap=False`` gives the plain error e = x (theta = 2 pi counts as 2 pi from
+upright), for comparison. With the wrap, c, phi and pi are smooth except on the ridge
+theta = pi (mod 2 pi), the hanging pole, where the error jumps from pi to -pi (c and phi have
+a kink there, pi a jump); the start x0 lies on it.
 
 Start: x0 = (0, 0, pi, 0), the pole hanging. M = 0.01 (our choice; not given by the predecessor).
 """

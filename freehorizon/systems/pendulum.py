@@ -9,13 +9,14 @@ authors' public code, with their sources in docs/parameters.md).
     phi(x) = e'Pe, pi(x) = -K e: the LQR cost-to-go and policy of the linearization at the
     upright goal (:mod:`freehorizon.lqr`)
 
-The angle's error is the plain difference, as in the predecessor's code of its paper's time
-(its pendulum wrap is commented out; docs/parameters.md), so theta = -pi counts as 2 pi from
-upright. From both starts the swing-up optimum keeps theta in (0, 2 pi), within pi of upright,
-where the wrapped error is the plain one: ``wrap=True`` (e = (wrap_angle(theta - pi), omega),
-wrap_angle(d) = atan2(sin d, cos d) in [-pi, pi], in c, phi and pi) has the same optimum. The
-wrapped costs are smooth except on the ridge theta = 0 (mod 2 pi), hanging, where the error
-jumps from -pi to pi.
+The angle's error is the plain difference, so theta = -pi counts as 2 pi from upright (the
+predecessor's code wrapped it while its runs were recorded and commented the wrap out on
+2023-03-29; docs/parameters.md). From both starts the swing-up optimum keeps theta in
+(0, 2 pi), within pi of upright, where the two errors agree: ``wrap=True``
+(e = (wrap_angle(theta - pi), omega), wrap_angle(d) = atan2(sin d, cos d) in [-pi, pi], in c,
+phi and pi) has the same optimum, but from zero controls iLQR finds it at fewer horizons
+(docs/theory.md). The wrapped costs are smooth except on the ridge theta = 0 (mod 2 pi),
+hanging, where the error jumps from -pi to pi.
 
 Starts: ``start="down"`` x0 = (0, 0) (hanging), ``start="75deg"`` x0 = (75 deg, 0) (at rest,
 75 degrees from hanging: our reading of the predecessor's "second start at 75 degrees").
