@@ -224,3 +224,14 @@ def test_a_part_that_cannot_run_here_is_reported_as_skipped_with_why(tmp_path, m
     section = _sections((tmp_path / "report.md").read_text())["maps"]
     assert why in section and not (tmp_path / "maps" / "result.json").exists()
     assert why in (tmp_path / "report.html").read_text()
+
+
+@pytest.mark.slow
+def test_quick_run_of_every_part(tmp_path):
+    res = runner.invoke(app, ["reproduce", "--quick", "--out", str(tmp_path)])
+    assert res.exit_code == 0, res.output
+    sections = _sections((tmp_path / "report.md").read_text())
+    assert list(sections) == list(rp.PARTS)
+    for name, body in sections.items():
+        part = rp.PARTS[name]
+        assert ("Skipped: " + part.missing()) in body if part.missing() else _table_rows(body), name

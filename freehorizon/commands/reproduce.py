@@ -31,7 +31,8 @@ DEFAULT_OUT = {False: Path("results/reproduce"), True: Path("results/reproduce-q
 
 
 def parse_only(text: str | None) -> tuple[str, ...]:
-    """``"car,mpc"`` -> the parts in the registry's order; an unknown or empty list is a ValueError naming ``--only``."""
+    """``"car,mpc"`` -> those parts in the registry's order; an unknown name or an empty list is a
+    ValueError naming ``--only``."""
     known = tuple(reproduce_report.PARTS)
     if text is None:
         return known

@@ -124,6 +124,7 @@ _CAR = "docs/car.md (2026-12-15)"
 _MPC = "docs/mpc.md (2026-12-15)"
 _THEORY = "docs/theory.md (2026-12-15)"
 _MUJOCO = "docs/mujoco.md (2026-12-15)"
+_NOISE = "disturbance case 1 (20 trials, 200 steps)"
 
 
 def _doc(value, source, *, tol=0.0, why_tol=EXACT, known=""):
@@ -148,15 +149,17 @@ PROJECT: dict[str, Reference] = {
     "mpc case 2: MPC-80 J(200)": _cost(4.730, _MPC, 4),
     "mpc case 1: ours+MPC-20 after T* J(200)": _cost(287.212, _MPC, 6),
     "mpc case 2: ours+MPC-20 after T* J(200)": _cost(4.753, _MPC, 4),
-    **{f"disturbance case 1 (20 trials, 200 steps) level {lv:g}: {p} J mean": _cost(v, _MPC, 6) for lv, p, v in (
+    **{f"{_NOISE} level {lv:g}: {p} J mean": _cost(v, _MPC, 6) for lv, p, v in (
         (0.0003, "ours", 287.512), (0.0003, "MPC-80", 287.242), (0.001, "ours", 287.854),
         (0.001, "ours-resolve", 287.906), (0.001, "MPC-80", 287.501), (0.003, "ours", 289.531),
         (0.003, "MPC-80", 288.727))},
-    **{f"disturbance case 1 (20 trials, 200 steps) level {lv:g}: {p} trials reaching Omega_M": _doc(v, _MPC) for lv, p, v in (
+    **{f"{_NOISE} level {lv:g}: {p} trials reaching Omega_M": _doc(v, _MPC) for lv, p, v in (
         (0.0003, "ours", 20), (0.001, "ours", 18), (0.001, "MPC-80", 16), (0.003, "ours", 13), (0.003, "MPC-80", 8))},
     "pendulum: swing-up cost (T = 150, phi = 0)": _cost(96.751340, _THEORY, 8),
     "pendulum-75deg: swing-up cost (T = 150, phi = 0)": _cost(70.579376, _THEORY, 8),
-    "cartpole: swing-up cost (T = 150, phi = 0)": _cost(124.295415, _THEORY, 9),
+    "cartpole: swing-up cost (T = 150, phi = 0)": _cost(
+        124.295415, _THEORY, 9, known="the cart-pole's cost wraps the pole angle (issue 16, item 5; "
+                                      "freehorizon/systems/cartpole.py), the page's table does not yet"),
     "pendulum: shortest T within 0.001 of the reference (T = 150)": _doc(10, _THEORY),
     "pendulum-75deg: shortest T within 0.001 of the reference (T = 150)": _doc(10, _THEORY),
     "cartpole: shortest T within 0.001 of the reference (T = 150)": _doc(60, _THEORY),
@@ -174,14 +177,15 @@ PROJECT: dict[str, Reference] = {
     "fish case 2 (grid 50, 20 iterations): J^M": _cost(1045.29, _MUJOCO, 6, known=UNCONVERGED),
     "swimmer6 (grid 100, 30 iterations): T* (grid)": _doc(3000, _MUJOCO, known=UNCONVERGED),
     "swimmer6 (grid 100, 30 iterations): T* (1-step)": _doc(2901, _MUJOCO, known=UNCONVERGED),
-    "fish case 1 without phi, T = 400: ends in Omega_M": Reference(True, _MUJOCO, kind="same", why_tol="a yes/no claim"),
+    "fish case 1 without phi, T = 400: ends in Omega_M": Reference(True, _MUJOCO, kind="same",
+                                                                   why_tol="a yes/no claim"),
     **{f"limits case 1, {name}: J^M does not fall as the limit tightens": Reference(
         True, "freehorizon/experiments/limits.py: a tighter box cannot lower the global optimum", kind="same",
         why_tol="a yes/no claim", known="the search returns local optima, which need not be ordered as the "
                                         "global optima are (freehorizon/experiments/limits.py)")
        for name in ("steer", "accel")},
-    "swimmer3 (grid 100, 30 iterations): reaches Omega_M by T = 1500": Reference(False, _MUJOCO, kind="same", why_tol="a yes/no claim",
-                                                    known=UNCONVERGED),
+    "swimmer3 (grid 100, 30 iterations): reaches Omega_M by T = 1500": Reference(
+        False, _MUJOCO, kind="same", why_tol="a yes/no claim", known=UNCONVERGED),
 }
 
 

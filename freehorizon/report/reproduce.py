@@ -67,17 +67,15 @@ class Row:
     verdict: str
     why: str
 
-    @classmethod
-    def from_dict(cls, d: dict) -> "Row":
-        return cls(**{f.name: d[f.name] for f in dataclasses.fields(cls)})
-
 
 def _rule(ref: Reference) -> str:
     if ref.kind == "same" or (ref.kind == "equal" and ref.tol == 0):
         return "ours = reference"
     if ref.kind == "equal":
         return f"|ours / reference - 1| <= {ref.tol:g}"
-    return f"ours / reference {'>' if ref.kind == 'above' else '<'} {1 + ref.tol if ref.kind == 'above' else 1 - ref.tol:g}"
+    if ref.kind == "above":
+        return f"ours / reference > {1 + ref.tol:g}"
+    return f"ours / reference < {1 - ref.tol:g}"
 
 
 def _holds(ref: Reference, ours, ratio: float | None) -> bool:
@@ -98,7 +96,8 @@ def compare(quantity: str, ours) -> tuple[Row, ...]:
     ours = to_jsonable(ours)
     refs = references(quantity)
     if not refs:
-        return (Row(quantity, ours, None, "", "", None, "new", "no published or documented value: measured by this run"),)
+        return (Row(quantity, ours, None, "", "", None, "new",
+                    "no published or documented value: measured by this run"),)
     rows = []
     for ref in refs:
         ratio = None
@@ -123,7 +122,8 @@ class PartResult:
     """What one part produced: its rows, figures (paths relative to the report's folder) and notes.
 
     seconds: the compute time of its steps (summed over the runs that computed them, so a resumed
-    part counts each step once); skipped: why the part did not run ("" when it ran).
+    part counts each step once); skipped: why the part did not run ("" when it ran); config: the
+    settings it ran with (:attr:`Part.config`).
     """
 
     name: str
@@ -134,6 +134,7 @@ class PartResult:
     notes: tuple[str, ...]
     seconds: float
     skipped: str = ""
+    config: dict = dataclasses.field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
         return {v: sum(r.verdict == v for r in self.rows) for v in VERDICTS}
@@ -145,12 +146,6 @@ class PartResult:
         c = self.counts()
         return (f"{self.name}: {len(self.rows)} rows, {c['reproduced']} reproduced, {c['differs']} differ, "
                 f"{c['new']} new ({self.seconds:.1f} s)")
-
-    @classmethod
-    def from_dict(cls, d: dict) -> "PartResult":
-        """The PartResult a part's ``result.json`` holds."""
-        return cls(d["name"], d["title"], bool(d["quick"]), tuple(Row.from_dict(r) for r in d["rows"]),
-                   tuple(d["figures"]), tuple(d["notes"]), float(d["seconds"]), d.get("skipped", ""))
 
 
 @dataclasses.dataclass(frozen=True)
@@ -219,8 +214,9 @@ class Steps:
         self._event(f"{step}: done")
         return stored["data"]
 
-    def result(self, title: str, quick: bool, rows, notes=()) -> PartResult:
-        return PartResult(self.name, title, quick, tuple(rows), tuple(self.figures), tuple(notes), self.seconds)
+    def result(self, title: str, quick: bool, rows, notes=(), *, config: dict) -> PartResult:
+        return PartResult(self.name, title, quick, tuple(rows), tuple(self.figures), tuple(notes), self.seconds,
+                          config=to_jsonable(config))
 
 
 class _Stored:
@@ -286,7 +282,7 @@ def _run_car(quick: bool, out, progress: Progress | None) -> PartResult:
             (f"car case {case}: J reference (T = {d['reference_T']}, phi = 0)", d["J_reference"]),
             (f"car case {case}: J_T at T = {d['T_last']} / reference", _ratio(d["J_T_last"], d["J_reference"])),
         )
-    return steps.result("The car: T*, J^M and the reference (paper Table I, Fig. 2 a-d)", quick, rows)
+    return steps.result("The car: T*, J^M and the reference (paper Table I, Fig. 2 a-d)", quick, rows, config=cfg)
 
 
 # ----------------------------------------------------------------------------- MPC (Table II, Fig. 4)
@@ -325,7 +321,7 @@ def _run_mpc(quick: bool, out, progress: Progress | None) -> PartResult:
     notes = ("Transfer time: the first T on the 10-step grid with phi(x_T) <= M, as the paper reports it. "
              "J(T) = sum_{k<T} c + phi(x_T) of the closed-loop run; 'ours' brakes to a stop after T* "
              "(docs/mpc.md: the brake costs 50 v(T*)^2).",)
-    return steps.result("Free final time vs MPC-N on the car (paper Table II, Fig. 4)", quick, rows, notes)
+    return steps.result("Free final time vs MPC-N on the car (paper Table II, Fig. 4)", quick, rows, notes, config=cfg)
 
 
 # ----------------------------------------------------------------------------- disturbance (this project)
@@ -362,7 +358,7 @@ def _run_disturbance(quick: bool, out, progress: Progress | None) -> PartResult:
                           (f"{where} level {r['level']:g}: {r['policy']} trials reaching Omega_M", r["reached"]))
     notes = ("Not in the paper: seeded process noise on the plant (docs/mpc.md, disturbance experiment); "
              "the same draws for every policy in a trial.",)
-    return steps.result("The car under process noise: ours vs MPC-N (this project)", quick, rows, notes)
+    return steps.result("The car under process noise: ours vs MPC-N (this project)", quick, rows, notes, config=cfg)
 
 
 # ----------------------------------------------------------------------------- theory (Remark 1, Theorem 1, Sec. IV)
@@ -429,7 +425,7 @@ def _run_theory(quick: bool, out, progress: Progress | None) -> PartResult:
     notes = ("Pendulum and cart-pole: phi = the LQR cost-to-go; total = transfer + the LQR tail (docs/theory.md). "
              "M -> 0 and the car's T* here use the cold rule (every horizon from zero controls).",)
     return steps.result("The theory: LQR-terminal sweeps, M -> 0 (Theorem 1), the discount (Sec. IV)", quick,
-                        rows, notes)
+                        rows, notes, config=cfg)
 
 
 # ----------------------------------------------------------------------------- actuator limits (this project)
@@ -466,7 +462,7 @@ def _run_limits(quick: bool, out, progress: Progress | None) -> PartResult:
         rows += _rows((f"limits case {case}, {input_name}: J^M does not fall as the limit tightens", d["monotone"]))
     notes = ("Not in the paper: box limits on one input (control-limited DDP, docs/solver.md). A tighter box cannot "
              "lower the global optimum; the search's local optima need not be ordered.",)
-    return steps.result("Actuator limits and the free final time (this project)", quick, rows, notes)
+    return steps.result("Actuator limits and the free final time (this project)", quick, rows, notes, config=cfg)
 
 
 # ----------------------------------------------------------------------------- MuJoCo: fish (Fig. 2 e-h), swimmers
@@ -530,7 +526,8 @@ def _run_fish(quick: bool, out, progress: Progress | None) -> PartResult:
                       (f"fish case 1 without phi, T = {d['T']}: ends in Omega_M", d["in_terminal_set"]))
     notes = ("dm_control's fish (5 actuators; the paper says 6), control step 0.02 s, S = 24000 so M = 30 means "
              "the torso within 5 cm; every horizon stops at its iteration budget (docs/mujoco.md).",)
-    return steps.result("MuJoCo fish: T* by a grid then a 1-step pass (paper Fig. 2 e-h)", quick, rows, notes)
+    return steps.result("MuJoCo fish: T* by a grid then a 1-step pass (paper Fig. 2 e-h)", quick, rows, notes,
+                        config=cfg)
 
 
 def _swimmer_config(quick: bool) -> dict:
@@ -554,7 +551,7 @@ def _run_swimmer(quick: bool, out, progress: Progress | None) -> PartResult:
                        f"Omega_M by T = {config['T_max']}", d["T_grid"] is not None))
     notes = ("dm_control's swimmers, the nose to the XML's target; zero padding of warm starts (the authors' rule), "
              "30 iterations per horizon (docs/mujoco.md).",)
-    return steps.result("MuJoCo swimmers, 3 and 6 links (this project)", quick, rows, notes)
+    return steps.result("MuJoCo swimmers, 3 and 6 links (this project)", quick, rows, notes, config=cfg)
 
 
 # ----------------------------------------------------------------------------- value maps (this project)
@@ -571,7 +568,8 @@ def _missing_maps() -> str:
 def _maps_config(quick: bool) -> dict:
     if quick:
         return {"car": {"x_range": [0, 20], "y_range": [-10, 15], "grid": 3, "T_max": 30}}
-    return {"car": {"x_range": [0, 20], "y_range": [-10, 15], "grid": 21, "T_max": 150}}
+    # 11 x 11 starts: each start is a search to T_max (the starts that never reach cost the whole sweep)
+    return {"car": {"x_range": [0, 20], "y_range": [-10, 15], "grid": 11, "T_max": 150}}
 
 
 def _run_maps(quick: bool, out, progress: Progress | None) -> PartResult:
@@ -602,7 +600,7 @@ def _run_maps(quick: bool, out, progress: Progress | None) -> PartResult:
     rows = _rows((f"{where}: starts reaching Omega_M (of {d['starts']})", d["reached"]),
                  (f"{where}: median T* of those", d["T_star_median"]),
                  (f"{where}: median J^M of those", d["J_M_median"]))
-    return steps.result("Value maps T*(x0), J^M(x0) of the car (this project)", quick, rows)
+    return steps.result("Value maps T*(x0), J^M(x0) of the car (this project)", quick, rows, config=cfg)
 
 
 # ----------------------------------------------------------------------------- the registry
@@ -692,7 +690,7 @@ def report_markdown(results: list[PartResult], *, quick: bool, command: str, wal
             continue
         lines += ["| " + " | ".join(ROW_HEADER) + " |", "|" + "---|" * len(ROW_HEADER)]
         lines += ["| " + " | ".join(c.replace("|", "\\|") for c in _row_cells(row)) + " |" for row in r.rows]
-        lines += [""] + [f"{note}" for note in r.notes]
+        lines += [""] + [f"{note}" for note in r.notes] + ["", f"Settings: `{json.dumps(r.config)}`"]
         lines += [""] + [f"![{Path(f).stem}]({f})" for f in r.figures]
     return "\n".join(lines) + "\n"
 
@@ -731,7 +729,8 @@ def report_html(results: list[PartResult], folder: Path, *, quick: bool, command
         for row in r.rows:
             out.append(f"<tr class='{e(row.verdict)}'>" + "".join(f"<td>{e(c)}</td>" for c in _row_cells(row))
                        + "</tr>")
-        out.append("</table>" + "".join(f"<p>{e(note)}</p>" for note in r.notes))
+        out.append("</table>" + "".join(f"<p>{e(note)}</p>" for note in r.notes)
+                   + f"<p>Settings: <code>{e(json.dumps(r.config))}</code></p>")
         for f in r.figures:
             data = base64.b64encode((folder / f).read_bytes()).decode("ascii")
             out.append(f"<img alt='{e(Path(f).stem)}' src='data:image/png;base64,{data}'>")
