@@ -5,7 +5,8 @@
 
 This module defines the apps (``app`` and its groups ``solve``, ``experiment``, ``certify``) and
 registers every command group explicitly: each ``freehorizon/commands/<area>.py`` exposes
-``register(solve=..., experiment=..., certify=...)`` and imports nothing from here.
+``register(solve=..., experiment=..., certify=...)`` and imports nothing from here; ``map``
+(:mod:`freehorizon.commands.map`) is a group of its own (``freehorizon map car|pendulum``).
 
 The rules of the command line, all in :class:`_Commands` (the root group):
 

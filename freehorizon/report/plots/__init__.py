@@ -5,6 +5,7 @@
     theory  LQR-terminal sweeps, M -> 0, the discount's region           (experiments.theory)
     mujoco  the fish / swimmer sweep: J_T and phi(x_T) against T         (experiments.mujoco)
     limits  T* and J^M of the car against an actuator limit              (experiments.limits)
+    maps    value maps: T*, J^M, status, region of attraction            (batch.first_hitting_times)
 
 Every figure function takes the data first and ``path`` after it; it returns the matplotlib
 Figure, and when ``path`` is given it saves the figure there and closes it (so a long run does not
