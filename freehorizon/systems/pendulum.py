@@ -12,7 +12,7 @@ authors' public code, with their sources in docs/parameters.md).
 The angle's error is the plain difference, so theta = -pi counts as 2 pi from upright (the
 predecessor's code wrapped it while its runs were recorded and commented the wrap out on
 2023-03-29; docs/parameters.md). From both starts the swing-up optimum keeps theta in
-(0, 2 pi), within pi of upright, where the two errors agree: ``wrap=True``
+[0, pi] (it swings straight up), within pi of upright, where the two errors agree: ``wrap=True``
 (e = (wrap_angle(theta - pi), omega), wrap_angle(d) = atan2(sin d, cos d) in [-pi, pi], in c,
 phi and pi) has the same optimum, but from zero controls iLQR finds it at fewer horizons
 (docs/theory.md). The wrapped costs are smooth except on the ridge theta = 0 (mod 2 pi),
