@@ -90,6 +90,8 @@ def test_registered_systems_and_lqr_tail(name):
     problem = systems.make(name)
     ing = cartpole.cartpole_lqr(1.0) if name == "cartpole" else pendulum.pendulum_lqr(1.0)
     np.testing.assert_array_equal(problem.terminal_cost.S, ing.terminal_cost.S)  # phi = the LQR cost-to-go
+    # phi and pi wrap the angle exactly where c does (the cart-pole's pole angle; the pendulum: none)
+    assert problem.terminal_cost.wrap == ing.policy.wrap == problem.running_cost.wrap
     assert np.all(np.abs(ing.closed_loop_eigenvalues) < 1)
     rng = np.random.default_rng(0)
     e = 1e-3 * rng.normal(size=problem.state_dim)
