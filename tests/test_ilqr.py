@@ -140,9 +140,9 @@ def test_kept_curvature_is_refreshed_when_convergence_slows():
     """On the cart-pole at T = 80 a curvature kept after small steps went stale and the solver
     crawled (decrease shrinking 0.9x per iteration) into the iteration limit; refreshing it when
     the decrease stops shrinking fast restores convergence to the same optimum."""
-    from freehorizon.systems import make
+    from freehorizon.systems.cartpole import cartpole
 
-    problem = make("cartpole")
+    problem = cartpole(wrap=False)  # the unwrapped cost: the case where the kept curvature went stale
     lagged = fh.solve(problem, 80, capacity=96)
     every = fh.solve(problem, 80, capacity=96, options=fh.Options(curvature_refresh=0.0))
     assert every.converged and lagged.converged

@@ -45,7 +45,7 @@ def test_new_lqr_terminal_costs_compile_nothing_new():
     fh.solve(base, 20, options=options)  # compiles this program (or finds it compiled)
     before = ilqr.compile_count()
     for q in (0.2, 0.3):  # two new LQR terminal costs: the DARE of two other running costs
-        running = quadratic_running_cost(q * np.eye(4), cartpole.R, cartpole.GOAL)
+        running = quadratic_running_cost(q * np.eye(4), cartpole.R, cartpole.GOAL, wrap=(cartpole.THETA,))
         lqr = lqr_terminal(base.replace(running_cost=running))
         assert not np.array_equal(lqr.P, cartpole.cartpole_lqr(1.0).P)
         sol = fh.solve(lqr.apply(base), 20, options=options)
