@@ -13,6 +13,11 @@ settings (a quick run's, an older configuration's) is refused unless ``--force``
 A part that cannot run here (a missing optional dependency) is reported as skipped, with why.
 ``--quick``: small horizons and coarse grids (under 3 minutes on 2 cores), for checking the
 report's structure; its numbers are not the paper's. Progress: one bar per part on stderr.
+
+The full run takes about 70 minutes on 2 cores, 40 of them the MuJoCo swimmers (measured per
+part on a shared 2-core VM, 2026-12-16: car 27 s, mpc 97 s, theory 62 s with the compilation
+cache warm, disturbance 305 s, limits 284 s, maps 200 s; the fish's and swimmers' sweeps take
+about 9 and 40 minutes by docs/mujoco.md).
 """
 
 from __future__ import annotations

@@ -64,8 +64,8 @@ def _table2(case: int, policy: str, value: int) -> tuple[str, Reference]:
 
 
 _MPC_COST = "the paper, Sec. V-C and Fig. 4 (a, c)"
-_CARTPOLE = ("the authors' iLQR accepted cost increases and stopped far from a stationary point (their ~262 is "
-             "not a reference value, docs/parameters.md); ours does not wrap the pole angle (docs/theory.md)")
+_CARTPOLE = ("the authors' iLQR accepted cost increases and stopped far from a stationary point: their ~262 is "
+             "not a reference value (docs/parameters.md)")
 
 PAPER: dict[str, Reference] = {
     # Table I / Fig. 2 (b, d): the first hitting time on the authors' 10-step grid.
