@@ -132,12 +132,15 @@ SWIMMER3_T = 2500  # 50 s of plan: the 3-link swimmer covers its 1.46 m at a few
 
 @pytest.mark.slow
 def test_swimmer3_reaches_its_target():
-    """Box limits, two budgets of 100 iterations (the second from the first's plan) at T = 2500."""
+    """Box limits, three budgets of 100 iterations at T = 2500, each from the last one's plan
+    (docs/mujoco.md: the nose 9.4, 5.8, then 4.2 cm from the target)."""
     s = swimmer(3, squash=False)
     options = SweepConfig().options()
-    first = s.solve(SWIMMER3_T, options=options)
-    sol = s.solve(SWIMMER3_T, first.us, options=options)
-    assert sol.total_cost <= first.total_cost
+    sol = s.solve(SWIMMER3_T, options=options)
+    for _ in range(2):
+        nxt = s.solve(SWIMMER3_T, sol.us, options=options)
+        assert nxt.total_cost <= sol.total_cost  # a restart from a plan never ends above it
+        sol = nxt
     assert sol.terminal_cost <= s.M  # the nose within 5 cm of the target
 
 
