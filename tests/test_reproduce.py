@@ -105,6 +105,12 @@ def test_out_that_is_a_file_is_refused_before_any_work(tmp_path):
     assert res.exit_code == 2 and "`--out`" in res.output
 
 
+def _assert_reported(out, *names):
+    sections = _sections((out / "report.md").read_text())
+    for name in names:
+        assert _table_rows(sections[name]), name
+
+
 def _sections(md: str) -> dict[str, str]:
     parts = re.split(r"^## (\S+)$", md, flags=re.M)
     return dict(zip(parts[1::2], parts[2::2]))
@@ -126,8 +132,11 @@ def quick_run(tmp_path_factory):
 def test_quick_report_has_a_section_per_part_and_complete_rows(quick_run):
     md = (quick_run / "report.md").read_text()
     sections = _sections(md)
-    assert list(sections) == ["car", "theory"]
+    assert list(sections) == list(rp.PARTS)  # every part has its section; those not run say how to run them
     for name, body in sections.items():
+        if name not in ("car", "theory"):
+            assert f"not run yet: `freehorizon reproduce --quick --only {name} --out {quick_run}`" in body
+            continue
         rows = _table_rows(body)
         assert rows, name
         for quantity, reference, source, ours, ratio, verdict, why in rows:
@@ -174,7 +183,7 @@ def test_rerun_skips_every_finished_part(quick_run, monkeypatch):
     assert res.exit_code == 0, res.output
     assert "car: complete" in res.output and "theory: complete" in res.output
     assert {p: p.stat().st_mtime_ns for p in quick_run.glob("*/result.json")} == before
-    assert list(_sections((quick_run / "report.md").read_text())) == ["car", "theory"]
+    _assert_reported(quick_run, "car", "theory")
 
 
 def test_a_rerun_derives_the_rows_again_with_the_current_references(quick_run, monkeypatch):
@@ -204,7 +213,7 @@ def test_an_unfinished_part_resumes_at_its_first_unfinished_step(quick_run, monk
     assert res.exit_code == 0, res.output
     assert calls == [1]
     assert json.loads((quick_run / "theory" / "result.json").read_text())["rows"] == rows_before
-    assert list(_sections((quick_run / "report.md").read_text())) == ["car", "theory"]  # car is still reported
+    _assert_reported(quick_run, "car", "theory")  # car is still reported
 
 
 def test_a_folder_of_other_settings_is_refused_without_force(quick_run):

@@ -107,25 +107,27 @@ def reproduce_command(
             files = sorted(p for p in folder.path.iterdir() if p.is_file() and not p.name.startswith("."))
             done[name] = result
             folder.finish(result, files, False, result.summary())
-    results = []
-    for name in parts:  # the report covers every part the folder holds with this mode's settings
-        if name in done:
-            results.append(done[name])
-        elif name in missing:
-            results.append(reproduce_report.PartResult(name, parts[name].title, quick, (), (), (), 0.0,
-                                                       skipped=missing[name]))
-        elif not parts[name].missing():
-            stored = _complete(name, root / name, quick)
-            if stored is not None:
-                results.append(stored)
     for name, why in missing.items():
         typer.echo(f"{name}: skipped ({why})", err=True)
-    command = " ".join(["freehorizon reproduce", *(["--quick"] if quick else []),
-                        *([f"--only {','.join(names)}"] if only is not None else []), f"--out {root}"])
+    mode = ["--quick"] if quick else []
+    results = []
+    for name, part in parts.items():  # every part: its result, or why the folder has none
+        if name in done:
+            results.append(done[name])
+            continue
+        why = part.missing()
+        stored = None if why else _complete(name, root / name, quick)
+        if stored is not None:
+            results.append(stored)
+            continue
+        why = why or f"not run yet: `{' '.join(['freehorizon reproduce', *mode, '--only', name, '--out', str(root)])}`"
+        results.append(reproduce_report.PartResult(name, part.title, quick, (), (), (), 0.0, skipped=why))
+    command = " ".join(["freehorizon reproduce", *mode, "--out", str(root)])
+    invocation = " ".join(["freehorizon reproduce", *mode, *(["--only", ",".join(names)] if only is not None else []),
+                           "--out", str(root)])
     wall = time.perf_counter() - t0
     writer = ResultsFolder(root, {})
-    writer.write_text("report.md", reproduce_report.report_markdown(results, quick=quick, command=command,
-                                                                    wall_seconds=wall))
-    writer.write_text("report.html", reproduce_report.report_html(results, root, quick=quick, command=command,
-                                                                  wall_seconds=wall))
+    for name, text in (("report.md", reproduce_report.report_markdown), ("report.html", reproduce_report.report_html)):
+        writer.write_text(name, text(results, root, quick=quick, command=command, invocation=invocation,
+                                     wall_seconds=wall))
     typer.echo(f"wrote {root / 'report.md'} and {root / 'report.html'} ({wall:.0f} s)")

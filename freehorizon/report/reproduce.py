@@ -653,13 +653,14 @@ RULES = (
 )
 
 
-def _header(results: list[PartResult], *, quick: bool, command: str, wall_seconds: float) -> dict:
+def _header(results: list[PartResult], *, quick: bool, command: str, invocation: str, wall_seconds: float) -> dict:
     import freehorizon
 
     compute = sum(r.seconds for r in results if not r.skipped)
     return {
         "title": "freehorizon: the paper's experiments reproduced" + (" (quick run)" if quick else ""),
         "command": command,
+        "invocation": invocation,
         "date": datetime.datetime.now(datetime.timezone.utc).strftime("%Y-%m-%d %H:%M UTC"),
         "machine": f"{platform.machine()}, {os.cpu_count()} CPUs, Python {platform.python_version()}, "
                    f"freehorizon {freehorizon.__version__}",
@@ -670,11 +671,16 @@ def _header(results: list[PartResult], *, quick: bool, command: str, wall_second
     }
 
 
-def report_markdown(results: list[PartResult], *, quick: bool, command: str, wall_seconds: float) -> str:
-    """``report.md``: the header, the verdict rules, a summary table, then one section per part."""
-    h = _header(results, quick=quick, command=command, wall_seconds=wall_seconds)
-    lines = [f"# {h['title']}", "", f"Command: `{h['command']}`  ", f"Run: {h['date']}; {h['machine']}  ",
-             f"Time: {h['time']}", ""]
+def report_markdown(results: list[PartResult], folder: Path, *, quick: bool, command: str, invocation: str,
+                    wall_seconds: float) -> str:
+    """``report.md``: the header, the verdict rules, a summary table, then one section per part.
+
+    ``command`` completes every part; ``invocation`` is the command that wrote this report.
+    Figures are linked relative to ``folder``, the report's own (``report.md`` sits in it).
+    """
+    h = _header(results, quick=quick, command=command, invocation=invocation, wall_seconds=wall_seconds)
+    lines = [f"# {h['title']}", "", f"Command: `{h['command']}` (this report: `{h['invocation']}`)  ",
+             f"Run: {h['date']}; {h['machine']}  ", f"Time: {h['time']}", ""]
     if h["quick"]:
         lines += [f"**{h['quick']}**", ""]
     lines += ["Verdicts:", ""] + [f"- {rule}" for rule in RULES] + [""]
@@ -701,13 +707,15 @@ _CSS = ("body{font-family:sans-serif;max-width:1200px;margin:auto;padding:1em}ta
         "margin:4px}")
 
 
-def report_html(results: list[PartResult], folder: Path, *, quick: bool, command: str, wall_seconds: float) -> str:
-    """``report.html``: the same content with every figure embedded as a base64 PNG (one self-contained file)."""
+def report_html(results: list[PartResult], folder: Path, *, quick: bool, command: str, invocation: str,
+                wall_seconds: float) -> str:
+    """``report.html``: the same content with every figure (read from ``folder``) embedded as a base64 PNG."""
     e = html.escape
-    h = _header(results, quick=quick, command=command, wall_seconds=wall_seconds)
+    h = _header(results, quick=quick, command=command, invocation=invocation, wall_seconds=wall_seconds)
     out = [f"<!DOCTYPE html><html><head><meta charset='utf-8'><title>{e(h['title'])}</title>"
            f"<style>{_CSS}</style></head><body>", f"<h1>{e(h['title'])}</h1>",
-           f"<p>Command: <code>{e(h['command'])}</code><br>Run: {e(h['date'])}; {e(h['machine'])}<br>"
+           f"<p>Command: <code>{e(h['command'])}</code> (this report: <code>{e(h['invocation'])}</code>)<br>"
+           f"Run: {e(h['date'])}; {e(h['machine'])}<br>"
            f"Time: {e(h['time'])}</p>"]
     if h["quick"]:
         out.append(f"<p><b>{e(h['quick'])}</b></p>")
