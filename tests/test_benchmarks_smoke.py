@@ -137,6 +137,7 @@ def test_horizon_search_benchmark_runs(tmp_path):
     assert not (tmp_path / "R.md").exists()
 
 
+@pytest.mark.slow  # a car search per rule on several starts: ~55 s of the CI budget
 def test_local_optima_benchmark_runs(tmp_path):
     """Two random starts, no peer: the table reports the library's own searches, and its gaps are
     those of the per-start J^M it lists."""
