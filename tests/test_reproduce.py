@@ -1,7 +1,7 @@
 """`freehorizon reproduce`: the verdict rules, the report's structure, resuming and skipping, bad flags.
 
-The fast CLI test runs ``--quick --only car,theory`` once into a temporary folder (about a minute on
-2 cores, compilation included) and checks the report: one section per part, every row with the
+The fast CLI test runs ``--quick --only car,theory`` once into a temporary folder (the file takes
+about 45 s on an idle 2-core VM, compilation included) and checks the report: one section per part, every row with the
 paper's (or documented) number, ours, the ratio ours / reference and a verdict, the HTML with its
 figures embedded; a rerun runs no part; a part with a deleted step resumes at that step only.
 """

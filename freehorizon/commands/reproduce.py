@@ -11,8 +11,8 @@ unfinished step.
 Every ``--only`` name and every part folder is checked before any work: a part folder of other
 settings (a quick run's, an older configuration's) is refused unless ``--force``, which redoes it.
 A part that cannot run here (a missing optional dependency) is reported as skipped, with why.
-``--quick``: small horizons and coarse grids (under 3 minutes on 2 cores), for checking the
-report's structure; its numbers are not the paper's. Progress: one bar per part on stderr.
+``--quick``: small horizons and coarse grids, for checking the report's structure (its numbers
+are not the paper's): 113 s on 2 cores with an empty compilation cache, 64 s with a warm one. Progress: one bar per part on stderr.
 
 The full run takes about 70 minutes on 2 cores, 40 of them the MuJoCo swimmers (measured per
 part on a shared 2-core VM, 2026-12-16: car 27 s, mpc 97 s, theory 62 s with the compilation
