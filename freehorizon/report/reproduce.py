@@ -1,13 +1,15 @@
 """Every experiment as a part of one report: the paper's number, ours, their ratio and a verdict.
 
-A :class:`Part` is a value: ``Part(name, title, run, config)`` with ``run(quick, out, progress) ->
-PartResult``. ``out`` is the part's results folder (a
+A :class:`Part` is a value: ``Part(name, title, run, config, missing)`` with ``run(quick, out,
+progress) -> PartResult``. ``out`` is the part's results folder (a
 :class:`freehorizon.commands._common.ResultsFolder`: ``path``, ``write_text``, ``staged``);
 ``config(quick)`` is the part's settings (the experiments' arguments), recorded in its folder so a
 folder of other settings is refused. A part is a sequence of *steps* (:class:`Steps`), each one
 library call: a step's figures are renamed into ``out`` and its JSON data is written last to
 ``out/steps/<step>.json``, which marks it done, so a killed part resumes at its first unfinished
-step (and inside a step from the experiment's own checkpoints, ``out/checkpoint/``).
+step (and inside a step from the experiment's own checkpoints, ``out/checkpoint/``). A complete
+part is replayed (:func:`replay`): its rows are derived again from the stored step data, with the
+references as they are now, and nothing is computed.
 
 Every compared number is a :class:`Row`: ``quantity`` names it (the keys of
 :mod:`freehorizon.report.paper`, settings that change its meaning in the name, e.g. ``J(200)``),
@@ -19,8 +21,8 @@ paper's, then this project's documented one) gives one row with
               "differs"     it does not; ``why`` is the documented reason, or says there is none
               "new"         no reference exists: a measurement of this run
 
-:func:`write_report` turns the parts' results into ``report.md`` (figures linked) and
-``report.html`` (figures embedded as base64 PNG, the one file to share).
+:func:`report_markdown` and :func:`report_html` turn the parts' results into ``report.md``
+(figures linked) and ``report.html`` (figures embedded as base64 PNG, the one file to share).
 """
 
 from __future__ import annotations
@@ -226,7 +228,8 @@ class _Stored:
         self.path = Path(path)
 
     def staged(self):
-        raise RuntimeError(f"{self.path} is marked complete but misses a step's data; rerun the part with `--force`")
+        raise RuntimeError(f"{self.path} is marked complete but misses a step's data; remove its result.json "
+                           "and rerun: the part resumes at that step")
 
     write_text = staged
 
