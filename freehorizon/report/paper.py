@@ -65,7 +65,7 @@ def _table2(case: int, policy: str, value: int) -> tuple[str, Reference]:
 
 _MPC_COST = "the paper, Sec. V-C and Fig. 4 (a, c)"
 _CARTPOLE = ("the authors' iLQR accepted cost increases and stopped far from a stationary point: their ~262 is "
-             "not a reference value (docs/parameters.md)")
+             "not a reference value; ours wraps the pole angle as their March 2023 code did (docs/parameters.md)")
 
 PAPER: dict[str, Reference] = {
     # Table I / Fig. 2 (b, d): the first hitting time on the authors' 10-step grid.
@@ -123,6 +123,7 @@ PAPER: dict[str, Reference] = {
 _CAR = "docs/car.md (2026-12-15)"
 _MPC = "docs/mpc.md (2026-12-15)"
 _THEORY = "docs/theory.md (2026-12-15)"
+_THEORY_CARTPOLE = "docs/theory.md (2026-12-16, the wrapped pole angle)"
 _MUJOCO = "docs/mujoco.md (2026-12-15)"
 _NOISE = "disturbance case 1 (20 trials, 200 steps)"
 
@@ -157,9 +158,7 @@ PROJECT: dict[str, Reference] = {
         (0.0003, "ours", 20), (0.001, "ours", 18), (0.001, "MPC-80", 16), (0.003, "ours", 13), (0.003, "MPC-80", 8))},
     "pendulum: swing-up cost (T = 150, phi = 0)": _cost(96.751340, _THEORY, 8),
     "pendulum-75deg: swing-up cost (T = 150, phi = 0)": _cost(70.579376, _THEORY, 8),
-    "cartpole: swing-up cost (T = 150, phi = 0)": _cost(
-        124.295415, _THEORY, 9, known="the cart-pole's cost wraps the pole angle (issue 16, item 5; "
-                                      "freehorizon/systems/cartpole.py), the page's table does not yet"),
+    "cartpole: swing-up cost (T = 150, phi = 0)": _cost(111.432183, _THEORY_CARTPOLE, 9),
     "pendulum: shortest T within 0.001 of the reference (T = 150)": _doc(10, _THEORY),
     "pendulum-75deg: shortest T within 0.001 of the reference (T = 150)": _doc(10, _THEORY),
     "cartpole: shortest T within 0.001 of the reference (T = 150)": _doc(60, _THEORY),
