@@ -24,6 +24,7 @@ hooks:
 exclude_docs: |
   _hooks.py
   _griffe.py
+  report/
 
 validation:
   omitted_files: warn
