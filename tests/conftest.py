@@ -37,3 +37,16 @@ def car2_search():
 @pytest.fixture(scope="session")
 def car1_solution(car1_search):
     return car1_search.solution
+
+
+@pytest.fixture(autouse=True)
+def _no_compilation_cache_leaks():
+    """Every test starts and ends with the on-disk compilation cache off: a test that turns it on
+    (the CLI's callback, a tutorial block) must not leave later tests compiling into its folder."""
+    from freehorizon import cache
+
+    yield
+    import jax as _jax
+
+    if cache.active() is not None or _jax.config.jax_compilation_cache_dir:
+        cache.disable()
