@@ -34,12 +34,9 @@ folder and only it writes (a Dask worker may run on another machine's disk).
 
 from __future__ import annotations
 
-import errno
-import fcntl
 import hashlib
 import io
 import json
-import os
 import warnings
 from pathlib import Path
 
@@ -47,7 +44,7 @@ import numpy as np
 
 from freehorizon.batch.result import BatchResult
 from freehorizon.fingerprint import Unfingerprintable, fingerprint
-from freehorizon.horizon.checkpoint import _atomic_write, _read, _refuse_link, _versions
+from freehorizon.horizon.checkpoint import _atomic_write, _read, _refuse_link, _versions, lock_folder, unlock_folder
 
 FORMAT = 1  # the layout of index.json this module reads and writes
 INDEX = "index.json"
@@ -138,34 +135,12 @@ class ChunkStore:
 
     # -- the lock
     def _lock(self) -> int:
-        path = self.folder / LOCK
-        _refuse_link(path)
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
-        except OSError as exc:
-            raise ValueError(f"`out` {self.folder}: cannot open the lock file {path} ({exc}); pass a folder this "
-                             "process can write.") from exc
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise ValueError(
-                    f"`out` {self.folder} is in use by another batch (process {holder} holds {path}). Two processes "
-                    "must not write one map: wait for that batch to finish (then rerun to resume from its chunks), "
-                    "or pass another `out`."
-                ) from exc
-            raise
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
-        return fd
+        return lock_folder(self.folder / LOCK, "out", self.folder, "batch", "map", "chunks")
 
     def close(self) -> None:
         """Release the lock (the lock file stays: it holds no data)."""
         if self._lock_fd is not None:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
+            unlock_folder(self._lock_fd)
             self._lock_fd = None
 
     def __enter__(self) -> "ChunkStore":

@@ -133,6 +133,41 @@ def _refuse_link(path: Path) -> None:
         raise ValueError(f"`checkpoint_dir`: {path} is a symbolic link; a checkpoint never reads or writes through "
                          "a link (it could point anywhere). Remove the link, or pass another folder.")
 
+def lock_folder(path: Path, argument: str, folder: Path, writer: str, kind: str, unit: str) -> int:
+    """An exclusive ``flock`` on the lock file ``path`` (pid written into it), held until
+    :func:`unlock_folder`; a second process is refused at once with a ValueError naming
+    ``argument`` (``checkpoint_dir``, ``out``), the holder's pid and what to do."""
+    _refuse_link(path)
+    try:
+        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
+    except OSError as exc:
+        if exc.errno == errno.ELOOP:
+            _refuse_link(path)
+        raise ValueError(f"`{argument}` {folder}: cannot open the lock file {path} ({exc}); pass a "
+                         "folder this process can write.") from exc
+    try:
+        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
+    except OSError as exc:
+        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
+        os.close(fd)
+        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
+            raise ValueError(
+                f"`{argument}` {folder} is in use by another {writer} (process {holder} holds {path}). "
+                f"Two processes must not write one {kind}: wait for that {writer} to finish (then rerun to "
+                f"resume from its {unit}), or pass another `{argument}`."
+            ) from exc
+        raise
+    os.ftruncate(fd, 0)
+    os.pwrite(fd, str(os.getpid()).encode(), 0)
+    return fd
+
+
+def unlock_folder(fd: int) -> None:
+    """Release a :func:`lock_folder` lock (the lock file stays: it holds no data)."""
+    fcntl.flock(fd, fcntl.LOCK_UN)
+    os.close(fd)
+
+
 
 def _read(path: Path) -> bytes:
     """The bytes of ``path``, refusing a symbolic link (O_NOFOLLOW)."""
@@ -198,36 +233,12 @@ class _Checkpoint:
 
     # -- the lock
     def _lock(self) -> int:
-        path = self.folder / LOCK
-        _refuse_link(path)
-        try:
-            fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
-        except OSError as exc:
-            if exc.errno == errno.ELOOP:
-                _refuse_link(path)
-            raise ValueError(f"`checkpoint_dir` {self.folder}: cannot open the lock file {path} ({exc}); pass a "
-                             "folder this process can write.") from exc
-        try:
-            fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-        except OSError as exc:
-            holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
-            os.close(fd)
-            if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-                raise ValueError(
-                    f"`checkpoint_dir` {self.folder} is in use by another sweep (process {holder} holds {path}). "
-                    "Two processes must not write one checkpoint: wait for that sweep to finish (then rerun to "
-                    "resume from its rows), or pass another `checkpoint_dir`."
-                ) from exc
-            raise
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
-        return fd
+        return lock_folder(self.folder / LOCK, "checkpoint_dir", self.folder, "sweep", "checkpoint", "rows")
 
     def close(self) -> None:
         """Release the lock (the lock file stays: it holds no data)."""
         if self._lock_fd is not None:
-            fcntl.flock(self._lock_fd, fcntl.LOCK_UN)
-            os.close(self._lock_fd)
+            unlock_folder(self._lock_fd)
             self._lock_fd = None
 
     def __enter__(self) -> "_Checkpoint":
