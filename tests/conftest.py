@@ -50,3 +50,15 @@ def _no_compilation_cache_leaks():
 
     if cache.active() is not None or _jax.config.jax_compilation_cache_dir:
         cache.disable()
+
+
+@pytest.fixture(autouse=True)
+def _mappings_stay_below_the_kernel_limit():
+    """The suite compiles thousands of XLA programs in one process, most of them outside the
+    solver's program cache (tests' own jitted helpers, eager ops): after each test the same
+    rule as the library's (freehorizon.ilqr.program.make_room) drops every compiled program
+    once the process holds half of vm.max_map_count mappings, so no compilation segfaults."""
+    yield
+    from freehorizon.ilqr.program import make_room
+
+    make_room()

@@ -49,3 +49,37 @@ def test_same_data_shares_one_program():
     before = program.compile_count()
     fh.solve(_problem(dynamics, np.array([0.5, 0.0])), 7)  # another x0: data, not structure
     assert program.compile_count() == before
+
+
+def _linear(x, u):
+    return jnp.array([[1.0, 0.1], [0.0, 1.0]]) @ x + jnp.array([0.0, 0.1]) * u[0]
+
+
+def test_programs_are_dropped_before_the_mappings_reach_the_kernel_limit(monkeypatch):
+    """Each compiled program holds its own memory mappings; at MAP_BUDGET of vm.max_map_count
+    the next new program first drops every cached one (they are compiled again, same answers)."""
+    if program.mapped_regions() is None:
+        import pytest
+
+        pytest.skip("no /proc/self/maps on this platform: only the size bound applies")
+    problem = _problem(_linear, np.array([1.0, 0.0]))
+    before = [fh.solve(problem, T) for T in (13, 14)]  # two programs: ~1,000 mappings
+    held = program.mapped_regions()
+    assert not program.make_room()  # far below the default budget: nothing dropped
+    traced = program.compile_count()
+    fh.solve(problem, 13)
+    assert program.compile_count() == traced  # still cached
+
+    monkeypatch.setattr(program, "MAP_BUDGET", (held - 1) / program.max_map_count())
+    cleared = program.room_count()
+    after = [fh.solve(problem, T) for T in (15, 13, 14)]  # T = 15 is a miss: room is made first
+    assert program.room_count() > cleared
+    assert program.compile_count() > traced + 1  # 13 and 14 were compiled again
+    for a, b in zip(before, after[1:]):
+        np.testing.assert_array_equal(a.us, b.us)
+        assert a.total_cost == b.total_cost
+
+    monkeypatch.setattr(program, "MAP_BUDGET", 0.0)
+    mapped = program.mapped_regions()
+    assert program.make_room()
+    assert program.mapped_regions() < mapped  # the executables' mappings were released

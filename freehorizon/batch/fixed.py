@@ -33,7 +33,7 @@ import numpy as np
 
 from freehorizon._checks import check_controls, check_fits, check_int
 from freehorizon.ilqr import Options, Status
-from freehorizon.ilqr.program import PROGRAM_CACHE_SIZE, _program, _unpack_meta
+from freehorizon.ilqr.program import _program, _unpack_meta, program_cache
 from freehorizon.problem import Problem
 
 LANES = 256  # starts per compiled call (memory: the DDP curvature [lanes, T, n, n+m, n+m] per call)
@@ -61,7 +61,7 @@ class FixedBatch:
         return self.status == Status.CONVERGED.value
 
 
-@functools.lru_cache(maxsize=PROGRAM_CACHE_SIZE)
+@program_cache
 def _vmapped(program):
     """``program`` (a compiled solver of one horizon) vmapped over (x0, us0), jitted."""
     return jax.jit(jax.vmap(program, in_axes=(None, 0, 0, None, None, None)))

@@ -7,12 +7,24 @@ control limits u_min, u_max are its arguments, so problems that differ only in s
 share one compilation. The cache keeps
 the ``PROGRAM_CACHE_SIZE`` most recently used programs; :func:`clear_programs` empties it and
 :func:`compile_count` says how many times a program was traced (compiled) in this process.
+
+Every compiled XLA CPU program holds executable memory in its own mappings (about 550 for one
+car solver program), and Linux kills a process whose mappings reach ``vm.max_map_count``
+(65,530 by default) with a segmentation fault inside the next compilation. So before a new
+program is built, :func:`make_room` counts the process's mappings and, at or above
+``MAP_BUDGET`` of that limit, empties every program cache of freehorizon (this module's and
+:mod:`freehorizon.batch`'s) and JAX's own caches: the programs are compiled again when next
+needed (slower, never wrong). Where the count cannot be read (not Linux), only the size bound
+applies.
 """
 
 from __future__ import annotations
 
 import functools
+import gc
+import os
 import weakref
+from collections import OrderedDict
 from typing import Any, NamedTuple
 
 import jax
@@ -26,6 +38,8 @@ from freehorizon.ilqr.options import Options
 from freehorizon.problem import Problem
 
 PROGRAM_CACHE_SIZE = 128  # compiled programs kept (least recently used dropped first)
+MAP_BUDGET = 0.5  # share of vm.max_map_count at which every cached program is dropped
+DEFAULT_MAX_MAP_COUNT = 65530  # Linux's default, used when /proc/sys/vm/max_map_count is unreadable
 
 _traces = 0  # programs traced so far: compile_count()
 
@@ -36,10 +50,75 @@ def compile_count() -> int:
     return _traces
 
 
+_CACHES: list[OrderedDict] = []  # every program cache made by program_cache(), for make_room()
+_clears = 0  # how many times make_room() dropped the caches: room_count()
+
+
 def clear_programs() -> None:
     """Forget every compiled program (and the zero linearizations passed with them)."""
-    _compiled.cache_clear()
+    for cache in _CACHES:
+        cache.clear()
     _zero_linearization.cache_clear()
+
+
+def mapped_regions() -> int | None:
+    """How many memory mappings this process holds (``/proc/self/maps``), or None where unknown."""
+    try:
+        with open("/proc/self/maps", "rb") as fh:
+            return sum(1 for _ in fh)
+    except OSError:
+        return None
+
+
+def max_map_count() -> int:
+    """The kernel's limit on mappings per process (``vm.max_map_count``)."""
+    try:
+        with open("/proc/sys/vm/max_map_count") as fh:
+            return int(fh.read())
+    except (OSError, ValueError):
+        return DEFAULT_MAX_MAP_COUNT
+
+
+def room_count() -> int:
+    """How many times :func:`make_room` dropped the compiled programs in this process."""
+    return _clears
+
+
+def make_room() -> bool:
+    """Drop every cached program (ours and JAX's) when the process holds ``MAP_BUDGET`` of
+    ``vm.max_map_count`` mappings or more; True if it did (module docstring)."""
+    global _clears
+    regions = mapped_regions()
+    if regions is None or regions < MAP_BUDGET * max_map_count():
+        return False
+    clear_programs()
+    jax.clear_caches()
+    gc.collect()
+    _clears += 1
+    return True
+
+
+def program_cache(build):
+    """``build(*key)`` memoized over its positional arguments, the ``PROGRAM_CACHE_SIZE`` most
+    recently used kept; each miss first calls :func:`make_room`. ``cache_clear()`` empties it."""
+    cache: OrderedDict = OrderedDict()
+    _CACHES.append(cache)
+
+    @functools.wraps(build)
+    def get(*key):
+        try:
+            value = cache[key]
+        except KeyError:
+            make_room()
+            value = cache[key] = build(*key)
+            if len(cache) > PROGRAM_CACHE_SIZE:
+                cache.popitem(last=False)
+            return value
+        cache.move_to_end(key)
+        return value
+
+    get.cache_clear = cache.clear
+    return get
 
 
 def _split(functions):
@@ -85,7 +164,7 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
     return _compiled(structure, capacity, options, blocked, problem.bounded), dynamic
 
 
-@functools.lru_cache(maxsize=PROGRAM_CACHE_SIZE)
+@program_cache
 def _compiled(structure, capacity: int, options: Options, blocked: bool, bounded: bool):
     treedef, static, is_array, _ = structure
 
