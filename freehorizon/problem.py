@@ -156,7 +156,7 @@ class Problem:
         object.__setattr__(self, "control_dim", check_int(self.control_dim, "control_dim"))
         object.__setattr__(self, "M", check_scalar(self.M, "M", positive=True))
         object.__setattr__(self, "beta", check_beta(self.beta))
-        n, m = x0.shape[0], self.control_dim
+        m = self.control_dim
         u_min, u_max = check_bounds(self.u_min, self.u_max, m)
         object.__setattr__(self, "u_min", u_min)
         object.__setattr__(self, "u_max", u_max)

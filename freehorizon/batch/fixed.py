@@ -26,7 +26,6 @@ for an accelerator, where one lane is bound by kernel launches.
 from __future__ import annotations
 
 import dataclasses
-import functools
 
 import jax
 import numpy as np

@@ -22,7 +22,6 @@ from __future__ import annotations
 
 import functools
 import gc
-import os
 import weakref
 from collections import OrderedDict
 from typing import Any, NamedTuple
