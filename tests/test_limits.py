@@ -74,3 +74,21 @@ def test_fish_with_ctrlrange_keeps_every_control_in_range():
     sol = system.solve(12, guess, options=fh.Options(max_iter=5))
     assert np.all(sol.us >= lo) and np.all(sol.us <= hi)
     assert np.isfinite(sol.total_cost)
+
+
+def test_bellman_certificate_holds_on_the_limited_plan(limited):
+    """Lemma 3 with limits: the tail of a box-constrained optimum is the box-constrained optimum
+    of the shorter horizon, so a fresh limited search from x_{k+1} reproduces the plan's value."""
+    from freehorizon import certify
+
+    problem = car(1, steer_max=STEER)
+    T = limited.T_star
+    steps = (0, T // 2)
+    bell = certify.bellman_certificate(problem, limited, steps=steps, T_max=300, rule=limited.rule, window=2)
+    assert bell.passed, bell.message
+    assert bell.fresh_T_star == tuple(T - k - 1 for k in steps)
+    # The perturbed twin fails: the first acceleration (not limited) pushed off the plan.
+    from tests.twins import perturbed
+
+    bad = perturbed(limited, problem, [0.2, 0.0])
+    assert not certify.bellman_certificate(problem, bad, steps=(0,), T_max=300, rule=limited.rule, window=2).passed
