@@ -18,6 +18,8 @@
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
 - :func:`parse_x0` parses ``--x0`` ("6,-6,1.05,10"): exactly the state's entries, each finite.
+- :data:`Force` and :data:`AsJson` are the ``--force`` and ``--json`` options (Typer ``Annotated``
+  aliases) of every command that writes a results folder, so each says the same.
 """
 
 from __future__ import annotations
@@ -29,7 +31,7 @@ import os
 import shutil
 import tempfile
 from pathlib import Path
-from typing import Callable, Iterator, Sequence, TypeVar
+from typing import Annotated, Callable, Iterator, Sequence, TypeVar
 
 import typer
 
@@ -42,6 +44,10 @@ RESULT = "result.json"  # written last: the folder is complete
 STARTED = ".started.json"  # written first: a run of these settings works here
 STAGING_PREFIX = ".staging-"
 PROBE_NAME_CHARS = 96  # the probe file's name is longer than any file a command writes
+
+# The options of every command that writes a results folder (default False in each signature).
+Force = Annotated[bool, typer.Option("--force", help="Replace a results folder of other settings.")]
+AsJson = Annotated[bool, typer.Option("--json", help="Print the summary as one JSON object on stdout.")]
 
 
 def _file_mode() -> int:

@@ -22,10 +22,11 @@ from __future__ import annotations
 
 import importlib.util
 from pathlib import Path
+from typing import Annotated
 
 import typer
 
-from freehorizon.commands._common import ResultsFolder, check_arg, open_results, rich_progress
+from freehorizon.commands._common import AsJson, Force, ResultsFolder, check_arg, open_results, rich_progress
 from freehorizon.experiments.mujoco import SweepConfig, sweep
 from freehorizon.report.plots.mujoco import plot_sweep
 from freehorizon.report.serialize import to_jsonable
@@ -84,70 +85,93 @@ def _run(system, config: SweepConfig, folder: ResultsFolder, video: bool, as_jso
     folder.finish(payload, files, as_json, summary, stdout_omits=("xs", "us"))
 
 
-def solve_fish(
-    case: int = typer.Option(1, "--case", help="1: torso (y, z) = (0.5, 0.25), upright; 2: (-0.2, -0.1), yawed 240 deg."),
-    substeps: int = typer.Option(5, "--substeps", help="Physics steps (0.004 s) per control step."),
-    grid_step: int = typer.Option(25, "--grid-step", help="Coarse-pass spacing in control steps."),
-    t_max: int = typer.Option(400, "--t-max", help="Largest horizon searched (control steps)."),
-    max_iter: int = typer.Option(100, "--max-iter", help="iLQR iterations per horizon (the budget)."),
-    rtol: float = typer.Option(1e-6, "--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative."),
-    rtol_window: int = typer.Option(3, "--rtol-window", help="Consecutive small steps that stop a horizon (1..10)."),
-    gtol: float = typer.Option(1e-6, "--gtol", help="Converged: the model's first-order decrease below gtol (1 + |J|)."),
-    exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
-    threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
-    seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
-    squash: bool = typer.Option(True, "--squash/--box", help="Controls: ctrl = tanh squash of u (default), or u = ctrl kept in the ctrlrange by box limits."),
-    video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
-    out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
-    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
-) -> None:
-    """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
-    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
+# The options both commands share, each with its flag, help and default (the defaults stand in the
+# signatures); their values are the settings a results folder is keyed on.
+MaxIter = Annotated[int, typer.Option("--max-iter", help="iLQR iterations per horizon (the budget).")]
+Rtol = Annotated[float, typer.Option("--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative.")]
+RtolWindow = Annotated[int, typer.Option("--rtol-window", help="Consecutive small steps that stop a horizon (1..10).")]
+Gtol = Annotated[float, typer.Option("--gtol", help="Converged: the model's first-order decrease below gtol (1 + |J|).")]
+Exact = Annotated[bool, typer.Option("--exact/--no-exact", help="Run the 1-step pass below the grid hit.")]
+Threads = Annotated[int, typer.Option("--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs).")]
+SeedPadding = Annotated[bool, typer.Option("--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default).")]
+Squash = Annotated[bool, typer.Option("--squash/--box", help="Controls: ctrl = tanh squash of u (default), or u = ctrl kept in the ctrlrange by box limits.")]
+Video = Annotated[bool, typer.Option("--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa).")]
+GridStep = Annotated[int, typer.Option("--grid-step", help="Coarse-pass spacing in control steps.")]
+TMax = Annotated[int, typer.Option("--t-max", help="Largest horizon searched (control steps).")]
+
+
+def _solve(command: str, system: tuple[str, int], start: dict, out: Path, camera: str, *, substeps: int,
+           grid_step: int, t_max: int, max_iter: int, rtol: float, rtol_window: int, gtol: float, exact: bool,
+           threads: int | None, seed_padding: bool, squash: bool, video: bool, force: bool, as_json: bool) -> None:
+    """The shared body: check the flags, claim ``out`` for the settings, build the system, sweep.
+
+    ``system``: (the module and factory in :mod:`freehorizon.systems`, its first argument), imported
+    only after the checks (it imports mujoco, an optional dependency); ``start``: the setting
+    that picks the problem (``{"case": 1}``, ``{"links": 6}``), the first after ``command``.
+    """
     config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
                          rtol_window=rtol_window, gtol=gtol)
     _check(substeps, config, threads)
-    _require_extra("solve fish")
-    folder = _open(Path(out or f"results/fish-case{case}"),
-                   {"command": "solve fish", "case": case, "substeps": substeps, "grid_step": grid_step,
-                    "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
-    from freehorizon.systems.fish import fish  # imports mujoco, an optional dependency
+    _require_extra(command)
+    folder = _open(out, {"command": command, **start, "substeps": substeps, "grid_step": grid_step, "t_max": t_max,
+                         "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol,
+                         "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
+    name, first = system
+    factory = getattr(importlib.import_module(f"freehorizon.systems.{name}"), name)
+    _run(factory(first, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash), config,
+         folder, video, as_json, camera)
 
-    system = fish(case, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash)
-    _run(system, config, folder, video, as_json, "tracking_x")
+
+def solve_fish(
+    case: int = typer.Option(1, "--case", help="1: torso (y, z) = (0.5, 0.25), upright; 2: (-0.2, -0.1), yawed 240 deg."),
+    substeps: int = typer.Option(5, "--substeps", help="Physics steps (0.004 s) per control step."),
+    grid_step: GridStep = 25,
+    t_max: TMax = 400,
+    max_iter: MaxIter = 100,
+    rtol: Rtol = 1e-6,
+    rtol_window: RtolWindow = 3,
+    gtol: Gtol = 1e-6,
+    exact: Exact = True,
+    threads: Threads = None,
+    seed_padding: SeedPadding = False,
+    squash: Squash = True,
+    video: Video = False,
+    out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
+    force: Force = False,
+    as_json: AsJson = False,
+) -> None:
+    """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
+    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
+    _solve("solve fish", ("fish", case), {"case": case}, Path(out or f"results/fish-case{case}"), "tracking_x",
+           substeps=substeps, grid_step=grid_step, t_max=t_max, max_iter=max_iter, rtol=rtol,
+           rtol_window=rtol_window, gtol=gtol, exact=exact, threads=threads, seed_padding=seed_padding,
+           squash=squash, video=video, force=force, as_json=as_json)
 
 
 def solve_swimmer(
     links: int = typer.Option(6, "--links", help="3 or 6 links."),
     substeps: int = typer.Option(10, "--substeps", help="Physics steps (0.002 s) per control step."),
-    grid_step: int = typer.Option(25, "--grid-step", help="Coarse-pass spacing in control steps."),
-    t_max: int = typer.Option(500, "--t-max", help="Largest horizon searched (control steps)."),
-    max_iter: int = typer.Option(100, "--max-iter", help="iLQR iterations per horizon (the budget)."),
-    rtol: float = typer.Option(1e-6, "--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative."),
-    rtol_window: int = typer.Option(3, "--rtol-window", help="Consecutive small steps that stop a horizon (1..10)."),
-    gtol: float = typer.Option(1e-6, "--gtol", help="Converged: the model's first-order decrease below gtol (1 + |J|)."),
-    exact: bool = typer.Option(True, "--exact/--no-exact", help="Run the 1-step pass below the grid hit."),
-    threads: int = typer.Option(None, "--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs)."),
-    seed_padding: bool = typer.Option(False, "--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default)."),
-    squash: bool = typer.Option(True, "--squash/--box", help="Controls: ctrl = tanh squash of u (default), or u = ctrl kept in the ctrlrange by box limits."),
-    video: bool = typer.Option(False, "--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa)."),
+    grid_step: GridStep = 25,
+    t_max: TMax = 500,
+    max_iter: MaxIter = 100,
+    rtol: Rtol = 1e-6,
+    rtol_window: RtolWindow = 3,
+    gtol: Gtol = 1e-6,
+    exact: Exact = True,
+    threads: Threads = None,
+    seed_padding: SeedPadding = False,
+    squash: Squash = True,
+    video: Video = False,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."),
-    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
+    force: Force = False,
+    as_json: AsJson = False,
 ) -> None:
     """AC-OCP on dm_control's swimmer: the nose to the target; write a results folder."""
     check_arg(links in (3, 6), "--links", "be 3 or 6", links)
-    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
-                         rtol_window=rtol_window, gtol=gtol)
-    _check(substeps, config, threads)
-    _require_extra("solve swimmer")
-    folder = _open(Path(out or f"results/swimmer{links}"),
-                   {"command": "solve swimmer", "links": links, "substeps": substeps, "grid_step": grid_step,
-                    "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
-    from freehorizon.systems.swimmer import swimmer  # imports mujoco, an optional dependency
-
-    system = swimmer(links, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash)
-    _run(system, config, folder, video, as_json, "tracking1")
+    _solve("solve swimmer", ("swimmer", links), {"links": links}, Path(out or f"results/swimmer{links}"), "tracking1",
+           substeps=substeps, grid_step=grid_step, t_max=t_max, max_iter=max_iter, rtol=rtol,
+           rtol_window=rtol_window, gtol=gtol, exact=exact, threads=threads, seed_padding=seed_padding,
+           squash=squash, video=video, force=force, as_json=as_json)
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:
