@@ -28,6 +28,7 @@ import io
 import math
 import time
 from pathlib import Path
+from typing import Annotated
 
 import numpy as np
 import typer
@@ -35,7 +36,7 @@ import typer
 from freehorizon.batch import GridSpec, first_hitting_times
 from freehorizon.batch.executors import open_executor, parse_cluster
 from freehorizon.batch.run import CHUNK_SIZE
-from freehorizon.commands._common import _atomic_write, check_arg, open_results, rich_progress
+from freehorizon.commands._common import AsJson, Force, _atomic_write, check_arg, open_results, rich_progress
 from freehorizon.report.plots import maps as map_plots
 
 CHUNKS = "chunks"
@@ -69,11 +70,26 @@ def _check_common(grid: int, beta: float, t_max: int, chunk_size: int, cluster: 
     return workers
 
 
-def _run_map(system, spec: GridSpec, *, label: str, names: tuple[str, str], target, settings: dict, t_max: int,
-             chunk_size: int, workers: int | None, scheduler: str | None, out: Path, force: bool,
-             as_json: bool) -> None:
-    """The shared body: claim ``out``, solve the grid, write map.npz, the figures and result.json."""
-    folder = open_results(out, settings, force=force, checkpoints=(CHUNKS,))
+def _run_map(label: str, factory, goal, ranges: dict[str, tuple[float, float]], fixed: dict[str, float], *,
+             axes: tuple[tuple[str, str], tuple[str, str]], grid: int, beta: float, t_max: int, chunk_size: int,
+             cluster: str | None, scheduler: str | None, out: Path | None, force: bool, as_json: bool) -> None:
+    """The shared body: check the common flags, claim ``out``, solve the grid, write map.npz, the figures
+    and result.json.
+
+    The starts vary the first two state coordinates over ``ranges`` (keyed by their settings,
+    ``{"x_range": (LO, HI), ...}``) and fix the others at ``fixed`` (keyed by their settings, in
+    state order); ``axes`` names the two (name, unit); the system is ``factory(x0=..., beta=beta)``
+    and ``goal[:2]`` marks the target in the figures.
+    """
+    workers = _check_common(grid, beta, t_max, chunk_size, cluster, scheduler)
+    (a, b), names = ranges.values(), tuple(name for name, _ in axes)  # the npz's axis_<name> keys
+    spec = GridSpec((0, 1), (np.linspace(*a, grid), np.linspace(*b, grid)), np.array([a[0], b[0], *fixed.values()]),
+                    names=tuple(f"{name} ({unit})" for name, unit in axes))
+    system = factory(x0=spec.base, beta=beta)
+    target = (float(goal[0]), float(goal[1]))
+    settings = {"command": f"map {label}", **{key: list(r) for key, r in ranges.items()}, "grid": grid, **fixed,
+                "beta": beta, "t_max": t_max, "chunk_size": chunk_size}
+    folder = open_results(out or _default_out(label, grid, beta), settings, force=force, checkpoints=(CHUNKS,))
     t0 = time.perf_counter()
     with open_executor(workers=workers, scheduler=scheduler) as executor, rich_progress(transient=as_json) as progress:
         result = first_hitting_times(system, None, t_max, grid=spec, executor=executor, chunk_size=chunk_size,
@@ -121,21 +137,30 @@ def _default_out(name: str, grid: int, beta: float) -> Path:
     return Path("results") / (f"map-{name}-grid{grid}" + ("" if beta == 1 else f"-beta{beta:g}"))
 
 
+# The options both maps share, each with its flag and help (the defaults stand in the signatures).
+Grid = Annotated[int, typer.Option("--grid", help="Points per axis (>= 2): grid^2 starts.")]
+Beta = Annotated[float, typer.Option("--beta", help="Discount in (0, 1]; < 1 also draws the region of attraction.")]
+TMax = Annotated[int, typer.Option("--t-max", help="Largest horizon searched (>= 1).")]
+ChunkSize = Annotated[int, typer.Option("--chunk-size", help="Starts per chunk (one vmapped program each).")]
+Cluster = Annotated[str, typer.Option("--cluster", help="local:N: a Dask LocalCluster of N worker processes.")]
+Scheduler = Annotated[str, typer.Option("--scheduler", help="Address of a running Dask scheduler (tcp://HOST:PORT).")]
+
+
 @app.command("car")
 def map_car(
     x_range: str = typer.Option("0:20", "--x-range", help="p_x of the starts, LO:HI (m)."),
     y_range: str = typer.Option("-10:15", "--y-range", help="p_y of the starts, LO:HI (m)."),
-    grid: int = typer.Option(41, "--grid", help="Points per axis (>= 2): grid^2 starts."),
+    grid: Grid = 41,
     heading: float = typer.Option(0.0, "--heading", help="Heading theta of every start (rad)."),
     speed: float = typer.Option(0.0, "--speed", help="Speed v of every start (m/s)."),
-    beta: float = typer.Option(1.0, "--beta", help="Discount in (0, 1]; < 1 also draws the region of attraction."),
-    t_max: int = typer.Option(150, "--t-max", help="Largest horizon searched (>= 1)."),
-    chunk_size: int = typer.Option(CHUNK_SIZE, "--chunk-size", help="Starts per chunk (one vmapped program each)."),
-    cluster: str = typer.Option(None, "--cluster", help="local:N: a Dask LocalCluster of N worker processes."),
-    scheduler: str = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler (tcp://HOST:PORT)."),
+    beta: Beta = 1.0,
+    t_max: TMax = 150,
+    chunk_size: ChunkSize = CHUNK_SIZE,
+    cluster: Cluster = None,
+    scheduler: Scheduler = None,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/map-car-grid<N>[-beta<B>])."),
-    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
+    force: Force = False,
+    as_json: AsJson = False,
 ) -> None:
     """T*(x0) and J^M(x0) of the car over (p_x, p_y) at a fixed heading and speed; write a results folder."""
     from freehorizon.systems.car import TARGET, car
@@ -143,15 +168,9 @@ def map_car(
     xr, yr = parse_range(x_range, "--x-range"), parse_range(y_range, "--y-range")
     check_arg(math.isfinite(heading), "--heading", "be finite (rad)", heading)
     check_arg(math.isfinite(speed), "--speed", "be finite (m/s)", speed)
-    workers = _check_common(grid, beta, t_max, chunk_size, cluster, scheduler)
-    spec = GridSpec((0, 1), (np.linspace(*xr, grid), np.linspace(*yr, grid)),
-                    np.array([xr[0], yr[0], heading, speed]), names=("p_x (m)", "p_y (m)"))
-    system = car(x0=spec.base, beta=beta)
-    settings = {"command": "map car", "x_range": list(xr), "y_range": list(yr), "grid": grid, "heading": heading,
-                "speed": speed, "beta": beta, "t_max": t_max, "chunk_size": chunk_size}
-    _run_map(system, spec, label="car", names=("p_x", "p_y"), target=(float(TARGET[0]), float(TARGET[1])),
-             settings=settings, t_max=t_max, chunk_size=chunk_size, workers=workers, scheduler=scheduler,
-             out=out or _default_out("car", grid, beta), force=force, as_json=as_json)
+    _run_map("car", car, TARGET, {"x_range": xr, "y_range": yr}, {"heading": heading, "speed": speed},
+             axes=(("p_x", "m"), ("p_y", "m")), grid=grid, beta=beta, t_max=t_max, chunk_size=chunk_size,
+             cluster=cluster, scheduler=scheduler, out=out, force=force, as_json=as_json)
 
 
 @app.command("pendulum")
@@ -159,26 +178,20 @@ def map_pendulum(
     theta_range: str = typer.Option(f"0:{2 * math.pi:.6f}", "--theta-range",
                                     help="theta of the starts, LO:HI (rad; 0 hanging, pi upright)."),
     omega_range: str = typer.Option("-6:6", "--omega-range", help="omega of the starts, LO:HI (rad/s)."),
-    grid: int = typer.Option(41, "--grid", help="Points per axis (>= 2): grid^2 starts."),
-    beta: float = typer.Option(1.0, "--beta", help="Discount in (0, 1]; < 1 also draws the region of attraction."),
-    t_max: int = typer.Option(100, "--t-max", help="Largest horizon searched (>= 1)."),
-    chunk_size: int = typer.Option(CHUNK_SIZE, "--chunk-size", help="Starts per chunk (one vmapped program each)."),
-    cluster: str = typer.Option(None, "--cluster", help="local:N: a Dask LocalCluster of N worker processes."),
-    scheduler: str = typer.Option(None, "--scheduler", help="Address of a running Dask scheduler (tcp://HOST:PORT)."),
+    grid: Grid = 41,
+    beta: Beta = 1.0,
+    t_max: TMax = 100,
+    chunk_size: ChunkSize = CHUNK_SIZE,
+    cluster: Cluster = None,
+    scheduler: Scheduler = None,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/map-pendulum-grid<N>[-beta<B>])."),
-    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
+    force: Force = False,
+    as_json: AsJson = False,
 ) -> None:
     """T*(x0) and J^M(x0) of the pendulum (LQR terminal cost) over the (theta, omega) plane."""
     from freehorizon.systems.pendulum import GOAL, pendulum
 
     tr, wr = parse_range(theta_range, "--theta-range"), parse_range(omega_range, "--omega-range")
-    workers = _check_common(grid, beta, t_max, chunk_size, cluster, scheduler)
-    spec = GridSpec((0, 1), (np.linspace(*tr, grid), np.linspace(*wr, grid)), np.array([tr[0], wr[0]]),
-                    names=("theta (rad)", "omega (rad/s)"))
-    system = pendulum(x0=spec.base, beta=beta)
-    settings = {"command": "map pendulum", "theta_range": list(tr), "omega_range": list(wr), "grid": grid,
-                "beta": beta, "t_max": t_max, "chunk_size": chunk_size}
-    _run_map(system, spec, label="pendulum", names=("theta", "omega"), target=(float(GOAL[0]), float(GOAL[1])),
-             settings=settings, t_max=t_max, chunk_size=chunk_size, workers=workers, scheduler=scheduler,
-             out=out or _default_out("pendulum", grid, beta), force=force, as_json=as_json)
+    _run_map("pendulum", pendulum, GOAL, {"theta_range": tr, "omega_range": wr}, {},
+             axes=(("theta", "rad"), ("omega", "rad/s")), grid=grid, beta=beta, t_max=t_max, chunk_size=chunk_size,
+             cluster=cluster, scheduler=scheduler, out=out, force=force, as_json=as_json)
