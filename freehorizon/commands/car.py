@@ -28,7 +28,7 @@ from pathlib import Path
 
 import typer
 
-from freehorizon.commands._common import check_arg, open_results, parse_x0, rich_progress
+from freehorizon.commands._common import AsJson, Force, check_arg, open_results, parse_x0, rich_progress
 from freehorizon.experiments import car as car_experiment
 from freehorizon.report.plots import car as car_plots
 from freehorizon.systems.car import car
@@ -49,8 +49,8 @@ def solve_car(
     accel_max: float = typer.Option(None, "--accel-max", help="Acceleration limit |a| <= A (m/s^2, > 0; default: none)."),
     steer_max: float = typer.Option(None, "--steer-max", help="Steering limit |delta| <= D (rad, < pi/2; default: none)."),
     out: Path = typer.Option(None, "--out", help="Results folder (default results/car-case<N>[-accel<A>][-steer<D>])."),
-    force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
-    as_json: bool = typer.Option(False, "--json", help="Print the summary as one JSON object on stdout."),
+    force: Force = False,
+    as_json: AsJson = False,
 ) -> None:
     """Find T* (1-step and grid), J^M and the reference cost for the car; write a results folder."""
     check_arg(case is None or x0 is None, "--x0", "replace `--case`'s start; pass one of them, not both", x0)
