@@ -63,7 +63,32 @@ def _table2(case: int, policy: str, value: int) -> tuple[str, Reference]:
             Reference(value, f"the paper, Table II ({policy}, case {case})"))
 
 
+def _converges(case: int, figure: str) -> tuple[str, Reference]:
+    """Sec. V-B: J^T at a long horizon equals the reference (the curve of ``figure``)."""
+    return (f"car case {case}: J_T at T = 150 / reference",
+            Reference(1.0, f"the paper, Sec. V-B and Fig. 2 ({figure})", tol=1e-3, why_tol=CURVE))
+
+
 _MPC_COST = "the paper, Sec. V-C and Fig. 4 (a, c)"
+
+
+def _mpc_cost(case: int, policy: str, verdict: str) -> tuple[str, Reference]:
+    """Sec. V-C: MPC-N's closed-loop cost over the reference, "optimal" (equal) or "suboptimal" (above)."""
+    return (f"mpc case {case}: {policy} J(200) / reference",
+            Reference(1.0, f"{_MPC_COST}: {verdict}", kind="above" if verdict == "suboptimal" else "equal", tol=1e-3,
+                      why_tol=CURVE))
+
+
+_SMALL_M_GAP = "the first hitting time is not the AC-OCP optimum at small M: the gap plateaus at about 0.027"
+
+
+def _theorem1(case: int, gap: str) -> tuple[str, Reference]:
+    """Theorem 1 at the smallest M swept; ``gap``: the documented gap's text after ``_SMALL_M_GAP``."""
+    return (f"theory case {case}: J^M at M = 0.0003 / J* (T = 500)",
+            Reference(1.0, "the paper, Theorem 1 (M -> 0)", tol=1e-3, why_tol="a limit: 0.1 % at the smallest M swept",
+                      known=f"{_SMALL_M_GAP}{gap} (docs/theory.md, M -> 0)"))
+
+
 _CARTPOLE = ("the authors' iLQR accepted cost increases and stopped far from a stationary point: their ~262 is "
              "not a reference value; ours wraps the pole angle as their March 2023 code did (docs/parameters.md)")
 
@@ -72,10 +97,7 @@ PAPER: dict[str, Reference] = {
     "car case 1: T* (10-step grid)": Reference(80, "the paper, Table II (ours, case 1) and Fig. 2 (b)"),
     "car case 2: T* (10-step grid)": Reference(40, "the paper, Table II (ours, case 2) and Fig. 2 (d)"),
     # Sec. V-B: "for any T > T(Omega_M), the cost J^T converges to the true optimal cost".
-    "car case 1: J_T at T = 150 / reference": Reference(1.0, "the paper, Sec. V-B and Fig. 2 (a)", tol=1e-3,
-                                                      why_tol=CURVE),
-    "car case 2: J_T at T = 150 / reference": Reference(1.0, "the paper, Sec. V-B and Fig. 2 (c)", tol=1e-3,
-                                                      why_tol=CURVE),
+    **dict(_converges(case, figure) for case, figure in ((1, "a"), (2, "c"))),
     **dict(_table2(c, p, v) for c, row in ((1, (80, 70, 130, 130)), (2, (40, 60, 90, 90)))
            for p, v in zip(("ours", "MPC-20", "MPC-40", "MPC-80"), row)),
     # Sec. V-C: which MPC-N converge to the optimal cost (J(T) over a long run / the reference).
@@ -83,24 +105,12 @@ PAPER: dict[str, Reference] = {
         1.0, f"the paper, Fig. 4 ({'a' if case == 1 else 'c'}): ours on the reference line", tol=1e-3, why_tol=CURVE,
         known="the closed-loop score includes the car's brake after T* (50 v(T*)^2, docs/mpc.md); the paper's "
               "curve is presumably the plan's FH-OCP cost") for case in (1, 2)},
-    "mpc case 1: MPC-20 J(200) / reference": Reference(1.0, _MPC_COST + ": suboptimal", kind="above", tol=1e-3,
-                                                         why_tol=CURVE),
-    "mpc case 2: MPC-20 J(200) / reference": Reference(1.0, _MPC_COST + ": suboptimal", kind="above", tol=1e-3,
-                                                         why_tol=CURVE),
-    "mpc case 1: MPC-40 J(200) / reference": Reference(1.0, _MPC_COST + ": suboptimal", kind="above", tol=1e-3,
-                                                         why_tol=CURVE),
-    "mpc case 2: MPC-40 J(200) / reference": Reference(1.0, _MPC_COST + ": optimal", tol=1e-3, why_tol=CURVE),
-    "mpc case 1: MPC-80 J(200) / reference": Reference(1.0, _MPC_COST + ": optimal", tol=1e-3, why_tol=CURVE),
-    "mpc case 2: MPC-80 J(200) / reference": Reference(1.0, _MPC_COST + ": optimal", tol=1e-3, why_tol=CURVE),
+    **dict(_mpc_cost(case, policy, verdict) for policy, verdicts in (("MPC-20", ("suboptimal", "suboptimal")),
+                                                                    ("MPC-40", ("suboptimal", "optimal")),
+                                                                    ("MPC-80", ("optimal", "optimal")))
+           for case, verdict in zip((1, 2), verdicts)),
     # Theorem 1: J^M -> J* as M -> 0 (here: at the smallest M swept).
-    "theory case 1: J^M at M = 0.0003 / J* (T = 500)": Reference(
-        1.0, "the paper, Theorem 1 (M -> 0)", tol=1e-3, why_tol="a limit: 0.1 % at the smallest M swept",
-        known="the first hitting time is not the AC-OCP optimum at small M: the gap plateaus at about 0.027 "
-              "(docs/theory.md, M -> 0)"),
-    "theory case 2: J^M at M = 0.0003 / J* (T = 500)": Reference(
-        1.0, "the paper, Theorem 1 (M -> 0)", tol=1e-3, why_tol="a limit: 0.1 % at the smallest M swept",
-        known="the first hitting time is not the AC-OCP optimum at small M: the gap plateaus at about 0.027, "
-              "5.8e-3 of J* on case 2 (docs/theory.md, M -> 0)"),
+    **dict([_theorem1(1, ""), _theorem1(2, ", 5.8e-3 of J* on case 2")]),
     # Sec. IV, final remark: a smaller beta gives a smaller region of attraction.
     "discount: starts reaching Omega_M at the smallest beta / at beta = 1": Reference(
         1.0, "the paper, Sec. IV (remark after Theorem 2: myopic policies)", kind="below", tol=0.0,
