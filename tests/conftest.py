@@ -55,10 +55,12 @@ def _no_compilation_cache_leaks():
 @pytest.fixture(autouse=True)
 def _mappings_stay_below_the_kernel_limit():
     """The suite compiles thousands of XLA programs in one process, most of them outside the
-    solver's program cache (tests' own jitted helpers, eager ops): after each test the same
-    rule as the library's (freehorizon.ilqr.program.make_room) drops every compiled program
-    once the process holds half of vm.max_map_count mappings, so no compilation segfaults."""
+    solver's program cache (tests' own jitted helpers, eager ops): after each test the
+    library's rule (freehorizon.ilqr.program.make_room) drops every compiled program once the
+    process holds 30 % of vm.max_map_count mappings, so no compilation segfaults. Below the
+    library's own 50 %: the drop falls between tests, never inside a test that counts its
+    compilations."""
     yield
     from freehorizon.ilqr.program import make_room
 
-    make_room()
+    make_room(budget=0.3)

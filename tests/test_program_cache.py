@@ -83,3 +83,16 @@ def test_programs_are_dropped_before_the_mappings_reach_the_kernel_limit(monkeyp
     mapped = program.mapped_regions()
     assert program.make_room()
     assert program.mapped_regions() < mapped  # the executables' mappings were released
+
+
+def test_a_continuation_survives_dropped_programs(monkeypatch):
+    """A search's warm chain continues a Solution across make_room(): the continuation names its
+    program by the cache key, so the recompiled program takes it, with the same arithmetic."""
+    problem = _problem(_linear, np.array([1.0, 0.0]))
+    first = fh.solve(problem, 13, capacity=20)
+    kept = fh.solve(problem, 14, capacity=20, extends=first)
+    monkeypatch.setattr(program, "MAP_BUDGET", 0.0)
+    assert program.make_room()
+    again = fh.solve(problem, 14, capacity=20, extends=first)
+    np.testing.assert_array_equal(again.us, kept.us)
+    assert again.total_cost == kept.total_cost

@@ -102,7 +102,7 @@ def solve_fixed(problem: Problem, T: int, x0s, us_init=None, *, options: Options
         if us0.shape[0] != N:
             raise ValueError(f"`us_init` must have shape (T, m) or (N, T, m) = ({N}, {T}, {m}); got {us.shape}.")
     check_fits(T * min(lanes, N), n, m, second_order=options.second_order, name="T * lanes")
-    program, data = _program(problem, T, options)  # the program freehorizon.solve runs at horizon T
+    program, data, _ = _program(problem, T, options)  # the program freehorizon.solve runs at horizon T
     run = _vmapped(program)
     box = (problem.u_min, problem.u_max) if problem.bounded else None
     parts = []

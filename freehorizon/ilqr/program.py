@@ -83,12 +83,12 @@ def room_count() -> int:
     return _clears
 
 
-def make_room() -> bool:
-    """Drop every cached program (ours and JAX's) when the process holds ``MAP_BUDGET`` of
-    ``vm.max_map_count`` mappings or more; True if it did (module docstring)."""
+def make_room(budget: float | None = None) -> bool:
+    """Drop every cached program (ours and JAX's) when the process holds ``budget`` (default
+    ``MAP_BUDGET``) of ``vm.max_map_count`` mappings or more; True if it did (module docstring)."""
     global _clears
     regions = mapped_regions()
-    if regions is None or regions < MAP_BUDGET * max_map_count():
+    if regions is None or regions < (MAP_BUDGET if budget is None else budget) * max_map_count():
         return False
     clear_programs()
     jax.clear_caches()
@@ -150,7 +150,8 @@ _SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary
 def _program(problem: Problem, capacity: int, options: Options, blocked: bool = False):
     """The compiled solver for these functions' structure, capacity, options, ``blocked``
     (skip blocks of padded stages: a program for many horizons) and ``problem.bounded`` (the
-    control-limited iteration, its limits passed to the program as ``box``); and its data.
+    control-limited iteration, its limits passed to the program as ``box``); its data; and its
+    cache key, which names the program also after :func:`make_room` dropped the compiled one.
 
     The split (and the fingerprint of the captured data) is taken once per Problem, at its
     first solve: data captured by its functions and changed in place after that is not seen by
@@ -160,7 +161,8 @@ def _program(problem: Problem, capacity: int, options: Options, blocked: bool = 
     if split is None:
         split = _SPLITS[problem] = _split((problem.dynamics, problem.running_cost, problem.terminal_cost))
     structure, dynamic = split
-    return _compiled(structure, capacity, options, blocked, problem.bounded), dynamic
+    key = (structure, capacity, options, blocked, problem.bounded)
+    return _compiled(*key), dynamic, key
 
 
 @program_cache

@@ -59,7 +59,7 @@ def solve(
     x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=problem.state_dim)
     x0 = np.asarray(x0, np.float64)
     us_pad = _padded_controls(us_init, extends, T, problem.control_dim, capacity)
-    prog, data = _program(problem, capacity, options, blocked)
+    prog, data, key = _program(problem, capacity, options, blocked)
     box = (problem.u_min, problem.u_max) if problem.bounded else None
     limits = (problem.u_min, problem.u_max)
     if not blocked:  # a program for one horizon: no continuation (it would cost every solve two buffers)
@@ -71,7 +71,7 @@ def solve(
     if extends is not None:
         lin = extends._linearization
         if (
-            lin is None or lin.program is not prog or lin.data is not data or extends.T > T
+            lin is None or lin.program != key or lin.data is not data or extends.T > T
             or extends.beta != problem.beta or not np.array_equal(lin.x0, x0)
             or not (np.array_equal(extends.u_min, problem.u_min) and np.array_equal(extends.u_max, problem.u_max))
         ):
@@ -82,7 +82,7 @@ def solve(
         D0, start = lin.D, extends.T
     # NumPy arguments go to the compiled program directly (jnp.asarray on each costs more than the call).
     out = prog(data, x0, us_pad, np.int64(T), np.float64(problem.beta), box, D0, np.int64(start))
-    return _to_solution(out, T, problem.beta, limits, _Linearization(out.D, prog, data, x0))
+    return _to_solution(out, T, problem.beta, limits, _Linearization(out.D, key, data, x0))
 
 
 def _check_options(options) -> Options:
@@ -110,7 +110,7 @@ class _Linearization(NamedTuple):
     """What a continuation needs of a solve: its first derivatives, and what they belong to."""
 
     D: Derivatives  # first derivatives only: the curvature is recomputed when a DDP phase starts
-    program: Any  # the compiled program (solve), or the backend (solve_backend)
+    program: Any  # the compiled program's cache key (solve), or the backend (solve_backend)
     data: Any  # the program's captured data (None for a backend)
     x0: np.ndarray
 
