@@ -7,7 +7,9 @@ padded stages of a short horizon in blocks), compiled before timing (compile tim
 apart). Brute force solves every T from zero controls and takes the smallest T with
 phi(x_T) <= M; the exact search is
 ``first_hitting_time`` with the zero-only rule (warm start from T-1 plus cold restarts every
-10 steps: ``AUTHORS_RULE``), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 20x, same T*.
+10 steps: ``AUTHORS_RULE``), stopping at T*. The ratio is brute / exact in the same run. Goal: >= 10x, same T*
+(half the bound below). A second exact search runs the same rule with the warm chain's tolerance schedule
+(``Rule.loose_rtol``, ``SCHEDULE_RULE``): timed in the same run, with its T* and J^M against the tight one's.
 
 Where the exact search's time goes (second table): its solves split into the warm chain and the
 cold restarts (wall time and iterations of each, from one run through a timing wrapper), and a
@@ -33,11 +35,13 @@ import freehorizon as fh  # noqa: E402
 from benchmarks._common import RESULTS, markdown_table, measure, report  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
 
-GOAL_RATIO = 20.0
+GOAL_RATIO = 10.0  # issue 18: half the bound (brute / bound, about 18x-21x)
+LOOSE_RTOL = 1e-6  # the schedule's loose tolerance (tests/test_search_speed.py, scripts/ in the report)
 # Both sides under the cold start alone: the benchmark times the scan, not the restart starts
 # (what more starts cost is benchmarks/local_optima.py's table).
 EXACT_RULE = fh.AUTHORS_RULE
 BRUTE_RULE = dataclasses.replace(fh.AUTHORS_RULE, warm="cold")
+SCHEDULE_RULE = dataclasses.replace(fh.AUTHORS_RULE, loose_rtol=LOOSE_RTOL)
 
 
 class TimedProblem:
@@ -78,10 +82,19 @@ class CaseResult:
     bound_s: float  # sum over T <= T* of a one-iteration solve at T
     compile_s: float
     split_s: float  # wall time of the run through the timing wrapper that gave the split
+    schedule_s: float = float("nan")  # the exact search under SCHEDULE_RULE
+    T_schedule: int | None = None
+    J_M_rel: float = float("nan")  # |J^M (schedule) - J^M (tight)| / J^M (tight)
+    schedule_iterations: int = 0
+    exact_iterations: int = 0
 
     @property
     def max_ratio(self) -> float:
         return self.brute_s / self.bound_s
+
+    @property
+    def schedule_ratio(self) -> float:
+        return self.brute_s / self.schedule_s
 
 
 def one_iteration_seconds(problem: fh.Problem, T: int, capacity: int, repeats: int = 5) -> float:
@@ -96,11 +109,15 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
     t = time.perf_counter()
     fh.solve(problem, 5, capacity=t_max)  # the one program every horizon of the sweep runs in
     compile_s = time.perf_counter() - t
-    exact_times, brute_times = [], []
-    for _ in range(repeats):
+    fh.first_hitting_time(problem, t_max, rule=SCHEDULE_RULE)  # compiles the schedule's loose program
+    exact_times, brute_times, schedule_times = [], [], []
+    for _ in range(repeats):  # the two exact searches interleaved: the same load on both
         t = time.perf_counter()
         exact = fh.first_hitting_time(problem, t_max, rule=EXACT_RULE)
         exact_times.append(time.perf_counter() - t)
+        t = time.perf_counter()
+        scheduled = fh.first_hitting_time(problem, t_max, rule=SCHEDULE_RULE)
+        schedule_times.append(time.perf_counter() - t)
     # The split into warm chain and cold restarts comes from one more run of the same search
     # through a timing wrapper.
     timed = TimedProblem(problem)
@@ -121,8 +138,14 @@ def run_case(case: int, t_max: int, repeats: int = 3) -> CaseResult:
         case, exact.T_star, brute.T_star, exact_s, brute_s, brute_s / exact_s,
         sum(c[2] for c in warm), len(warm), sum(c[3] for c in warm),
         sum(c[2] for c in cold), len(cold), sum(c[3] for c in cold),
-        bound_s, compile_s, split_s,
+        bound_s, compile_s, split_s, statistics.median(schedule_times), scheduled.T_star,
+        _relative(scheduled.J_M, exact.J_M), sum(r.iterations for r in scheduled.table),
+        sum(r.iterations for r in exact.table),
     )
+
+
+def _relative(a, b) -> float:
+    return float("nan") if a is None or b is None else abs(a - b) / abs(b)
 
 
 def main(argv=None, *, results: Path = RESULTS) -> dict:
@@ -134,9 +157,13 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
     args = ap.parse_args(argv)
     out = {case: run_case(case, args.t_max, args.repeats) for case in args.case}
     table = markdown_table(
-        ["problem", "T* exact", "T* brute", "same", "exact s", "brute s", "brute/exact", "compile s (apart)"],
+        ["problem", "T* exact", "T* brute", "same", "exact s", "brute s", "brute/exact",
+         f"exact, schedule {LOOSE_RTOL:g}: T* / J^M rel. diff / s / iters (tight iters)", "brute/exact (schedule)",
+         "compile s (apart)"],
         [[f"car case {r.case}", r.T_exact, r.T_brute, "yes" if r.T_exact == r.T_brute else "NO",
-          f"{r.exact_s:.2f}", f"{r.brute_s:.2f}", f"{r.ratio:.1f}x", f"{r.compile_s:.1f}"] for r in out.values()],
+          f"{r.exact_s:.2f}", f"{r.brute_s:.2f}", f"{r.ratio:.1f}x",
+          f"{r.T_schedule} / {r.J_M_rel:.1e} / {r.schedule_s:.2f} / {r.schedule_iterations} ({r.exact_iterations})",
+          f"{r.schedule_ratio:.1f}x", f"{r.compile_s:.1f}"] for r in out.values()],
     )
     where = markdown_table(
         ["problem", "warm solves (s / n / iters)", "cold restarts (s / n / iters)",
@@ -146,11 +173,14 @@ def main(argv=None, *, results: Path = RESULTS) -> dict:
           f"{r.max_ratio:.1f}x"] for r in out.values()],
     )
     met = all(r.ratio >= GOAL_RATIO and r.T_exact == r.T_brute for r in out.values())
+    met_schedule = all(r.schedule_ratio >= GOAL_RATIO and r.T_schedule == r.T_brute and r.J_M_rel <= 1e-9
+                       for r in out.values())
     report(
         f"Horizon search: exact first hitting time vs brute force (T = 1..{args.t_max}, cold)",
         table + "\n\nWhere the exact search's time goes:\n\n" + where,
         notes=[
-            f"Goal: brute/exact >= {GOAL_RATIO:.0f}x with the same T*: {'met' if met else 'MISSED'}. "
+            f"Goal: brute/exact >= {GOAL_RATIO:.0f}x with the same T*: {'met' if met else 'MISSED'}; "
+            f"with the schedule (same T*, J^M within 1e-9): {'met' if met_schedule else 'MISSED'}. "
             f"Times are medians of {args.repeats} runs of each side and exclude compilation (programs compiled first).",
             "Bound: every exact scan solves T = 1..T* (phi(x_T) is not monotone in T, so none may be "
             "skipped), each at least one iteration; the bound sums the measured one-iteration solve "

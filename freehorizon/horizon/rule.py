@@ -44,6 +44,7 @@ ZERO_ONLY = (ZeroStart(),)  # the authors' restarts: the cold start alone
 DEFAULT_STARTS = (ZeroStart(), ReferenceStart())  # chosen by benchmarks/local_optima.py
 SCREEN_ITERATIONS = 20  # iterations each restart start gets before only the best is converged (README)
 CHECK_RTOL = 0.01  # the check counts a plan 1 % cheaper than the answer: below that, the same branch
+LOOSE_MARGIN = 2.0  # a warm horizon is solved loosely only while phi(x_T) > LOOSE_MARGIN * M (``loose_rtol``)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -82,6 +83,15 @@ class Rule:
         on random car starts it is what brings J^M within 1 % of the best known branch (README).
         False keeps the first hit and reports the plan with ``HorizonStatus.CHEAPER_FOUND``.
       check_rtol: how much cheaper (relative) a plan at hand must be for the check to count it.
+      loose_rtol: None (the default) solves every horizon with the search's ``options``. A
+        number r in (0, 1) is a tolerance schedule for the warm solves: while the previous
+        plan ends far from Omega_M (phi(x_T) > ``LOOSE_MARGIN`` M), the warm solve runs with
+        ``rtol = r`` and Gauss-Newton steps (``ddp_switch = 0``: the DDP phase only after a
+        damped step), and when its plan ends at phi(x_T) <= ``LOOSE_MARGIN`` M it is continued
+        with ``options`` from where it stopped; every other solve (near Omega_M, the restarts)
+        runs with ``options``. T* and J^M are decided by tight solves only: a hit would be
+        missed only if a plan stopped loosely at phi > ``LOOSE_MARGIN`` M (at least M above M)
+        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` bounds that move).
 
     A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
     horizon starts from the last finite solution. T* is the first searched T whose solve is
@@ -97,6 +107,7 @@ class Rule:
     screen: int = SCREEN_ITERATIONS
     adopt_cheaper: bool = True
     check_rtol: float = CHECK_RTOL
+    loose_rtol: float | None = None
 
     def __post_init__(self):
         check_choice(self.warm, "warm", WARM_STARTS)
@@ -113,6 +124,11 @@ class Rule:
         if not 0.0 <= rtol < 1.0:
             raise ValueError(f"`check_rtol` must lie in [0, 1); got {rtol}")
         object.__setattr__(self, "check_rtol", rtol)
+        if self.loose_rtol is not None:
+            loose = check_scalar(self.loose_rtol, "loose_rtol")
+            if not 0.0 < loose < 1.0:
+                raise ValueError(f"`loose_rtol` must be None (off) or lie in (0, 1), e.g. 1e-3; got {self.loose_rtol!r}")
+            object.__setattr__(self, "loose_rtol", loose)
         object.__setattr__(self, "restart_every", check_int(self.restart_every, "restart_every", min=0))
         object.__setattr__(self, "T_min", check_int(self.T_min, "T_min"))
         if self.grid_step is not None:
@@ -127,6 +143,12 @@ class Rule:
         """Whether horizon T is also solved from the cold start (see ``restart_every``)."""
         return (self.exact and self.warm == "previous" and self.restart_every > 0
                 and (T == self.T_min or T % self.restart_every == 0))
+
+    def loose_options(self, options):
+        """The Options of a loose warm solve (see ``loose_rtol``); None when the schedule is off."""
+        if self.loose_rtol is None:
+            return None
+        return dataclasses.replace(options, rtol=max(options.rtol, self.loose_rtol), ddp_switch=0.0)
 
     def starts_for(self, system) -> tuple:
         """The starts tried at a restart horizon of ``system``: the rule's, then the system's own."""

@@ -36,7 +36,7 @@ from freehorizon.horizon.check import Check, consistency_check
 from freehorizon.horizon.checkpoint import BadRow, _Checkpoint, sweep_settings
 from freehorizon.horizon.objective import acocp_cost_of
 from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
-from freehorizon.horizon.rule import Rule, extend_controls, improves
+from freehorizon.horizon.rule import LOOSE_MARGIN, Rule, extend_controls, improves
 from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Solution, Status
 from freehorizon.problem import System
@@ -52,6 +52,8 @@ class _Chain:
 
     us: np.ndarray
     solution: Solution | None = None
+    phi: float = np.inf  # phi(x_T) of that plan (inf before the first): it picks the warm solve's options
+    loose: bool = False  # the solution was solved with the rule's loose options (its program for ``extends``)
 
 
 def _horizons(rule: Rule, T_max) -> list[int]:
@@ -100,24 +102,22 @@ def _same_start(a: np.ndarray | None, b: np.ndarray | None) -> bool:
 
 
 def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: StartContext, *, options: Options,
-                   capacity: int, seen: list[Candidate]) -> tuple[Solution, str]:
-    """x^T under the rule: (the Solution, the label of the start that gave it).
+                   capacity: int, seen: list[Candidate]) -> tuple[Solution, str, bool]:
+    """x^T under the rule: (the Solution, the label of the start that gave it, whether it is a
+    loose warm solve: :func:`_warm_solve`).
 
     Every solve is appended to ``seen`` (the check compares the answer with them).
     """
     tried: list[np.ndarray | None] = []
-    best, best_label = None, ""
+    best, best_label, loose = None, "", False
     if rule.warm == "previous":
         warm = _warm_controls(chain, T)
-        if chain.solution is not None:
-            best = system.solve(T, options=options, capacity=capacity, extends=chain.solution)
-        else:
-            best = system.solve(T, warm, options=options, capacity=capacity)
+        best, loose = _warm_solve(system, rule, T, chain, options=options, capacity=capacity)
         best_label = "warm"
         tried.append(warm)
         seen.append(_candidate(best, best_label, system.M))
         if not rule.restarts_at(T):
-            return best, best_label
+            return best, best_label, loose
     screen = None if rule.screen == 0 else dataclasses.replace(options, max_iter=rule.screen)
     screened, screened_label = None, ""
     for start in rule.starts_for(system):
@@ -137,7 +137,29 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
         seen.append(_candidate(sol, screened_label, system.M))
         if improves(sol, best):
             best, best_label = sol, screened_label
-    return best, best_label
+    return best, best_label, loose and best_label == "warm"
+
+
+def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, *, options: Options,
+                capacity: int) -> tuple[Solution, bool]:
+    """The warm solve of horizon T under the rule's tolerance schedule (``Rule.loose_rtol``):
+    (the Solution, whether it stopped at the loose tolerance).
+
+    Loose only while the chain's plan ends at phi > ``LOOSE_MARGIN`` M; a loose plan that ends at
+    phi <= ``LOOSE_MARGIN`` M is continued with ``options`` from its controls. A function of
+    ``chain.us`` and ``chain.phi`` alone (``extends`` gives the arithmetic of its controls), so a
+    resumed sweep re-solves a stored warm row bit for bit.
+    """
+    loose_options = rule.loose_options(options)
+    loose = loose_options is not None and chain.phi > LOOSE_MARGIN * system.M
+    use = loose_options if loose else options
+    if chain.solution is not None and chain.loose == loose:
+        sol = system.solve(T, options=use, capacity=capacity, extends=chain.solution)
+    else:
+        sol = system.solve(T, _warm_controls(chain, T), options=use, capacity=capacity)
+    if loose and sol.status is not Status.NON_FINITE and not sol.terminal_cost > LOOSE_MARGIN * system.M:
+        return system.solve(T, sol.us, options=options, capacity=capacity), False
+    return sol, loose
 
 
 def _candidate(sol: Solution, start: str, M: float) -> Candidate:
@@ -150,11 +172,11 @@ def _candidate(sol: Solution, start: str, M: float) -> Candidate:
 def _next_row(system: System, rule: Rule, T: int, chain: _Chain, ckpt: _Checkpoint | None, context: StartContext,
               seen: list[Candidate], *, options: Options, capacity: int) -> tuple[HorizonRow, Solution, _Chain]:
     """Horizon T solved under the rule (and stored): its row, its Solution and the next chain."""
-    sol, start = _solve_horizon(system, rule, T, chain, context, options=options, capacity=capacity, seen=seen)
+    sol, start, loose = _solve_horizon(system, rule, T, chain, context, options=options, capacity=capacity, seen=seen)
     row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status, start)
     if ckpt is not None:
         ckpt.save(row, sol.us)
-    return row, sol, (_Chain(sol.us, sol) if row.finite else chain)
+    return row, sol, (_Chain(sol.us, sol, sol.terminal_cost, loose) if row.finite else chain)
 
 
 def _resolve_row(system: System, rule: Rule, row: HorizonRow, chain: _Chain, context: StartContext, *,
@@ -162,7 +184,7 @@ def _resolve_row(system: System, rule: Rule, row: HorizonRow, chain: _Chain, con
     """Re-solve a stored row (a resumed sweep keeps rows and controls, not Solutions) from the
     start that gave it: the chain as it stood before the row, or the rule's start of that label."""
     if row.start == "warm":
-        sol = system.solve(row.T, _warm_controls(chain, row.T), options=options, capacity=capacity)
+        sol, _ = _warm_solve(system, rule, row.T, chain, options=options, capacity=capacity)
     else:
         start = next((s for s in rule.starts_for(system) if s.label == row.start), None)
         if start is None:
@@ -300,7 +322,7 @@ def _stored_chain(ckpt: _Checkpoint | None, rule: Rule, rows: list[HorizonRow], 
     if rule.warm == "previous":
         for k in range(j - 1, -1, -1):
             if rows[k].finite:
-                return _Chain(ckpt.us(k))
+                return _Chain(ckpt.us(k), phi=rows[k].phi_T)
     return initial
 
 
