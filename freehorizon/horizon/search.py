@@ -28,6 +28,7 @@ checkpoint, ``us_init``) passes them as ``us_init`` padded with zeros. A cold st
 from __future__ import annotations
 
 import dataclasses
+import functools
 
 import numpy as np
 
@@ -150,7 +151,7 @@ def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, *, options: O
     ``chain.us`` and ``chain.phi`` alone (``extends`` gives the arithmetic of its controls), so a
     resumed sweep re-solves a stored warm row bit for bit.
     """
-    loose_options = rule.loose_options(options)
+    loose_options = _loose_options(rule, options)
     loose = loose_options is not None and chain.phi > LOOSE_MARGIN * system.M
     use = loose_options if loose else options
     if chain.solution is not None and chain.loose == loose:
@@ -160,6 +161,12 @@ def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, *, options: O
     if loose and sol.status is not Status.NON_FINITE and not sol.terminal_cost > LOOSE_MARGIN * system.M:
         return system.solve(T, sol.us, options=options, capacity=capacity), False
     return sol, loose
+
+
+@functools.lru_cache(maxsize=16)
+def _loose_options(rule: Rule, options: Options) -> Options | None:
+    """``rule.loose_options(options)``, built (and validated) once per search, not per horizon."""
+    return rule.loose_options(options)
 
 
 def _candidate(sol: Solution, start: str, M: float) -> Candidate:
