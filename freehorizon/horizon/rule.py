@@ -91,7 +91,7 @@ class Rule:
         with ``options`` from where it stopped; every other solve (near Omega_M, the restarts)
         runs with ``options``. T* and J^M are decided by tight solves only: a hit would be
         missed only if a plan stopped loosely at phi > ``LOOSE_MARGIN`` M (at least M above M)
-        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` bounds that move).
+        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` says how far that move was measured from it).
 
     A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
     horizon starts from the last finite solution. T* is the first searched T whose solve is

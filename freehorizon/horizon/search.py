@@ -14,6 +14,18 @@ compare with *cold* solves (every T from zero controls). The speed comes from th
 (the (T-1) optimum is close to the T optimum: a few iterations instead of dozens) and from
 stopping at T*, not from skipping horizons.
 
+**The tolerance schedule** (``Rule.loose_rtol``, off by default) stops a warm solve at a loose
+rtol while the previous plan ends at phi > ``LOOSE_MARGIN`` M, and continues it with the tight
+options once its own plan ends at phi <= ``LOOSE_MARGIN`` M; so T* is decided and J^M computed
+by tight solves only. A hit is missed only if a plan kept loose (phi_loose > 2M) ends at
+phi_tight <= M once converged: a move |phi_loose - phi_tight| > phi_loose - M >= M. The move is
+measured in tests/test_search_speed.py (every kept loose plan solved on tightly): on car cases
+1, 2 and 20 random starts, 1117 kept plans, the largest move is 0.56 % of its margin phi - M
+(car case 1, T = 31: 0.3407 loose, 0.3394 tight), and T* and J^M (to 1e-14) are those of the tight
+search; the slow test fails if a move reaches a tenth of its margin. The loose plans also start
+the next horizon: that the converged plans are the tight chain's local optima (not another
+branch) is what the same comparison of T* and J^M checks.
+
 **Systems.** The search uses only the :class:`~freehorizon.problem.System` protocol:
 ``system.capacities(T_max)`` gives the padded horizons a sweep runs in (each T on the smallest
 capacity >= T) and ``system.solve(T, us_init, options=, capacity=, extends=)`` solves one
