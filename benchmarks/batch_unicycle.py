@@ -7,13 +7,17 @@ benchmark. Rows, each the wall time of all N solves:
 
     freehorizon batched    freehorizon.batch.fixed.solve_fixed (one program vmapped over x0, ``--lanes`` per call)
     freehorizon loop       fh.solve(problem, T, x0=x) per start
+    freehorizon 2 proc     the loop with the starts split over 2 worker processes (spawned, XLA
+                           single-threaded as in freehorizon.batch's LocalCluster, warmed up)
     crocoddyl FDDP loop    one thread, per start
     crocoddyl FDDP 2 proc  the starts split over 2 worker processes (spawned, warmed up before timing)
 
 Ratios are measured in the same run (the machine's load hits every row); the final costs are
-compared start by start. ``--quick`` runs 20 starts (a smoke test).
+compared start by start with freehorizon's loop: from random headings the unicycle has several
+local optima, and the table counts the starts where each side ends more than 1e-6 (relative)
+lower. ``--quick`` runs 20 starts (a smoke test).
 
-    python -m benchmarks.batch_unicycle [--starts 1000] [--T 200] [--lanes 256] [--quick] [--no-append] [--json]
+    python -m benchmarks.batch_unicycle [--starts 1000] [--T 200] [--lanes 16] [--quick] [--no-append] [--json]
 """
 
 from __future__ import annotations
@@ -45,6 +49,31 @@ def starts(N: int, seed: int = 0) -> np.ndarray:
     return np.column_stack([rng.uniform(-2, 2, N), rng.uniform(-2, 2, N), rng.uniform(-np.pi, np.pi, N)])
 
 
+def freehorizon_loop(x0s: np.ndarray, T: int) -> np.ndarray:
+    """fh.solve from each start, us = 0, tight tolerances: final costs [N]."""
+    problem = make("unicycle")
+    return np.array([fh.solve(problem, T, options=TIGHT, x0=x).total_cost for x in x0s])
+
+
+def _single_thread_worker() -> None:
+    """A pool worker's initializer: XLA single-threaded (one core per process), before JAX starts."""
+    import os
+
+    from freehorizon.batch.executors import SINGLE_THREAD_XLA
+
+    os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), SINGLE_THREAD_XLA) if f)
+
+
+def two_processes(solve, x0s: np.ndarray, T: int, initializer=None) -> tuple[float, np.ndarray]:
+    """``solve`` over the starts split in 2 spawned worker processes: (wall s after warm-up, costs [N])."""
+    ctx = multiprocessing.get_context("spawn")
+    with ctx.Pool(2, initializer=initializer) as pool:
+        pool.starmap(solve, [(x0s[:2], T)] * 2)  # start and warm (compile in) both workers
+        halves = np.array_split(x0s, 2)
+        seconds, parts = _timed(lambda: pool.starmap(solve, [(h, T) for h in halves]))
+    return seconds, np.concatenate(parts)
+
+
 def crocoddyl_fddp(x0s: np.ndarray, T: int) -> np.ndarray:
     """crocoddyl FDDP (1 thread) from each start, us = 0: final costs [N]."""
     import crocoddyl
@@ -67,6 +96,8 @@ class Row:
     seconds: float
     per_solve_ms: float
     max_rel_cost_diff: float  # against freehorizon's loop, start by start
+    lower: int = 0  # starts where this row ends > 1e-6 (relative) below freehorizon's loop
+    higher: int = 0  # starts where it ends > 1e-6 above
 
 
 @dataclasses.dataclass(frozen=True)
@@ -89,7 +120,7 @@ def _timed(fn):
     return time.perf_counter() - t, out
 
 
-def run(N: int = 1000, T: int = 200, *, lanes: int = 256, append: bool = True) -> BatchUnicycleBenchmark:
+def run(N: int = 1000, T: int = 200, *, lanes: int = 16, append: bool = True) -> BatchUnicycleBenchmark:
     info = machine()
     problem = make("unicycle")
     x0s = starts(N)
@@ -99,20 +130,23 @@ def run(N: int = 1000, T: int = 200, *, lanes: int = 256, append: bool = True) -
     t_loop, sols = _timed(lambda: [fh.solve(problem, T, options=TIGHT, x0=x) for x in x0s])
     ref = np.array([s.total_cost for s in sols])
     t_batch, batch = _timed(lambda: solve_fixed(problem, T, x0s, options=TIGHT, lanes=lanes))
-    rel = lambda c: float(np.max(np.abs(c - ref) / np.abs(ref)))  # noqa: E731
-    rows = [Row(f"freehorizon batched (vmap, {lanes} lanes)", t_batch, 1e3 * t_batch / N, rel(batch.total)),
-            Row("freehorizon loop (1 process)", t_loop, 1e3 * t_loop / N, 0.0)]
+
+    def row(name, seconds, costs):
+        d = (costs - ref) / np.abs(ref)
+        return Row(name, seconds, 1e3 * seconds / N, float(np.max(np.abs(d))), int(np.sum(d < -1e-6)),
+                   int(np.sum(d > 1e-6)))
+
+    t_fh2, fh2 = two_processes(freehorizon_loop, x0s, T, initializer=_single_thread_worker)
+    rows = [row(f"freehorizon batched (vmap, {lanes} lanes)", t_batch, batch.total),
+            row("freehorizon loop (1 process)", t_loop, ref),
+            row("freehorizon loop (2 processes)", t_fh2, fh2)]
     missing = None
     try:
         crocoddyl_fddp(x0s[:2], T)  # warm-up
         t_c1, c1 = _timed(lambda: crocoddyl_fddp(x0s, T))
-        rows.append(Row("crocoddyl FDDP loop (1 thread)", t_c1, 1e3 * t_c1 / N, rel(c1)))
-        ctx = multiprocessing.get_context("spawn")
-        with ctx.Pool(2) as pool:
-            pool.starmap(crocoddyl_fddp, [(x0s[:2], T)] * 2)  # start and warm both workers
-            halves = np.array_split(x0s, 2)
-            t_c2, parts = _timed(lambda: pool.starmap(crocoddyl_fddp, [(h, T) for h in halves]))
-        rows.append(Row("crocoddyl FDDP (2 processes)", t_c2, 1e3 * t_c2 / N, rel(np.concatenate(parts))))
+        rows.append(row("crocoddyl FDDP loop (1 thread)", t_c1, c1))
+        t_c2, c2 = two_processes(crocoddyl_fddp, x0s, T)
+        rows.append(row("crocoddyl FDDP (2 processes)", t_c2, c2))
     except ImportError as exc:
         missing = f"crocoddyl is not installed ({exc}); `pip install -e .[bench]`"
     fh_best = min(r.seconds for r in rows if r.solver.startswith("freehorizon"))
@@ -121,9 +155,9 @@ def run(N: int = 1000, T: int = 200, *, lanes: int = 256, append: bool = True) -
     goal = None if ratio is None else ratio < 1.0
     table = markdown_table(
         ["solver", f"wall s ({N} solves)", "ms / solve", "max rel. cost diff to freehorizon loop",
-         "time / freehorizon loop"],
+         "starts lower / higher (> 1e-6)", "time / freehorizon loop"],
         [[r.solver, f"{r.seconds:.3f}", f"{r.per_solve_ms:.3f}", f"{r.max_rel_cost_diff:.1e}",
-          f"{r.seconds / t_loop:.2f}"] for r in rows],
+          f"{r.lower} / {r.higher}", f"{r.seconds / t_loop:.2f}"] for r in rows],
     )
     notes = [
         f"T = {T}, {N} seeded starts uniform in [-2, 2]^2 x [-pi, pi], us_init = 0, tight tolerances "
@@ -145,7 +179,7 @@ def main(argv=None) -> None:
     ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
     ap.add_argument("--starts", type=int, default=1000, help="random starts (solves per row)")
     ap.add_argument("--T", type=int, default=200, help="horizon (crocoddyl's benchmark: 200)")
-    ap.add_argument("--lanes", type=int, default=256, help="starts per vmapped call")
+    ap.add_argument("--lanes", type=int, default=16, help="starts per vmapped call")
     ap.add_argument("--quick", action="store_true", help="20 starts, 16 lanes: a smoke test")
     ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")

@@ -35,7 +35,7 @@ from freehorizon.ilqr import Options, Status
 from freehorizon.ilqr.program import _program, _unpack_meta, program_cache
 from freehorizon.problem import Problem
 
-LANES = 256  # starts per compiled call (memory: the DDP curvature [lanes, T, n, n+m, n+m] per call)
+LANES = 16  # starts per compiled call: a call runs at its slowest lane's iteration count (benchmarks/batch_unicycle.py)
 
 
 @dataclasses.dataclass(frozen=True)
