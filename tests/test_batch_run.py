@@ -291,3 +291,14 @@ def test_map_car_writes_its_arrays_and_figures_and_resumes(tmp_path):
     with np.load(out / "map.npz") as z:
         np.testing.assert_array_equal(z["T_star"], T)
         np.testing.assert_array_equal(z["J_M"], J)
+
+
+def test_a_symbolic_link_in_a_map_folder_is_refused_naming_out(tmp_path, chunked):
+    out = tmp_path / "map"
+    first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out)
+    path = out / chunk_name(1)
+    target = tmp_path / "elsewhere.npz"
+    path.rename(target)
+    path.symlink_to(target)
+    with pytest.raises(ValueError, match=r"^`out`: .*chunk_000001\.npz is a symbolic link"):
+        first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out)

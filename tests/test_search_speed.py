@@ -104,3 +104,14 @@ def test_on_random_car_starts_the_schedule_keeps_t_star_and_j_m_and_phi_moves_fa
         kept = [(T, a, b) for T, a, b in probe.records if a > LOOSE_MARGIN * problem.M]
         worst = max([worst] + [abs(a - b) / (a - problem.M) for _, a, b in kept])
     assert worst < 0.1  # phi moved by under a tenth of its margin above M wherever a plan was kept loose
+
+
+def test_checkpoints_key_on_the_schedule_only_when_it_is_on(tmp_path):
+    """A sweep stored without the schedule resumes under a rule that leaves it off (the key omits
+    an unset loose_rtol, so folders written before the field existed stay valid); one with it on
+    is another rule and is refused."""
+    assert "loose_rtol" not in fh.AUTHORS_RULE.key() and LOOSE.key()["loose_rtol"] == 1e-6
+    problem = car(2)
+    fh.first_hitting_time(problem, 20, rule=fh.AUTHORS_RULE, checkpoint_dir=tmp_path)
+    with pytest.raises(ValueError, match="`checkpoint_dir`"):
+        fh.first_hitting_time(problem, 20, rule=LOOSE, checkpoint_dir=tmp_path)

@@ -163,13 +163,13 @@ class ChunkStore:
 
     def _load_index(self) -> dict[int, dict]:
         path = self.folder / INDEX
-        _refuse_link(path)
+        _refuse_link(path, "out")
         if not path.exists():
             if any(self.folder.glob("chunk_*.npz")):
                 raise self._corrupt("it is missing while chunk files are present")
             return {}
         try:
-            saved = json.loads(_read(path).decode("utf-8"))
+            saved = json.loads(_read(path, "out").decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise self._corrupt(f"not JSON: {exc}") from exc
         if not isinstance(saved, dict) or not isinstance(saved.get("settings"), dict) or not isinstance(
@@ -198,7 +198,7 @@ class ChunkStore:
     def _write_index(self) -> None:
         blob = json.dumps({"format": FORMAT, "key": self.key, "settings": self.settings,
                            "chunks": {str(i): self._entries[i] for i in sorted(self._entries)}}, indent=1).encode()
-        _atomic_write(self.folder / INDEX, blob)
+        _atomic_write(self.folder / INDEX, blob, "out")
 
     # -- chunks
     def stored(self, i: int) -> BatchResult | None:
@@ -208,7 +208,7 @@ class ChunkStore:
         if entry is None and not path.exists():
             return None
         try:
-            data = _read(path)
+            data = _read(path, "out")
         except FileNotFoundError:
             return self._bad(i, "is listed in the index but missing")
         except (OSError, ValueError) as exc:
@@ -260,7 +260,7 @@ class ChunkStore:
         """Store chunk i: its file first (atomically), then the index entry that lists it."""
         start, stop = self.bounds[i]
         data = _encode(result, self.x0s[start:stop], self.key, self.keep_plans)
-        _atomic_write(self.folder / chunk_name(i), data)
+        _atomic_write(self.folder / chunk_name(i), data, "out")
         self._record(i, hashlib.sha256(data).hexdigest())
 
     def _record(self, i: int, digest: str) -> None:

@@ -105,7 +105,7 @@ def sweep_settings(system, rule: Rule, T_max: int, *, stop_at_hit: bool, options
             "can hash (freehorizon.fingerprint)."
         ) from exc
     settings = dict(
-        rule=dataclasses.asdict(rule), starts=starts_key, T_max=T_max, stop_at_hit=stop_at_hit, M=system.M,
+        rule=rule.key(), starts=starts_key, T_max=T_max, stop_at_hit=stop_at_hit, M=system.M,
         beta=system.beta, options=repr(options), name=system.name, system=system_key, us_init=_digest(us_init),
         versions=_versions(),
     )
@@ -128,21 +128,22 @@ def _row_checksum(d: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def _refuse_link(path: Path) -> None:
+def _refuse_link(path: Path, argument: str = "checkpoint_dir") -> None:
+    """Refuse a symbolic link at ``path`` with a ValueError naming ``argument`` (the folder's)."""
     if path.is_symlink():
-        raise ValueError(f"`checkpoint_dir`: {path} is a symbolic link; a checkpoint never reads or writes through "
-                         "a link (it could point anywhere). Remove the link, or pass another folder.")
+        raise ValueError(f"`{argument}`: {path} is a symbolic link; a stored result is never read or written "
+                         "through a link (it could point anywhere). Remove the link, or pass another folder.")
 
 def lock_folder(path: Path, argument: str, folder: Path, writer: str, kind: str, unit: str) -> int:
     """An exclusive ``flock`` on the lock file ``path`` (pid written into it), held until
     :func:`unlock_folder`; a second process is refused at once with a ValueError naming
     ``argument`` (``checkpoint_dir``, ``out``), the holder's pid and what to do."""
-    _refuse_link(path)
+    _refuse_link(path, argument)
     try:
         fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
-            _refuse_link(path)
+            _refuse_link(path, argument)
         raise ValueError(f"`{argument}` {folder}: cannot open the lock file {path} ({exc}); pass a "
                          "folder this process can write.") from exc
     try:
@@ -169,14 +170,14 @@ def unlock_folder(fd: int) -> None:
 
 
 
-def _read(path: Path) -> bytes:
-    """The bytes of ``path``, refusing a symbolic link (O_NOFOLLOW)."""
-    _refuse_link(path)
+def _read(path: Path, argument: str = "checkpoint_dir") -> bytes:
+    """The bytes of ``path``, refusing a symbolic link (O_NOFOLLOW) with an error naming ``argument``."""
+    _refuse_link(path, argument)
     try:
         fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
     except OSError as exc:
         if exc.errno == errno.ELOOP:
-            _refuse_link(path)
+            _refuse_link(path, argument)
         raise
     with os.fdopen(fd, "rb") as fh:
         return fh.read()
@@ -190,10 +191,11 @@ def _fsync_folder(folder: Path) -> None:
         os.close(fd)
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
+def _atomic_write(path: Path, data: bytes, argument: str = "checkpoint_dir") -> None:
     """Write ``data`` to a new temporary file in the folder and rename it over ``path``: a killed
-    write never leaves half a file, and a link planted at ``path`` is refused, never followed."""
-    _refuse_link(path)
+    write never leaves half a file, and a link planted at ``path`` is refused (naming
+    ``argument``), never followed."""
+    _refuse_link(path, argument)
     fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
     try:
         with os.fdopen(fd, "wb") as fh:

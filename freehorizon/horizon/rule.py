@@ -44,6 +44,7 @@ ZERO_ONLY = (ZeroStart(),)  # the authors' restarts: the cold start alone
 DEFAULT_STARTS = (ZeroStart(), ReferenceStart())  # chosen by benchmarks/local_optima.py
 SCREEN_ITERATIONS = 20  # iterations each restart start gets before only the best is converged (README)
 CHECK_RTOL = 0.01  # the check counts a plan 1 % cheaper than the answer: below that, the same branch
+OFF_BY_DEFAULT = ("loose_rtol",)  # fields left out of Rule.key() at their defaults
 LOOSE_MARGIN = 2.0  # a warm horizon is solved loosely only while phi(x_T) > LOOSE_MARGIN * M (``loose_rtol``)
 
 
@@ -143,6 +144,12 @@ class Rule:
         """Whether horizon T is also solved from the cold start (see ``restart_every``)."""
         return (self.exact and self.warm == "previous" and self.restart_every > 0
                 and (T == self.T_min or T % self.restart_every == 0))
+
+    def key(self) -> dict:
+        """The fields that define the rule (``dataclasses.asdict``), those in ``OFF_BY_DEFAULT``
+        only when set: checkpoints key on it, so a field that is off keeps stored sweeps valid."""
+        fields = {f.name: f.default for f in dataclasses.fields(self)}
+        return {k: v for k, v in dataclasses.asdict(self).items() if k not in OFF_BY_DEFAULT or v != fields[k]}
 
     def loose_options(self, options):
         """The Options of a loose warm solve (see ``loose_rtol``); None when the schedule is off."""
