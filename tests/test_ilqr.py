@@ -44,6 +44,17 @@ def test_padding_gives_the_same_solution(T):
     assert rel(b.us, us) < 1e-8 and rel(b.K, K) < 1e-8
 
 
+def test_a_sweep_is_bit_identical_in_any_padded_capacity():
+    """Padded programs of different capacities solve each horizon with the same arithmetic:
+    stages past T add exact zeros (the running cost is summed in stage order), so a sweep resumed
+    or extended with another T_max reproduces its stored rows bit for bit."""
+    from freehorizon.systems.car import car
+
+    sweeps = [fh.first_hitting_time(car(2), T_max, rule=fh.AUTHORS_RULE, stop_at_hit=False) for T_max in (30, 50)]
+    for a, b in zip(*(s.table for s in sweeps)):
+        assert (a.T, a.running, a.phi_T, a.iterations) == (b.T, b.running, b.phi_T, b.iterations)
+
+
 @pytest.mark.slow
 def test_padding_gives_the_same_car_solution():
     """The same on the car (nonlinear, DDP phase): T = 23 alone and inside capacity 100."""

@@ -109,10 +109,13 @@ class JaxBackend:
 
     def rollout_policy(self, x0, xs_ref, us_ref, K, k, alpha, T, beta) -> Rollout:
         """Closed-loop rollout u = us_ref + alpha k + K (x - xs_ref), clamped to [u_min, u_max]
-        with limits; stages k >= T are no-ops."""
+        with limits; stages k >= T are no-ops. The running cost is summed in stage order in the
+        scan's carry, so padded stages add exact zeros and the sum is the same at any capacity
+        (a sum over the padded cost vector would round differently for another length)."""
         bounded = self.u_min is not None
 
-        def stage(x, inp):
+        def stage(carry, inp):
+            x, running = carry
             i, x_ref, u_ref, K_i, k_i = inp
             active = i < T
             u = u_ref + alpha * k_i + jnp.sum(K_i * (x - x_ref), axis=1)
@@ -121,18 +124,19 @@ class JaxBackend:
             u = jnp.where(active, u, u_ref)
             x_next = jnp.where(active, self.f(x, u), x)
             cost = jnp.where(active, beta**i * self.c(x, u), 0.0)
-            return x_next, (x_next, u, cost)
+            return (x_next, running + cost), (x_next, u)
 
-        def skipped(x, inp):  # a block of stages past T: x stays frozen, u = u_ref, no cost
-            u_ref = inp[2]
-            return jnp.broadcast_to(x, (u_ref.shape[0],) + x.shape), u_ref, jnp.zeros(u_ref.shape[0])
+        def skipped(carry, inp):  # a block of stages past T: x stays frozen, u = u_ref, no cost
+            x, u_ref = carry[0], inp[2]
+            return jnp.broadcast_to(x, (u_ref.shape[0],) + x.shape), u_ref
 
         steps = jnp.arange(self.capacity)
-        x_T, (xs_tail, us, costs) = scan_active(
-            stage, x0, (steps, xs_ref[:-1], us_ref, K, k), T, skipped=skipped, blocked=self.blocked
+        (x_T, running), (xs_tail, us) = scan_active(
+            stage, (x0, jnp.zeros((), x0.dtype)), (steps, xs_ref[:-1], us_ref, K, k), T, skipped=skipped,
+            blocked=self.blocked,
         )
         xs = jnp.concatenate([x0[None], xs_tail])
-        return Rollout(xs, us, jnp.sum(costs), self.phi(x_T))
+        return Rollout(xs, us, running, self.phi(x_T))
 
     def rollout(self, x0, us, T, beta) -> Rollout:
         n, m = x0.shape[0], us.shape[1]
