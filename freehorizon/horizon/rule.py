@@ -93,6 +93,10 @@ class Rule:
         runs with ``options``. T* and J^M are decided by tight solves only: a hit would be
         missed only if a plan stopped loosely at phi > ``LOOSE_MARGIN`` M (at least M above M)
         ended at phi <= M once converged (:mod:`freehorizon.horizon.search` says how far that move was measured from it).
+        That argument needs warm solves that converge: where horizons stop at their iteration
+        budget (the MuJoCo sweeps), a loose plan's worse warm start propagates and T* moves
+        (fish case 1 with box limits, r = 1e-3: T* 131 against 124, J^M +0.09 %), so the
+        MuJoCo sweeps do not use it.
 
     A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
     horizon starts from the last finite solution. T* is the first searched T whose solve is
