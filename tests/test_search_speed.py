@@ -45,6 +45,10 @@ def test_the_schedule_gives_the_tight_search_s_t_star_and_j_m_with_fewer_iterati
         if b.phi_T <= LOOSE_MARGIN * problem.M:
             assert a.phi_T == pytest.approx(b.phi_T, rel=1e-6)
     assert sum(r.iterations for r in loose.table) < sum(r.iterations for r in tight.table)
+    # Rows solved only to the loose tolerance say so, and lie far from Omega_M.
+    marked = [r for r in loose.table if r.start == "warm-loose"]
+    assert marked and all(r.phi_T > LOOSE_MARGIN * problem.M for r in marked)
+    assert not any(r.start == "warm-loose" for r in tight.table)
 
 
 def test_a_checkpointed_sweep_under_the_schedule_resumes_bit_for_bit(tmp_path):

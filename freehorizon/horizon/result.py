@@ -50,8 +50,9 @@ class HorizonStatus(enum.Enum):
 class HorizonRow:
     """One solved horizon: J_T = FH-OCP total cost, phi_T = phi(x_T), iLQR iterations and status.
 
-    ``start`` names the initial guess that gave the row: ``"warm"`` (the rule's warm start) or
-    ``"cold"`` (the system's cold start). :meth:`as_dict` writes ``status`` as its name
+    ``start`` names the initial guess that gave the row: ``"warm"`` (the rule's warm start),
+    ``"warm-loose"`` (the warm start, solved only to ``Rule.loose_rtol`` far from Omega_M: its
+    CONVERGED means converged to that looser tolerance) or the label of a restart start. :meth:`as_dict` writes ``status`` as its name
     (``"CONVERGED"``), the form of checkpoints and JSON; :meth:`from_dict` reads it back.
     """
 

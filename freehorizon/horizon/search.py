@@ -175,6 +175,9 @@ def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, *, options: O
     return sol, loose
 
 
+LOOSE_START = "warm-loose"  # the row's start when its warm solve stopped at Rule.loose_rtol (its status is that tolerance's)
+
+
 @functools.lru_cache(maxsize=16)
 def _loose_options(rule: Rule, options: Options) -> Options | None:
     """``rule.loose_options(options)``, built (and validated) once per search, not per horizon."""
@@ -192,7 +195,8 @@ def _next_row(system: System, rule: Rule, T: int, chain: _Chain, ckpt: _Checkpoi
               seen: list[Candidate], *, options: Options, capacity: int) -> tuple[HorizonRow, Solution, _Chain]:
     """Horizon T solved under the rule (and stored): its row, its Solution and the next chain."""
     sol, start, loose = _solve_horizon(system, rule, T, chain, context, options=options, capacity=capacity, seen=seen)
-    row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status, start)
+    row = HorizonRow(T, sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status,
+                     LOOSE_START if loose else start)
     if ckpt is not None:
         ckpt.save(row, sol.us)
     return row, sol, (_Chain(sol.us, sol, sol.terminal_cost, loose) if row.finite else chain)
@@ -202,7 +206,7 @@ def _resolve_row(system: System, rule: Rule, row: HorizonRow, chain: _Chain, con
                  options: Options, capacity: int) -> Solution:
     """Re-solve a stored row (a resumed sweep keeps rows and controls, not Solutions) from the
     start that gave it: the chain as it stood before the row, or the rule's start of that label."""
-    if row.start == "warm":
+    if row.start in ("warm", LOOSE_START):
         sol, _ = _warm_solve(system, rule, row.T, chain, options=options, capacity=capacity)
     else:
         start = next((s for s in rule.starts_for(system) if s.label == row.start), None)
