@@ -52,8 +52,9 @@ class HorizonRow:
 
     ``start`` names the initial guess that gave the row: ``"warm"`` (the rule's warm start),
     ``"warm-loose"`` (the warm start, solved only to ``Rule.loose_rtol`` far from Omega_M: its
-    CONVERGED means converged to that looser tolerance) or the label of a restart start. :meth:`as_dict` writes ``status`` as its name
-    (``"CONVERGED"``), the form of checkpoints and JSON; :meth:`from_dict` reads it back.
+    CONVERGED means converged to that looser tolerance) or the label of a restart start.
+    :meth:`as_dict` writes ``status`` as its name (``"CONVERGED"``), the form of checkpoints and
+    JSON; :meth:`from_dict` reads it back.
     """
 
     T: int

@@ -92,7 +92,8 @@ class Rule:
         with ``options`` from where it stopped; every other solve (near Omega_M, the restarts)
         runs with ``options``. T* and J^M are decided by tight solves only: a hit would be
         missed only if a plan stopped loosely at phi > ``LOOSE_MARGIN`` M (at least M above M)
-        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` says how far that move was measured from it).
+        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` gives the largest
+        such move measured).
         That argument needs warm solves that converge: where horizons stop at their iteration
         budget (the MuJoCo sweeps), a loose plan's worse warm start propagates and T* moves
         (fish case 1 with box limits, r = 1e-3: T* 131 against 124, J^M +0.09 %), so the

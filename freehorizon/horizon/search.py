@@ -125,7 +125,7 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
     best, best_label, loose = None, "", False
     if rule.warm == "previous":
         warm = _warm_controls(chain, T)
-        best, loose = _warm_solve(system, rule, T, chain, options=options, capacity=capacity)
+        best, loose = _warm_solve(system, rule, T, chain, warm, options=options, capacity=capacity)
         best_label = "warm"
         tried.append(warm)
         seen.append(_candidate(best, best_label, system.M))
@@ -153,23 +153,23 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
     return best, best_label, loose and best_label == "warm"
 
 
-def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, *, options: Options,
+def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, warm: np.ndarray, *, options: Options,
                 capacity: int) -> tuple[Solution, bool]:
-    """The warm solve of horizon T under the rule's tolerance schedule (``Rule.loose_rtol``):
-    (the Solution, whether it stopped at the loose tolerance).
+    """The warm solve of horizon T (from ``warm`` = :func:`_warm_controls` of the chain) under the
+    rule's tolerance schedule (``Rule.loose_rtol``): (the Solution, whether it stopped at the
+    loose tolerance).
 
     Loose only while the chain's plan ends at phi > ``LOOSE_MARGIN`` M; a loose plan that ends at
     phi <= ``LOOSE_MARGIN`` M is continued with ``options`` from its controls. A function of
     ``chain.us`` and ``chain.phi`` alone (``extends`` gives the arithmetic of its controls), so a
     resumed sweep re-solves a stored warm row bit for bit.
     """
-    loose_options = _loose_options(rule, options)
-    loose = loose_options is not None and chain.phi > LOOSE_MARGIN * system.M
-    use = loose_options if loose else options
+    loose = rule.loose_rtol is not None and chain.phi > LOOSE_MARGIN * system.M
+    use = _loose_options(rule, options) if loose else options
     if chain.solution is not None and chain.loose == loose:
         sol = system.solve(T, options=use, capacity=capacity, extends=chain.solution)
     else:
-        sol = system.solve(T, _warm_controls(chain, T), options=use, capacity=capacity)
+        sol = system.solve(T, warm, options=use, capacity=capacity)
     if loose and sol.status is not Status.NON_FINITE and not sol.terminal_cost > LOOSE_MARGIN * system.M:
         return system.solve(T, sol.us, options=options, capacity=capacity), False
     return sol, loose
@@ -179,7 +179,7 @@ LOOSE_START = "warm-loose"  # the row's start when its warm solve stopped at Rul
 
 
 @functools.lru_cache(maxsize=16)
-def _loose_options(rule: Rule, options: Options) -> Options | None:
+def _loose_options(rule: Rule, options: Options) -> Options:
     """``rule.loose_options(options)``, built (and validated) once per search, not per horizon."""
     return rule.loose_options(options)
 
@@ -207,7 +207,8 @@ def _resolve_row(system: System, rule: Rule, row: HorizonRow, chain: _Chain, con
     """Re-solve a stored row (a resumed sweep keeps rows and controls, not Solutions) from the
     start that gave it: the chain as it stood before the row, or the rule's start of that label."""
     if row.start in ("warm", LOOSE_START):
-        sol, _ = _warm_solve(system, rule, row.T, chain, options=options, capacity=capacity)
+        sol, _ = _warm_solve(system, rule, row.T, chain, _warm_controls(chain, row.T), options=options,
+                             capacity=capacity)
     else:
         start = next((s for s in rule.starts_for(system) if s.label == row.start), None)
         if start is None:
