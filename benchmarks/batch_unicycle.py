@@ -59,9 +59,9 @@ def _single_thread_worker() -> None:
     """A pool worker's initializer: XLA single-threaded (one core per process), before JAX starts."""
     import os
 
-    from freehorizon.batch.executors import SINGLE_THREAD_XLA
+    from freehorizon.batch.executors import single_thread_xla_flags
 
-    os.environ["XLA_FLAGS"] = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), SINGLE_THREAD_XLA) if f)
+    os.environ["XLA_FLAGS"] = single_thread_xla_flags()
 
 
 def two_processes(solve, x0s: np.ndarray, T: int, initializer=None) -> tuple[float, np.ndarray]:

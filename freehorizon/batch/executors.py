@@ -47,13 +47,18 @@ SINGLE_THREAD_XLA = "--xla_cpu_multi_thread_eigen=false intra_op_parallelism_thr
 CONNECT_TIMEOUT_S = 10  # how long `--scheduler` waits for the scheduler to answer
 
 
+def single_thread_xla_flags() -> str:
+    """This process's ``XLA_FLAGS`` with :data:`SINGLE_THREAD_XLA` appended: what a worker process
+    must start with (XLA reads the flags once, when JAX first starts in that process)."""
+    return " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), SINGLE_THREAD_XLA) if f)
+
+
 def local_cluster(workers: int):
     """A ``LocalCluster`` of ``workers`` processes with one thread each (XLA single-threaded too)."""
     from distributed import LocalCluster
 
-    flags = " ".join(f for f in (os.environ.get("XLA_FLAGS", ""), SINGLE_THREAD_XLA) if f)
     return LocalCluster(n_workers=workers, threads_per_worker=1, processes=True, dashboard_address=None,
-                        silence_logs=logging.ERROR, env={"XLA_FLAGS": flags})
+                        silence_logs=logging.ERROR, env={"XLA_FLAGS": single_thread_xla_flags()})
 
 
 def solve_chunk_task(system, x0s: np.ndarray, T_max: int, rule, options, keep_plans: bool, progress=None):
