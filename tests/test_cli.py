@@ -277,3 +277,30 @@ def test_an_unusable_cache_folder_warns_once_and_the_command_runs(tmp_path, args
         if args != ["--help"]:  # the root --help runs no callback
             assert len(warnings) == 1 and warnings[0].startswith("warning: compilation cache off") \
                 and folder in warnings[0], r.stderr
+
+
+@pytest.mark.parametrize("flags, box", [([], True), (["--box"], True), (["--squash"], False)])
+def test_solve_fish_defaults_to_box_limits_on_ctrlrange(tmp_path, monkeypatch, flags, box):
+    pytest.importorskip("mujoco")
+    pytest.importorskip("dm_control")
+    import numpy as np
+
+    from freehorizon.commands import mujoco as mujoco_command
+
+    seen = {}
+
+    def captured(system, config, folder, video, as_json, camera):  # the sweep itself is not run
+        seen["system"] = system
+
+    monkeypatch.setattr(mujoco_command, "_run", captured)
+    r = _invoke(["solve", "fish", "--case", "1", *flags, "--out", str(tmp_path / "fish")])
+    assert r.exit_code == 0, r.output
+    s = seen["system"]
+    ctrlrange = s.model.actuator_ctrlrange
+    if box:  # u is ctrl, limited to the actuators' ctrlrange by the box QP
+        assert not s.sigma.active and s.name.endswith("-box")
+        np.testing.assert_array_equal(s.u_min, ctrlrange[:, 0])
+        np.testing.assert_array_equal(s.u_max, ctrlrange[:, 1])
+    else:  # ctrl = sigma(u) lies inside ctrlrange for any u: no limits on u
+        assert s.sigma.active and np.all(np.isinf(s.u_min)) and np.all(np.isinf(s.u_max))
+    assert json.loads((tmp_path / "fish" / STARTED).read_text())["settings"]["squash"] is (not box)

@@ -1,6 +1,6 @@
 """CLI: the MuJoCo fish and swimmers (freehorizon.experiments.mujoco.sweep).
 
-    freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--box] [--max-iter 100]
+    freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--squash] [--max-iter 100]
                            [--rtol 1e-6] [--rtol-window 3] [--gtol 1e-6] [--video] [--json] [--out DIR]
     freehorizon solve swimmer --links 6 [...]
 
@@ -10,12 +10,17 @@ and phi(x_T) against T), ``plan.gif`` with ``--video``, and per-T checkpoints (`
 ``exact/``: a killed run, rerun with the same flags, resumes; rerun with only a larger
 ``--t-max``, it extends the sweep). The folder is checked before any work and ``result.json``,
 written last, marks it complete (:func:`freehorizon.commands._common.open_results`); a folder
-of other flags (``--substeps``, ``--seed-padding``, ``--box`` included) is refused unless ``--force``,
+of other flags (``--substeps``, ``--seed-padding``, ``--squash`` included) is refused unless ``--force``,
 which removes its checkpoints. Progress (rich, with ETA) goes to stderr, so ``--json``
 prints exactly one JSON object on stdout (without the plan's ``xs``/``us``, which
 ``result.json`` keeps). Without OpenGL, ``--video`` prints why and the rest of the run is
 unaffected. Without the MuJoCo extra (``mujoco``, ``dm_control``) a command says, in one line
 with exit code 2 and before any work, to ``pip install "freehorizon[mujoco]"``.
+
+The commands' defaults are those of the documented results: box limits on ``ctrlrange``
+(``--box``; ``--squash`` for the tanh squash, which is the default of the library's ``fish()``
+and ``swimmer()``), 5 (fish) / 10 (swimmer) physics steps per control, 100 iterations per
+horizon with the stopping rule for finite differences.
 """
 
 from __future__ import annotations
@@ -94,7 +99,7 @@ Gtol = Annotated[float, typer.Option("--gtol", help="Converged: the model's firs
 Exact = Annotated[bool, typer.Option("--exact/--no-exact", help="Run the 1-step pass below the grid hit.")]
 Threads = Annotated[int, typer.Option("--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs).")]
 SeedPadding = Annotated[bool, typer.Option("--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default).")]
-Squash = Annotated[bool, typer.Option("--squash/--box", help="Controls: ctrl = tanh squash of u (default), or u = ctrl kept in the ctrlrange by box limits.")]
+Squash = Annotated[bool, typer.Option("--squash/--box", help="Controls: u = ctrl kept in the ctrlrange by box limits (--box, default), or ctrl = tanh squash of u (--squash).")]
 Video = Annotated[bool, typer.Option("--video", help="Render the plan at T* to plan.gif (needs EGL or OSMesa).")]
 GridStep = Annotated[int, typer.Option("--grid-step", help="Coarse-pass spacing in control steps.")]
 TMax = Annotated[int, typer.Option("--t-max", help="Largest horizon searched (control steps).")]
@@ -134,7 +139,7 @@ def solve_fish(
     exact: Exact = True,
     threads: Threads = None,
     seed_padding: SeedPadding = False,
-    squash: Squash = True,
+    squash: Squash = False,
     video: Video = False,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
     force: Force = False,
@@ -160,7 +165,7 @@ def solve_swimmer(
     exact: Exact = True,
     threads: Threads = None,
     seed_padding: SeedPadding = False,
-    squash: Squash = True,
+    squash: Squash = False,
     video: Video = False,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."),
     force: Force = False,
