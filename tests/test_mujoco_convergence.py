@@ -23,21 +23,9 @@ from freehorizon import ilqr
 from freehorizon.experiments.mujoco import SweepConfig
 from freehorizon.systems.fish import fish
 from freehorizon.systems.swimmer import swimmer
+from twins import rollout_gradient
 
 H = 1e-5
-
-
-def _fd_gradient(s, us: np.ndarray) -> np.ndarray:
-    """dJ/du [T, m] of the open-loop rollout cost by central differences (step H)."""
-    T = us.shape[0]
-    b = s.backend(T)
-    J = lambda u: (lambda r: r.running + r.phi)(b.rollout(s.x0, u, T, 1.0))  # noqa: E731
-    g = np.empty_like(us)
-    for idx in np.ndindex(*us.shape):
-        e = np.zeros_like(us)
-        e[idx] = H
-        g[idx] = (J(us + e) - J(us - e)) / (2 * H)
-    return g
 
 
 def test_converged_fish_is_stationary():
@@ -52,8 +40,8 @@ def test_converged_fish_is_stationary():
     bw = ilqr.backward_pass(D, 0.0, 1.0, T)
     bound = config.gtol * (1 + abs(sol.total_cost))
     assert 0 <= -float(bw.d1) <= bound
-    g = _fd_gradient(s, np.asarray(sol.us))
-    g0 = _fd_gradient(s, s.guess(T))
+    g = rollout_gradient(s, sol.us, H)
+    g0 = rollout_gradient(s, s.guess(T), H)
     Quu_max = _quu_lambda_max(D, T)
     measure = float(np.sum(np.sum(g**2, axis=1) / Quu_max))
     assert measure <= 2 * bound

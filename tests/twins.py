@@ -6,6 +6,7 @@
     perturbed(result, problem, du0)         a plan with a wrong first control, re-rolled
     rollout(step, x0, us)                   xs [T+1, n] of a plan by the dynamics alone, step by step
     car_cold_sweep(case, T_max)             the car's cold sweep T = 1..T_max, solved once per session
+    rollout_gradient(system, us, h)         dJ/du of a MuJoCo system's rollout cost by central differences
 """
 
 from __future__ import annotations
@@ -170,3 +171,19 @@ def car_cold_sweep(case: int, T_max: int) -> HorizonResult:
     solved from zero controls alone (certify's ``COLD``), once per test session (several modules
     read it; the result is frozen). Under COLD no horizon depends on another, or on M."""
     return fh.first_hitting_time(car(case), T_max, rule=COLD, stop_at_hit=False)
+
+
+def rollout_gradient(system, us, h: float) -> np.ndarray:
+    """dJ/du [T, m] of a MujocoSystem's open-loop rollout cost (beta = 1) by central differences
+    with step h, one-sided where the system's control limits cut the step (u_min <= u <= u_max)."""
+    us = np.asarray(us, dtype=np.float64)
+    T = us.shape[0]
+    b = system.backend(T)
+    J = lambda u: (lambda r: r.running + r.phi)(b.rollout(system.x0, u, T, 1.0))  # noqa: E731
+    g = np.empty_like(us)
+    for idx in np.ndindex(*us.shape):
+        e = np.zeros_like(us)
+        e[idx] = h
+        up, down = np.minimum(us + e, system.u_max), np.maximum(us - e, system.u_min)
+        g[idx] = (J(up) - J(down)) / (up[idx] - down[idx])
+    return g
