@@ -138,6 +138,7 @@ BAD_ARGUMENTS = [
     (["experiment", "m-convergence", "--Ms", "0"], "`--Ms`"),
     (["solve", "fish", "--t-max", "10"], "`--t-max`"),
     (["solve", "swimmer", "--links", "4"], "`--links`"),
+    (["solve", "fish", "--anderson", "11"], "`--anderson`"),
     (["solve", "car", "--x0", "6,-6,1.05"], "`--x0`"),  # 3 numbers for 4 states
     (["solve", "car", "--x0", "-6,-6,1.05,10,0"], "`--x0`"),  # a leading minus is a value, not an option
     (["solve", "car", "--x0", "6,-6,nan,10"], "`--x0`"),
@@ -290,12 +291,13 @@ def test_solve_fish_defaults_to_box_limits_on_ctrlrange(tmp_path, monkeypatch, f
     seen = {}
 
     def captured(system, config, folder, video, as_json, camera):  # the sweep itself is not run
-        seen["system"] = system
+        seen["system"], seen["config"] = system, config
 
     monkeypatch.setattr(mujoco_command, "_run", captured)
     r = _invoke(["solve", "fish", "--case", "1", *flags, "--out", str(tmp_path / "fish")])
     assert r.exit_code == 0, r.output
     s = seen["system"]
+    assert seen["config"].options().anderson == 0
     ctrlrange = s.model.actuator_ctrlrange
     if box:  # u is ctrl, limited to the actuators' ctrlrange by the box QP
         assert not s.sigma.active and s.name.endswith("-box")
@@ -303,4 +305,5 @@ def test_solve_fish_defaults_to_box_limits_on_ctrlrange(tmp_path, monkeypatch, f
         np.testing.assert_array_equal(s.u_max, ctrlrange[:, 1])
     else:  # ctrl = sigma(u) lies inside ctrlrange for any u: no limits on u
         assert s.sigma.active and np.all(np.isinf(s.u_min)) and np.all(np.isinf(s.u_max))
-    assert json.loads((tmp_path / "fish" / STARTED).read_text())["settings"]["squash"] is (not box)
+    settings = json.loads((tmp_path / "fish" / STARTED).read_text())["settings"]
+    assert settings["squash"] is (not box) and settings["anderson"] == 0  # the documented results' settings

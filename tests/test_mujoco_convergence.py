@@ -147,3 +147,21 @@ def test_least_squares_benchmark_runs():
     assert from_fh.J_T <= fh.J_T * (1 + 1e-12)
     assert res.J_ls_best == min(seed.J_T, from_fh.J_T)
     assert res.passed == (fh.J_T <= 1.01 * res.J_ls_best)
+
+
+def test_sweep_benchmark_runs():
+    """benchmarks/mujoco_sweep.py --quick: three sweeps of two grid horizons each; the rows carry
+    the sweeps' own counts and the baseline row is the ratio's unit."""
+    import sys
+    from pathlib import Path
+
+    sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
+    from benchmarks.mujoco_sweep import configs, run
+
+    names = [name for name, _, _ in configs(1, True)]
+    assert [c.anderson for _, _, c in configs(1, False)] == [0, 0, 3] and configs(1, False)[0][2].max_iter == 30
+    b = run(1, True)
+    assert [r.name for r in b.rows] == names and b.ratio(b.rows[0]) == 1.0
+    for r in b.rows:
+        assert r.horizons == 2 and 1 <= r.iterations <= 2 * 3 and 0 <= r.converged <= r.horizons
+    assert b.rows[0].squash and not b.rows[1].squash

@@ -1,7 +1,7 @@
 """CLI: the MuJoCo fish and swimmers (freehorizon.experiments.mujoco.sweep).
 
     freehorizon solve fish --case 1 [--substeps 5] [--grid-step 25] [--t-max 400] [--squash] [--max-iter 100]
-                           [--rtol 1e-6] [--rtol-window 3] [--gtol 1e-6] [--video] [--json] [--out DIR]
+                           [--rtol 1e-6] [--rtol-window 3] [--gtol 1e-6] [--anderson 0] [--video] [--json] [--out DIR]
     freehorizon solve swimmer --links 6 [...]
 
 Each command is one call of :func:`freehorizon.experiments.mujoco.sweep` on the registered
@@ -20,7 +20,8 @@ with exit code 2 and before any work, to ``pip install "freehorizon[mujoco]"``.
 The commands' defaults are those of the documented results: box limits on ``ctrlrange``
 (``--box``; ``--squash`` for the tanh squash, which is the default of the library's ``fish()``
 and ``swimmer()``), 5 (fish) / 10 (swimmer) physics steps per control, 100 iterations per
-horizon with the stopping rule for finite differences.
+horizon with the stopping rule for finite differences (``--anderson 3`` adds the Anderson
+acceleration measured in docs/mujoco.md).
 """
 
 from __future__ import annotations
@@ -33,6 +34,7 @@ import typer
 
 from freehorizon.commands._common import AsJson, Force, ResultsFolder, check_arg, open_results, rich_progress
 from freehorizon.experiments.mujoco import SweepConfig, sweep
+from freehorizon.ilqr.options import MAX_ANDERSON
 from freehorizon.report.plots.mujoco import plot_sweep
 from freehorizon.report.serialize import to_jsonable
 
@@ -57,6 +59,7 @@ def _check(substeps: int, config: SweepConfig, threads: int | None) -> None:
     check_arg(config.rtol >= 0, "--rtol", "be >= 0", config.rtol)
     check_arg(config.rtol_window >= 1, "--rtol-window", "be >= 1", config.rtol_window)
     check_arg(config.gtol >= 0, "--gtol", "be >= 0", config.gtol)
+    check_arg(0 <= config.anderson <= MAX_ANDERSON, "--anderson", f"be in 0..{MAX_ANDERSON}", config.anderson)
     check_arg(threads is None or threads >= 1, "--threads", "be >= 1", threads)
 
 
@@ -96,6 +99,7 @@ MaxIter = Annotated[int, typer.Option("--max-iter", help="iLQR iterations per ho
 Rtol = Annotated[float, typer.Option("--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative.")]
 RtolWindow = Annotated[int, typer.Option("--rtol-window", help="Consecutive small steps that stop a horizon (1..10).")]
 Gtol = Annotated[float, typer.Option("--gtol", help="Converged: the model's first-order decrease below gtol (1 + |J|).")]
+Anderson = Annotated[int, typer.Option("--anderson", help="Anderson acceleration depth of the accepted steps (0: off, the default; 3 measured in docs/mujoco.md).")]
 Exact = Annotated[bool, typer.Option("--exact/--no-exact", help="Run the 1-step pass below the grid hit.")]
 Threads = Annotated[int, typer.Option("--threads", help="Parallel workers (processes) for derivatives and line searches (default: CPUs).")]
 SeedPadding = Annotated[bool, typer.Option("--seed-padding/--zero-padding", help="Warm starts: pad the previous plan with the seed gait, or with zeros (the authors' rule; default).")]
@@ -106,7 +110,7 @@ TMax = Annotated[int, typer.Option("--t-max", help="Largest horizon searched (co
 
 
 def _solve(command: str, system: tuple[str, int], start: dict, out: Path, camera: str, *, substeps: int,
-           grid_step: int, t_max: int, max_iter: int, rtol: float, rtol_window: int, gtol: float, exact: bool,
+           grid_step: int, t_max: int, max_iter: int, rtol: float, rtol_window: int, gtol: float, anderson: int, exact: bool,
            threads: int | None, seed_padding: bool, squash: bool, video: bool, force: bool, as_json: bool) -> None:
     """The shared body: check the flags, claim ``out`` for the settings, build the system, sweep.
 
@@ -115,11 +119,11 @@ def _solve(command: str, system: tuple[str, int], start: dict, out: Path, camera
     that picks the problem (``{"case": 1}``, ``{"links": 6}``), the first after ``command``.
     """
     config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
-                         rtol_window=rtol_window, gtol=gtol)
+                         rtol_window=rtol_window, gtol=gtol, anderson=anderson)
     _check(substeps, config, threads)
     _require_extra(command)
     folder = _open(out, {"command": command, **start, "substeps": substeps, "grid_step": grid_step, "t_max": t_max,
-                         "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol,
+                         "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "anderson": anderson,
                          "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
     name, first = system
     factory = getattr(importlib.import_module(f"freehorizon.systems.{name}"), name)
@@ -136,6 +140,7 @@ def solve_fish(
     rtol: Rtol = 1e-6,
     rtol_window: RtolWindow = 3,
     gtol: Gtol = 1e-6,
+    anderson: Anderson = 0,
     exact: Exact = True,
     threads: Threads = None,
     seed_padding: SeedPadding = False,
@@ -149,7 +154,7 @@ def solve_fish(
     check_arg(case in (1, 2), "--case", "be 1 or 2", case)
     _solve("solve fish", ("fish", case), {"case": case}, Path(out or f"results/fish-case{case}"), "tracking_x",
            substeps=substeps, grid_step=grid_step, t_max=t_max, max_iter=max_iter, rtol=rtol,
-           rtol_window=rtol_window, gtol=gtol, exact=exact, threads=threads, seed_padding=seed_padding,
+           rtol_window=rtol_window, gtol=gtol, anderson=anderson, exact=exact, threads=threads, seed_padding=seed_padding,
            squash=squash, video=video, force=force, as_json=as_json)
 
 
@@ -162,6 +167,7 @@ def solve_swimmer(
     rtol: Rtol = 1e-6,
     rtol_window: RtolWindow = 3,
     gtol: Gtol = 1e-6,
+    anderson: Anderson = 0,
     exact: Exact = True,
     threads: Threads = None,
     seed_padding: SeedPadding = False,
@@ -175,7 +181,7 @@ def solve_swimmer(
     check_arg(links in (3, 6), "--links", "be 3 or 6", links)
     _solve("solve swimmer", ("swimmer", links), {"links": links}, Path(out or f"results/swimmer{links}"), "tracking1",
            substeps=substeps, grid_step=grid_step, t_max=t_max, max_iter=max_iter, rtol=rtol,
-           rtol_window=rtol_window, gtol=gtol, exact=exact, threads=threads, seed_padding=seed_padding,
+           rtol_window=rtol_window, gtol=gtol, anderson=anderson, exact=exact, threads=threads, seed_padding=seed_padding,
            squash=squash, video=video, force=force, as_json=as_json)
 
 

@@ -47,7 +47,9 @@ class SweepConfig:
     (the model's first-order decrease -sum k'Qu <= gtol (1 + |J|), 1e-8..1e-4). Forward
     differences give A to ~3e-5 relative, so the model's slope is exact to ~1e-5 relative and
     the default rtol = gtol = 1e-12 of :class:`Options` can never be met; 1e-6 asks for a
-    plan whose steps no longer change J in its sixth digit. Rows record the status.
+    plan whose steps no longer change J in its sixth digit. anderson: the depth of Anderson
+    acceleration of the accepted steps (0..10, :class:`freehorizon.ilqr.Options`; 0, the
+    default, turns it off; docs/mujoco.md measures 3). Rows record the status.
     """
 
     grid_step: int = 25
@@ -57,10 +59,12 @@ class SweepConfig:
     rtol: float = 1e-6
     rtol_window: int = 3
     gtol: float = 1e-6
+    anderson: int = 0
 
     def options(self) -> Options:
         """The iLQR Options of every horizon of the sweep."""
-        return Options(max_iter=self.max_iter, rtol=self.rtol, rtol_window=self.rtol_window, gtol=self.gtol)
+        return Options(max_iter=self.max_iter, rtol=self.rtol, rtol_window=self.rtol_window, gtol=self.gtol,
+                       anderson=self.anderson)
 
 
 @dataclasses.dataclass(frozen=True)

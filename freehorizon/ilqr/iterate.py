@@ -7,8 +7,8 @@ the phase):
           (box = (u_min - us, u_max - us) with limits)  k from the box QP, K on its free controls
     stationary  = -d1 <= gtol (1 + |J|)                the plan is stationary: stop there
     ls  = _line_search(...)                            backtracking over Options.alphas
-    _accept -> _next_phase -> _refresh_curvature -> _next_mu -> _status, and _record writes
-    the step into the Trace.
+    _accept -> _anderson -> _next_phase -> _refresh_curvature -> _next_mu -> _status, and
+    _record writes the step into the Trace.
 
 Each piece is a pure function of (carry, the step's results, options). JAX systems run the
 step inside one ``lax.while_loop``; a backend that is not traceable (MuJoCo) runs the same
@@ -50,6 +50,7 @@ class Trace(NamedTuple):
     ddp: Any  # [N] bool: the step came from the DDP sweep
     curvature: Any  # [N] bool: the dynamics' second derivatives were recomputed after the step
     trials: Any  # [N] line-search batches tried (0: stationary or no positive-definite sweep)
+    extrapolated: Any  # [N] bool: the Anderson-extrapolated plan replaced the step's (Options.anderson)
 
 
 class _Carry(NamedTuple):
@@ -71,6 +72,16 @@ class _Carry(NamedTuple):
     gains_at_plan: Any  # K, k are those of a backward pass at (xs, us) with mu and ddp_phase
     prev_rel_decrease: Any  # relative decrease of the last accepted step (inf before the first)
     small_steps: Any  # consecutive accepted steps (to the last) whose relative decrease is below rtol
+    history: Any = None  # Options.anderson > 0: _History of the last accepted steps; else None
+
+
+class _History(NamedTuple):
+    """The last m + 1 accepted steps, oldest first: g = the plan a step produced [m+1, Tp, m_u],
+    f = g - the plan it started from; ``count`` of them are filled (the rest zeros)."""
+
+    g: Any
+    f: Any
+    count: Any
 
 
 class _Trial(NamedTuple):
@@ -176,6 +187,53 @@ def _accept(xp, carry: _Carry, bw: BackwardPass, ls: _Trial, stationary) -> _Ste
     )
 
 
+def _anderson(backend: Backend, xp, options: Options, x0, carry: _Carry, step: _Step, T, beta):
+    """Anderson acceleration of an accepted step (type II, depth m = ``options.anderson``).
+
+    The iteration maps the plan u to g(u) (one iLQR step); after an accepted step the history
+    holds the last m + 1 pairs (g_j, f_j = g_j - u_j), and with dG, dF their consecutive
+    differences [N, m] (N = Tp m_u, controls flattened)
+
+        gamma = argmin |f - dF gamma|                 (least squares, minimum norm)
+        u_aa  = clip(g - dG gamma, u_min, u_max)
+
+    (Walker and Ni 2011: a multisecant quasi-Newton step on g(u) = u). u_aa is rolled out and
+    replaces the step's plan only if its cost is finite and lower, so J still never rises; a
+    step that is not accepted leaves the history as it was. Returns (step, history, taken).
+    """
+    h = carry.history
+    push = lambda buf, row: xp.concatenate([buf[1:], row[None]])  # noqa: E731
+    g = xp.where(step.accepted, push(h.g, step.us), h.g)
+    f = xp.where(step.accepted, push(h.f, step.us - carry.us), h.f)
+    count = xp.where(step.accepted, xp.minimum(h.count + 1, options.anderson + 1), h.count)
+    history = _History(g, f, count)
+    m = options.anderson
+    valid = xp.arange(m) >= m + 1 - count  # difference j joins entries j and j + 1, both filled
+    dF = xp.where(valid[:, None], (f[1:] - f[:-1]).reshape(m, -1), 0.0).T
+    dG = xp.where(valid[:, None], (g[1:] - g[:-1]).reshape(m, -1), 0.0).T
+    gamma = xp.linalg.lstsq(dF, f[-1].reshape(-1), **({} if xp is jnp else {"rcond": None}))[0]
+    u_aa = step.us - (dG @ gamma).reshape(step.us.shape)
+    if getattr(backend, "u_min", None) is not None:
+        u_aa = xp.clip(u_aa, backend.u_min, backend.u_max)
+    tried = step.accepted & (count >= 2)
+
+    def rolled():
+        r = backend.rollout(x0, u_aa, T, beta)
+        return r.xs, r.us, r.running, r.phi
+
+    xs_aa, us_aa, running_aa, phi_aa = _cond(
+        backend.traceable, tried, rolled, lambda: (step.xs, step.us, step.running, step.phi))
+    J_aa = running_aa + beta**T * phi_aa
+    taken = tried & xp.isfinite(J_aa) & (J_aa < step.J)
+    J = xp.where(taken, J_aa, step.J)
+    step = step._replace(
+        xs=xp.where(taken, xs_aa, step.xs), us=xp.where(taken, us_aa, step.us), J=J,
+        running=xp.where(taken, running_aa, step.running), phi=xp.where(taken, phi_aa, step.phi),
+        rel=(carry.J - J) / xp.maximum(xp.abs(carry.J), REL_DECREASE_FLOOR),
+    )
+    return step, history, taken
+
+
 def _next_phase(xp, options: Options, ddp_available: bool, carry: _Carry, ls: _Trial, step: _Step, stationary):
     """Whether the next step is a DDP step.
 
@@ -256,9 +314,9 @@ def _status(xp, options: Options, carry: _Carry, step: _Step, stationary, mu, sm
     )
 
 
-def _record(trace: Trace, i, *, J, mu, alpha, expected, accepted, ddp, curvature, trials) -> Trace:
+def _record(trace: Trace, i, *, J, mu, alpha, expected, accepted, ddp, curvature, trials, extrapolated) -> Trace:
     """Iteration ``i`` written into the trace (its resulting cost J at i + 1)."""
-    values = Trace(J, mu, alpha, expected, accepted, ddp, curvature, trials)
+    values = Trace(J, mu, alpha, expected, accepted, ddp, curvature, trials, extrapolated)
     return Trace(*(_set(a, i + 1 if name == "J" else i, v) for name, a, v in zip(Trace._fields, trace, values)))
 
 
@@ -295,6 +353,7 @@ def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) ->
         trace=Trace(
             J=_set(xp.full(N + 1, xp.nan), 0, J0), mu=zeros(), alpha=zeros(), expected=zeros(),
             accepted=zeros(bool), ddp=zeros(bool), curvature=zeros(bool), trials=zeros(int),
+            extrapolated=zeros(bool),
         ),
         ddp_phase=xp.asarray(False),
         start_batch=xp.asarray(0),
@@ -304,6 +363,9 @@ def _initial(backend: Backend, options: Options, x0, us0, T, beta, D0, start) ->
         gains_at_plan=xp.asarray(False),
         prev_rel_decrease=xp.asarray(np.inf),
         small_steps=xp.asarray(0),
+        history=None if not options.anderson else _History(
+            g=xp.zeros((options.anderson + 1,) + us0.shape), f=xp.zeros((options.anderson + 1,) + us0.shape),
+            count=xp.asarray(0)),
     )
 
 
@@ -327,6 +389,9 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
         stationary = bw.ok & (-bw.d1 <= options.gtol * (1.0 + xp.abs(carry.J)))
         ls = _line_search(backend, options, x0, carry, bw, T, beta, ~stationary)
         new = _accept(xp, carry, bw, ls, stationary)
+        history, extrapolated = carry.history, xp.asarray(False)
+        if options.anderson:
+            new, history, extrapolated = _anderson(backend, xp, options, x0, carry, new, T, beta)
         ddp_phase = _next_phase(xp, options, ddp_available, carry, ls, new, stationary)
         refresh = _refresh_curvature(options, carry, ls, new, ddp_phase)
         ddp_failed = carry.ddp_phase & ~new.accepted & ~stationary
@@ -347,7 +412,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
                 carry.trace, carry.it, J=new.J, mu=carry.mu,
                 alpha=xp.where(new.accepted, ls.alpha, 0.0), expected=xp.where(new.accepted, ls.expected, 0.0),
                 accepted=new.accepted, ddp=carry.ddp_phase & ~stationary, curvature=new.accepted & refresh,
-                trials=ls.i - carry.start_batch,
+                trials=ls.i - carry.start_batch, extrapolated=extrapolated,
             ),
             ddp_phase=ddp_phase,
             start_batch=xp.where(new.accepted, xp.maximum(accepted_batch - RESUME_BATCHES_ABOVE, 0), 0),
@@ -357,6 +422,7 @@ def _iterate(backend: Backend, options: Options, x0, us0, T, beta, D0: Derivativ
             gains_at_plan=stationary,  # then xs, us, mu and the phase are those of bw
             prev_rel_decrease=xp.where(new.accepted, new.rel, carry.prev_rel_decrease),
             small_steps=small_steps,
+            history=history,
         )
 
     running = lambda carry: carry.status == Status.RUNNING.value  # noqa: E731

@@ -15,8 +15,9 @@ REL_DECREASE_FLOOR = 1e-300  # floor of |J| in the relative decrease (J_old - J)
 RESUME_BATCHES_ABOVE = 1  # the line search restarts this many batches above the last accepted one
 UNROLLED_CHOLESKY_MAX_M = 4  # largest m whose Quu + mu I is solved by an unrolled Cholesky
 MAX_ITER = 100_000  # largest Options.max_iter: the trace holds TRACE_BYTES_PER_ITER for each of max_iter + 1
-OFF_BY_DEFAULT = ("rtol_window",)  # fields left out of repr(Options) at their defaults
-TRACE_BYTES_PER_ITER = 8 * 8  # Trace: 8 fields of float64 per iteration (on the device, and again on the host)
+OFF_BY_DEFAULT = ("rtol_window", "anderson")  # fields left out of repr(Options) at their defaults
+TRACE_BYTES_PER_ITER = 9 * 8  # Trace: 9 fields of float64 per iteration (on the device, and again on the host)
+MAX_ANDERSON = 10  # largest Options.anderson (history depth)
 
 
 @dataclasses.dataclass(frozen=True, kw_only=True)
@@ -26,8 +27,9 @@ class Options:
     Ranges (a value outside is a ``ValueError`` naming the field): max_iter an integer in
     [1, ``MAX_ITER``]; rtol, gtol, utol, ddp_switch, curvature_refresh finite and >= 0; alphas
     a non-empty sequence in (0, 1]; armijo in (0, 1); 0 < mu_min < mu_max, both finite;
-    mu_factor > 1; ddp_alpha in (0, 1]; second_order a bool; rtol_window an integer >= 1. Numbers are floats or ints, never
-    bools or strings (``second_order="no"`` would be truthy).
+    mu_factor > 1; ddp_alpha in (0, 1]; second_order a bool; rtol_window an integer >= 1;
+    anderson an integer in [0, ``MAX_ANDERSON``]. Numbers are floats or ints, never bools or
+    strings (``second_order="no"`` would be truthy).
 
     max_iter: iteration limit (>= 1). rtol: stop when the relative cost decrease of an accepted
     step falls below it (``rtol_window`` = 1). rtol_window: with > 1, stop when that many
@@ -52,6 +54,13 @@ class Options:
     ``CURVATURE_STALE_RATIO`` of what the step before did (convergence has slowed: the kept
     curvature has gone stale); after a smaller full step that keeps converging fast the
     previous ones are kept. 0 recomputes them after every step.
+    anderson: m > 0 adds Anderson acceleration (type II, depth m) to the accepted steps: after
+    each one, the controls extrapolated from the last m + 1 accepted steps (a multisecant
+    quasi-Newton step on the fixed point of the iteration, :func:`freehorizon.ilqr.iterate._anderson`)
+    are rolled out and replace the step's plan when their cost is lower (one more rollout per
+    accepted step; J still never rises). It pays where the Gauss-Newton steps crawl at a nearly
+    constant small alpha, as with derivatives by finite differences (MuJoCo's sweeps: m = 3); 0,
+    the default, turns it off.
     """
 
     max_iter: int = 200
@@ -68,6 +77,7 @@ class Options:
     ddp_alpha: float = 0.5
     curvature_refresh: float = 1e-6
     rtol_window: int = 1
+    anderson: int = 0
 
     def __repr__(self) -> str:
         # The fields in OFF_BY_DEFAULT appear only when set: checkpoints and stores key their
@@ -85,6 +95,7 @@ class Options:
             )
         object.__setattr__(self, "max_iter", max_iter)
         object.__setattr__(self, "rtol_window", check_int(self.rtol_window, "rtol_window"))
+        object.__setattr__(self, "anderson", check_int(self.anderson, "anderson", min=0, max=MAX_ANDERSON))
         for name in ("rtol", "gtol", "utol", "curvature_refresh", "ddp_switch"):
             object.__setattr__(self, name, check_scalar(getattr(self, name), name, nonnegative=True))
         if isinstance(self.alphas, (str, bytes)) or not hasattr(self.alphas, "__iter__"):

@@ -55,6 +55,7 @@ class IterationRecord:
     second_order: bool = False  # the step came from the DDP sweep (dynamics' curvature on)
     curvature: bool = False  # the dynamics' second derivatives were (re)computed after the step
     trials: int = 0  # line-search batches tried (each of Backend.batch step sizes); 0 when stationary
+    extrapolated: bool = False  # the Anderson-extrapolated plan replaced the step's (Options.anderson)
 
 
 @dataclasses.dataclass(frozen=True)

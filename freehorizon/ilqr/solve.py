@@ -161,6 +161,7 @@ def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Line
             second_order=bool(rows.ddp[i]),
             curvature=bool(rows.curvature[i]),
             trials=int(rows.trials[i]),
+            extrapolated=bool(rows.extrapolated[i]),
         )
         for i in range(iterations)
     )
