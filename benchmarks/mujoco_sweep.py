@@ -6,7 +6,9 @@
     anderson   rule + Anderson acceleration of depth 3 (``SweepConfig(anderson=3)``)
 
 each a full :func:`freehorizon.experiments.mujoco.sweep` (grid pass, then the 1-step pass) in this
-process, one after the other, no checkpoints; wall seconds by time.perf_counter. Printed: T*
+process, one after the other, no checkpoints; wall seconds by time.perf_counter, after a warm-up
+that compiles the backward pass of every capacity both control modes use (one 1-iteration solve
+each), so no row pays compilation. Printed: T*
 (grid), J^M, converged horizons, iterations and wall time, and each row's ratio to the baseline
 (issue 14's goal: converging within 2x of it).
 
@@ -28,6 +30,7 @@ if __package__ in (None, ""):
 
 from benchmarks._common import markdown_table, report, run_with_json  # noqa: E402
 
+from freehorizon import Options  # noqa: E402
 from freehorizon.experiments.mujoco import SweepConfig, sweep  # noqa: E402
 from freehorizon.systems.fish import fish  # noqa: E402
 
@@ -71,9 +74,20 @@ def configs(case: int, quick: bool) -> list[tuple[str, bool, SweepConfig]]:
             ("rule + anderson 3", False, dataclasses.replace(rule, anderson=3))]
 
 
+def warm_up(case: int, T_max: int) -> None:
+    """Compile the backward pass (unbounded for the squash, box-limited for the box) at every
+    capacity a sweep to T_max uses: one 1-iteration solve each."""
+    for squash in (True, False):
+        system = fish(case, substeps=5, squash=squash)
+        for capacity in system.capacities(T_max):
+            system.solve(min(capacity, T_max), options=Options(max_iter=1), capacity=capacity)
+
+
 def run(case: int, quick: bool) -> SweepBenchmark:
     rows = []
-    for name, squash, config in configs(case, quick):
+    todo = configs(case, quick)
+    warm_up(case, todo[0][2].T_max)
+    for name, squash, config in todo:
         system = fish(case, substeps=5, squash=squash)
         t0 = time.perf_counter()
         res = sweep(system, config=config)
@@ -102,7 +116,8 @@ def main():
               "-" if i == 0 else ("met" if b.ratio(r) <= 2 else "MISSED")) for i, r in enumerate(b.rows)])
         report(f"Fish case {args.case} sweeps: converging against the sweep it replaces" + (" (quick)" if args.quick else ""),
                table, notes=["Each a full sweep (grid pass, then the 1-step pass below the grid hit) in one process, "
-                             "one after the other, 2 worker processes, line-search batch 2, no checkpoints."],
+                             "one after the other, 2 worker processes, line-search batch 2, no checkpoints; "
+                             "the backward pass compiled beforehand for every capacity (no row pays compilation)."],
                append=not args.no_append and not args.quick)
         return b
 

@@ -44,6 +44,33 @@ def test_padding_gives_the_same_solution(T):
     assert rel(b.us, us) < 1e-8 and rel(b.K, K) < 1e-8
 
 
+def test_padded_stages_without_cost_curvature_leave_the_sweep_finite():
+    """A backend whose padded stages carry no cost at all (cuu = 0, fu = 0: the MuJoCo backend's)
+    has a singular Quu + mu I there at mu = 0; the sweep must still give the unpadded K, k, d1, d2
+    (unmasked, 0 * nan would make d1 nan, and every mu = 0 step of a padded MuJoCo solve would be
+    rejected)."""
+    from freehorizon.ilqr.backend import Derivatives
+
+    rng = np.random.default_rng(4)
+    T, Tp, n, m = 6, 10, 3, 5  # m > UNROLLED_CHOLESKY_MAX_M: the factorization a fish's Quu gets
+    fx, fu = np.tile(np.eye(n), (Tp, 1, 1)), np.zeros((Tp, n, m))
+    fx[:T] += 0.1 * rng.normal(size=(T, n, n))
+    fu[:T] = rng.normal(size=(T, n, m))
+    cx, cu = np.zeros((Tp, n)), np.zeros((Tp, m))
+    cx[:T], cu[:T] = rng.normal(size=(T, n)), rng.normal(size=(T, m))
+    cxx, cuu, cux = np.zeros((Tp, n, n)), np.zeros((Tp, m, m)), np.zeros((Tp, m, n))
+    cxx[:T], cuu[:T] = np.eye(n), 0.5 * np.eye(m)
+    px, pxx = rng.normal(size=n), 10 * np.eye(n)
+    padded = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, px, pxx)
+    alone = Derivatives(*(a[:T] for a in (fx, fu, cx, cu, cxx, cuu, cux)), px, pxx)
+    a, b = ilqr.backward_pass(alone, 0.0, 1.0, T), ilqr.backward_pass(padded, 0.0, 1.0, T)
+    assert bool(b.ok) and np.isfinite(float(b.d1)) and np.isfinite(float(b.d2))
+    assert float(b.d1) == pytest.approx(float(a.d1), rel=1e-13) and float(b.d2) == pytest.approx(float(a.d2), rel=1e-13)
+    np.testing.assert_allclose(np.asarray(b.k)[:T], np.asarray(a.k), rtol=1e-13, atol=1e-15)
+    np.testing.assert_allclose(np.asarray(b.K)[:T], np.asarray(a.K), rtol=1e-13, atol=1e-15)
+    assert not np.asarray(b.k)[T:].any()
+
+
 def test_a_sweep_is_bit_identical_in_any_padded_capacity():
     """Padded programs of different capacities solve each horizon with the same arithmetic:
     stages past T add exact zeros (the running cost is summed in stage order), so a sweep resumed

@@ -165,3 +165,14 @@ def test_sweep_benchmark_runs():
     for r in b.rows:
         assert r.horizons == 2 and 1 <= r.iterations <= 2 * 3 and 0 <= r.converged <= r.horizons
     assert b.rows[0].squash and not b.rows[1].squash
+
+
+def test_a_padded_capacity_gives_the_same_solve():
+    """A horizon solved inside a larger capacity (as the sweeps' capacity buckets do) is the same
+    solve as at its own capacity, bit for bit: padded stages are no-ops, including at mu = 0."""
+    s = fish(1, substeps=5, threads=1)
+    options = ilqr.Options(max_iter=6)
+    a, b = s.solve(20, options=options, capacity=20), s.solve(20, options=options, capacity=64)
+    assert a.total_cost == b.total_cost and a.iterations == b.iterations
+    np.testing.assert_array_equal(a.us, b.us)
+    assert all(r.accepted for r in b.trace)  # no step lost to the padding

@@ -135,7 +135,10 @@ def backward_pass(D: Derivatives, mu, beta, T, second=False, *, blocked: bool = 
         out = jnp.concatenate([
             jnp.where(act, X, 0.0).T.ravel(),
             *extra,
-            jnp.stack([wt * jnp.sum(k * Qu), wt * jnp.sum(k * Quu_k), (ok | ~act).astype(Qu.dtype)]),
+            # where, not wt * (...): at a padded stage with zero cost curvature Quu + mu I is
+            # singular at mu = 0 and k there is not finite (0 * nan is nan)
+            jnp.stack([jnp.where(act, wt * jnp.sum(k * Qu), 0.0), jnp.where(act, wt * jnp.sum(k * Quu_k), 0.0),
+                       (ok | ~act).astype(Qu.dtype)]),
         ])
         return (jnp.where(act, Vx_new, Vx), jnp.where(act, Vxx_new, Vxx)), out
 
