@@ -172,6 +172,11 @@ def _line_search(backend: Backend, options: Options, x0, carry: _Carry, bw: Back
     return _while(backend.traceable, lambda t: wanted & ~t.found & (t.i < n_batches) & bw.ok, trial, init)
 
 
+def _relative_decrease(xp, J_old, J):
+    """(J_old - J) / |J_old|, with |J_old| floored at ``REL_DECREASE_FLOOR``."""
+    return (J_old - J) / xp.maximum(xp.abs(J_old), REL_DECREASE_FLOOR)
+
+
 def _accept(xp, carry: _Carry, bw: BackwardPass, ls: _Trial, stationary) -> _Step:
     """The trial's plan if the line search found a step (and the plan was not stationary)."""
     accepted = ls.found & bw.ok & ~stationary
@@ -183,7 +188,7 @@ def _accept(xp, carry: _Carry, bw: BackwardPass, ls: _Trial, stationary) -> _Ste
         J=J,
         running=xp.where(accepted, ls.running, carry.running),
         phi=xp.where(accepted, ls.phi, carry.phi),
-        rel=(carry.J - J) / xp.maximum(xp.abs(carry.J), REL_DECREASE_FLOOR),
+        rel=_relative_decrease(xp, carry.J, J),
     )
 
 
@@ -229,7 +234,7 @@ def _anderson(backend: Backend, xp, options: Options, x0, carry: _Carry, step: _
     step = step._replace(
         xs=xp.where(taken, xs_aa, step.xs), us=xp.where(taken, us_aa, step.us), J=J,
         running=xp.where(taken, running_aa, step.running), phi=xp.where(taken, phi_aa, step.phi),
-        rel=(carry.J - J) / xp.maximum(xp.abs(carry.J), REL_DECREASE_FLOOR),
+        rel=_relative_decrease(xp, carry.J, J),
     )
     return step, history, taken
 
