@@ -3,7 +3,9 @@
 The fast CLI test runs ``--quick --only car,theory`` once into a temporary folder (the file takes
 about 45 s on an idle 2-core VM, compilation included) and checks the report: one section per part, every row with the
 paper's (or documented) number, ours, the ratio ours / reference and a verdict, the HTML with its
-figures embedded; a rerun runs no part; a part with a deleted step resumes at that step only.
+figures embedded; a rerun runs no part; a part with a deleted step resumes at that step only; a
+part stored by other code (the code fingerprint monkeypatched) is refused, kept by ``--touch`` or
+recomputed, alone, by ``--redo``, on a copy of that folder.
 """
 
 from __future__ import annotations
@@ -12,11 +14,14 @@ import base64
 import dataclasses
 import json
 import re
+import shutil
+import sys
 
 import pytest
 from typer.testing import CliRunner
 
 from freehorizon.cli import app
+from freehorizon.fingerprint import code_fingerprint
 from freehorizon.report import paper
 from freehorizon.report import reproduce as rp
 
@@ -233,6 +238,150 @@ def test_a_part_that_cannot_run_here_is_reported_as_skipped_with_why(tmp_path, m
     section = _sections((tmp_path / "report.md").read_text())["maps"]
     assert why in section and not (tmp_path / "maps" / "result.json").exists()
     assert why in (tmp_path / "report.html").read_text()
+
+
+# ----------------------------------------------------------------------------- the code a part ran with
+
+
+def _package(root, name, files: dict[str, str]):
+    for rel, text in files.items():
+        path = root / name / rel
+        path.parent.mkdir(parents=True, exist_ok=True)
+        path.write_text(text)
+
+
+def _fresh_fingerprint(monkeypatch, root, name, module):
+    monkeypatch.syspath_prepend(str(root))
+    for key in [k for k in sys.modules if k == name or k.startswith(name + ".")]:
+        monkeypatch.delitem(sys.modules, key)
+    return code_fingerprint(f"{name}.{module}")
+
+
+CODE = {"__init__.py": "", "a.py": '"""A."""\n\ndef f(x):\n    from .b import g\n    return g(x) + 1\n',
+        "b.py": "def g(x):\n    return 2 * x\n", "c.py": "def h(x):\n    return 3 * x\n"}
+
+
+def test_code_fingerprint_follows_imports_and_ignores_docstrings_comments_and_the_folder(tmp_path, monkeypatch):
+    _package(tmp_path / "one", "fhcodepkg", CODE)
+    base = _fresh_fingerprint(monkeypatch, tmp_path / "one", "fhcodepkg", "a")
+    edited = dict(CODE, **{"a.py": '"""Another docstring."""\n# a comment\n\n\ndef f(x):  # why\n'
+                                   '    """What f does."""\n    from .b import g\n\n    return g(x) + 1\n',
+                           "c.py": "def h(x):\n    return 4 * x\n"})  # c is not imported by a
+    _package(tmp_path / "two", "fhcodepkg", edited)
+    assert _fresh_fingerprint(monkeypatch, tmp_path / "two", "fhcodepkg", "a") == base
+    _package(tmp_path / "three", "fhcodepkg", dict(CODE, **{"b.py": "def g(x):\n    return 2.5 * x\n"}))
+    assert _fresh_fingerprint(monkeypatch, tmp_path / "three", "fhcodepkg", "a") != base  # imported inside f
+
+
+def test_code_stamps_are_per_part():
+    stamps = {name: rp.code_stamp(part) for name, part in rp.PARTS.items()}
+    assert stamps == {name: rp.code_stamp(part) for name, part in rp.PARTS.items()}  # stable
+    assert len({s["code"] for s in stamps.values()}) == len(stamps)  # each part its own code
+
+
+SETTINGS = {"part": "car", "config": {"T": 1}, "code": {"freehorizon": "1", "code": "new"}}
+OLD = dict(SETTINGS, code={"freehorizon": "1", "code": "old"})
+
+
+def test_plan_never_replays_a_stale_part_unasked():
+    A = rp.Action
+    no_code = {k: v for k, v in SETTINGS.items() if k != "code"}
+    assert rp.plan("car", SETTINGS, SETTINGS, complete=True) is A.REPLAY
+    assert rp.plan("car", SETTINGS, SETTINGS, complete=False) is A.COMPUTE  # resumed
+    assert rp.plan("car", None, SETTINGS, complete=False) is A.COMPUTE
+    for stored in (OLD, no_code):  # another code, or none recorded ("unknown code")
+        for complete in (True, False):
+            assert rp.plan("car", stored, SETTINGS, complete=complete) is A.STALE
+            assert rp.plan("car", stored, SETTINGS, complete=complete, redo="stale") is A.REDO
+            assert rp.plan("car", stored, SETTINGS, complete=complete, touch=("car",)) is A.TOUCH
+            assert rp.plan("car", stored, SETTINGS, complete=complete, redo=("mpc",)) is A.STALE
+    assert rp.plan("car", SETTINGS, SETTINGS, complete=True, redo="stale") is A.REPLAY  # current: not stale
+    assert rp.plan("car", SETTINGS, SETTINGS, complete=True, redo="all") is A.REDO
+    assert rp.plan("car", SETTINGS, SETTINGS, complete=True, redo=("car",)) is A.REDO
+    other = dict(OLD, config={"T": 2})  # other settings: open_results refuses them unless --force
+    assert rp.plan("car", other, SETTINGS, complete=True) is A.COMPUTE
+    with pytest.raises(ValueError, match="`redo`"):
+        rp.plan("car", OLD, SETTINGS, complete=True, redo="stal")
+    with pytest.raises(ValueError, match="`touch`"):
+        rp.plan("car", OLD, SETTINGS, complete=True, touch=("nope",))
+    with pytest.raises(ValueError, match="both select"):
+        rp.plan("car", OLD, SETTINGS, complete=True, redo="stale", touch="all")
+
+
+@pytest.mark.parametrize("args, flag", [(["--redo", "nope"], "`--redo`"), (["--touch", ""], "`--touch`"),
+                                        (["--redo", "theory"], "`--redo`"),  # not a part --only selects
+                                        (["--redo", "car", "--touch", "all"], "`--touch`")])
+def test_bad_redo_or_touch_is_a_one_line_error(tmp_path, args, flag):
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--out", str(tmp_path / "r"), *args])
+    assert res.exit_code == 2, res.output
+    lines = res.output.strip().splitlines()
+    assert len(lines) == 1 and flag in lines[0]
+
+
+@pytest.fixture
+def copied_run(quick_run, tmp_path):
+    out = tmp_path / "copy"
+    shutil.copytree(quick_run, out)
+    return out
+
+
+def _other_code(monkeypatch):
+    monkeypatch.setattr(rp, "code_fingerprint", lambda *code: "0" * 64)
+
+
+def _mtimes(out):
+    return {p: p.stat().st_mtime_ns for p in out.glob("*/result.json")}
+
+
+def test_a_part_stored_by_other_code_is_not_replayed(copied_run, monkeypatch):
+    from freehorizon.experiments import car as car_experiment
+    from freehorizon.experiments import theory as theory_experiment
+
+    _forbid(monkeypatch, car_experiment, "run")
+    _forbid(monkeypatch, theory_experiment, "system_sweep", "m_convergence_experiment", "discount_experiment")
+    settings = json.loads((copied_run / "theory" / "result.json").read_text())
+    del settings["settings"]["code"]  # a folder from before code stamps: unknown code, the same rule
+    (copied_run / "theory" / "result.json").write_text(json.dumps(settings))
+    report_before = (copied_run / "report.md").read_text()
+    before = _mtimes(copied_run)
+    _other_code(monkeypatch)
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,theory", "--out", str(copied_run)])
+    assert res.exit_code == 2
+    (line,) = res.output.strip().splitlines()
+    assert "car is computed by other code" in line and "theory is computed by other code (no code recorded" in line
+    assert "`--redo stale`" in line and "`--touch stale`" in line
+    assert _mtimes(copied_run) == before and (copied_run / "report.md").read_text() == report_before
+
+    # --touch keeps car's stored results as this code's; theory, outside --only, is reported stale, not replayed
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--touch", "car", "--out", str(copied_run)])
+    assert res.exit_code == 0, res.output
+    assert json.loads((copied_run / "car" / "result.json").read_text())["settings"]["code"] == rp.code_stamp(
+        rp.PARTS["car"])
+    sections = _sections((copied_run / "report.md").read_text())
+    assert _table_rows(sections["car"]) and "Code: freehorizon" in sections["car"]
+    assert not _table_rows(sections["theory"]) and "stale: computed by other code" in sections["theory"]
+    assert "--redo theory` recomputes it" in sections["theory"]
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--out", str(copied_run)])
+    assert res.exit_code == 0 and "car: complete" in res.output  # stamped: replayed, nothing computed
+
+
+def test_redo_part_recomputes_exactly_that_part(copied_run, monkeypatch):
+    from freehorizon.experiments import car as car_experiment
+    from freehorizon.experiments import theory as theory_experiment
+
+    _forbid(monkeypatch, theory_experiment, "system_sweep", "m_convergence_experiment", "discount_experiment")
+    calls = []
+    run = car_experiment.run
+    monkeypatch.setattr(car_experiment, "run", lambda *a, **k: calls.append(a) or run(*a, **k))
+    rows_before = json.loads((copied_run / "car" / "result.json").read_text())["rows"]
+    theory_before = _mtimes(copied_run)[copied_run / "theory" / "result.json"]
+    res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,theory", "--redo", "car", "--out",
+                              str(copied_run)])
+    assert res.exit_code == 0, res.output
+    assert len(calls) == len(rp._car_config(True)["cases"])  # every step of car computed again, once
+    assert json.loads((copied_run / "car" / "result.json").read_text())["rows"] == rows_before  # deterministic
+    assert _mtimes(copied_run)[copied_run / "theory" / "result.json"] == theory_before
+    assert "theory: complete" in res.output
 
 
 @pytest.mark.slow

@@ -23,6 +23,19 @@ paper's, then this project's documented one) gives one row with
 
 :func:`report_markdown` and :func:`report_html` turn the parts' results into ``report.md``
 (figures linked) and ``report.html`` (figures embedded as base64 PNG, the one file to share).
+
+**A stored part is replayed only for the code that computed it.** Its folder records
+:func:`code_stamp`: the freehorizon version and ``code``, the
+:func:`~freehorizon.fingerprint.code_fingerprint` of the part's ``run`` function, :class:`Steps`,
+:mod:`freehorizon.report.serialize` and ``Part.code``, with every freehorizon module they import,
+transitively (the experiment, its plots, the system, the solver, ``freehorizon/__init__``). A
+part whose settings match but whose stamp differs, or that has none ("unknown code"), is *stale*
+(:func:`plan`): never replayed, and never resumed from its steps, unless asked. With ``redo``
+(``"stale"``, ``"all"`` or part names) it is computed afresh, its steps and checkpoints removed;
+with ``touch`` its stored results are stamped with this code and replayed (for a change known not
+to touch them); otherwise the run is refused before any work, naming both. Per part, not per
+package: a fix in the MuJoCo backend leaves the car's parts current, a fix in the iLQR solver
+makes every part stale. Docstrings, comments and formatting do not count.
 """
 
 from __future__ import annotations
@@ -30,6 +43,7 @@ from __future__ import annotations
 import base64
 import dataclasses
 import datetime
+import enum
 import html
 import json
 import math
@@ -37,8 +51,9 @@ import os
 import platform
 import time
 from pathlib import Path
-from typing import Any, Callable
+from typing import Any, Callable, Sequence
 
+from freehorizon.fingerprint import code_fingerprint
 from freehorizon.progress import Progress, ProgressEvent, report
 from freehorizon.report.paper import Reference, references
 from freehorizon.report.serialize import to_jsonable
@@ -125,7 +140,7 @@ class PartResult:
 
     seconds: the compute time of its steps (summed over the runs that computed them, so a resumed
     part counts each step once); skipped: why the part did not run ("" when it ran); config: the
-    settings it ran with (:attr:`Part.config`).
+    settings it ran with (:attr:`Part.config`); code: the :func:`code_stamp` of its stored results.
     """
 
     name: str
@@ -137,6 +152,7 @@ class PartResult:
     seconds: float
     skipped: str = ""
     config: dict = dataclasses.field(default_factory=dict)
+    code: dict = dataclasses.field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
         return {v: sum(r.verdict == v for r in self.rows) for v in VERDICTS}
@@ -157,7 +173,9 @@ class Part:
     name: the ``--only`` name. title: the report's section title. run(quick, out, progress):
     computes the part into the results folder ``out`` and returns its :class:`PartResult`.
     config(quick): the settings it runs with (a JSON dict). missing(): why the part cannot run
-    here (a missing optional dependency, with the install command), "" when it can.
+    here (a missing optional dependency, with the install command), "" when it can. code: the
+    functions (and module names) its steps call besides ``run`` and the modules that imports,
+    for :func:`code_stamp` (a helper of this module such as ``_sweep_step``).
     """
 
     name: str
@@ -165,6 +183,7 @@ class Part:
     run: Callable[[bool, Any, Progress | None], PartResult]
     config: Callable[[bool], dict]
     missing: Callable[[], str] = lambda: ""
+    code: tuple = ()
 
 
 class Steps:
@@ -238,6 +257,78 @@ def replay(part: Part, quick: bool, path: Path) -> PartResult:
     """The PartResult of a complete part folder, its rows derived again from the stored step data
     with the current references (:mod:`freehorizon.report.paper`): no experiment runs."""
     return part.run(quick, _Stored(path), None)
+
+
+# ----------------------------------------------------------------------------- the code a part ran with
+
+
+def code_stamp(part: Part) -> dict:
+    """The code a part's stored results come from: ``{"freehorizon": version, "code": sha256 hex}``
+    (module docstring: what ``code`` covers). The same in every process for the same source."""
+    import freehorizon
+
+    return {"freehorizon": freehorizon.__version__,
+            "code": code_fingerprint(part.run, Steps, "freehorizon.report.serialize", *part.code)}
+
+
+def stamp_text(stamp: dict | None) -> str:
+    """``"freehorizon 0.1.0, code 8d971f5a4b35"`` (12 hex digits), or ``"no code recorded"``."""
+    if not isinstance(stamp, dict) or "code" not in stamp:
+        return "no code recorded"
+    return f"freehorizon {stamp.get('freehorizon')}, code {str(stamp['code'])[:12]}"
+
+
+class Action(enum.Enum):
+    """What a run does with one part's folder (:func:`plan`)."""
+
+    COMPUTE = "compute"  # a new folder, an unfinished run of this code (resumed), or other settings
+    REPLAY = "replay"  # complete with these settings and this code: rows from the stored steps
+    REDO = "redo"  # asked by `redo`: computed afresh, its stored steps and checkpoints removed
+    TOUCH = "touch"  # stale, kept by `touch`: stamped with this code, then replayed (or resumed)
+    STALE = "stale"  # stale and not asked about: the run is refused; `redo` recomputes, `touch` keeps
+
+
+REDO_WORDS = ("stale", "all")
+
+
+def _selects(selection: str | Sequence[str], name: str, stale: bool) -> bool:
+    return selection == "all" or (selection == "stale" and stale) or (
+        not isinstance(selection, str) and name in selection)
+
+
+def _check_selection(selection, argument: str) -> None:
+    if isinstance(selection, str):
+        if selection not in REDO_WORDS:
+            raise ValueError(f"`{argument}` must be 'stale', 'all' or part names from {', '.join(PARTS)}; "
+                             f"got {selection!r}")
+        return
+    unknown = [v for v in selection if v not in PARTS]
+    if unknown:
+        raise ValueError(f"`{argument}` must be 'stale', 'all' or part names from {', '.join(PARTS)}; "
+                         f"got {', '.join(map(repr, unknown))}")
+
+
+def plan(name: str, stored: dict | None, settings: dict, *, complete: bool,
+         redo: str | Sequence[str] = (), touch: str | Sequence[str] = ()) -> Action:
+    """What to do with part ``name``'s folder (module docstring: a stale part is never replayed unasked).
+
+    stored: the settings its folder records (``result.json``'s when ``complete``, else the
+    unfinished run's; None: no run there), with the ``"code"`` :func:`code_stamp`; settings: this
+    run's, with this code's stamp. The part is *stale* when the two agree but for ``"code"``.
+    redo / touch: ``"stale"``, ``"all"`` or part names; one part selected by both is a ValueError.
+    """
+    _check_selection(redo, "redo")
+    _check_selection(touch, "touch")
+    same_settings = stored is not None and (
+        {k: v for k, v in stored.items() if k != "code"} == {k: v for k, v in settings.items() if k != "code"})
+    stale = same_settings and stored.get("code") != settings.get("code")
+    if _selects(redo, name, stale) and _selects(touch, name, stale):
+        raise ValueError(f"`redo` and `touch` both select part {name!r}: recompute it or keep it, not both")
+    if _selects(redo, name, stale):
+        return Action.REDO
+    if not stale:
+        return Action.REPLAY if same_settings and complete else Action.COMPUTE
+    return Action.TOUCH if _selects(touch, name, stale) else Action.STALE
 
 
 def _rows(*pairs) -> list[Row]:
@@ -613,10 +704,11 @@ PARTS: dict[str, Part] = {p.name: p for p in (
     Part("car", "The car (paper Table I, Fig. 2 a-d)", _run_car, _car_config),
     Part("mpc", "Free final time vs MPC-N (paper Table II, Fig. 4)", _run_mpc, _mpc_config),
     Part("theory", "The theory (Theorem 1, Sec. IV, the predecessor's LQR systems)", _run_theory, _theory_config),
-    Part("fish", "MuJoCo fish (paper Fig. 2 e-h)", _run_fish, _fish_config, _missing_mujoco),
+    Part("fish", "MuJoCo fish (paper Fig. 2 e-h)", _run_fish, _fish_config, _missing_mujoco, code=(_sweep_step,)),
     Part("disturbance", "The car under process noise (this project)", _run_disturbance, _disturbance_config),
     Part("limits", "Actuator limits (this project)", _run_limits, _limits_config),
-    Part("swimmer", "MuJoCo swimmers (this project)", _run_swimmer, _swimmer_config, _missing_mujoco),
+    Part("swimmer", "MuJoCo swimmers (this project)", _run_swimmer, _swimmer_config, _missing_mujoco,
+         code=(_sweep_step,)),
     Part("maps", "Value maps (this project)", _run_maps, _maps_config, _missing_maps),
 )}
 
@@ -699,7 +791,8 @@ def report_markdown(results: list[PartResult], folder: Path, *, quick: bool, com
             continue
         lines += ["| " + " | ".join(ROW_HEADER) + " |", "|" + "---|" * len(ROW_HEADER)]
         lines += ["| " + " | ".join(c.replace("|", "\\|") for c in _row_cells(row)) + " |" for row in r.rows]
-        lines += [""] + [f"{note}" for note in r.notes] + ["", f"Settings: `{json.dumps(r.config)}`"]
+        lines += [""] + [f"{note}" for note in r.notes] + ["", f"Settings: `{json.dumps(r.config)}`  ",
+                                                           f"Code: {stamp_text(r.code)}"]
         lines += [""] + [f"![{Path(f).stem}]({f})" for f in r.figures]
     return "\n".join(lines) + "\n"
 
@@ -741,7 +834,7 @@ def report_html(results: list[PartResult], folder: Path, *, quick: bool, command
             out.append(f"<tr class='{e(row.verdict)}'>" + "".join(f"<td>{e(c)}</td>" for c in _row_cells(row))
                        + "</tr>")
         out.append("</table>" + "".join(f"<p>{e(note)}</p>" for note in r.notes)
-                   + f"<p>Settings: <code>{e(json.dumps(r.config))}</code></p>")
+                   + f"<p>Settings: <code>{e(json.dumps(r.config))}</code><br>Code: {e(stamp_text(r.code))}</p>")
         for f in r.figures:
             data = base64.b64encode((folder / f).read_bytes()).decode("ascii")
             out.append(f"<img alt='{e(Path(f).stem)}' src='data:image/png;base64,{data}'>")
