@@ -4,7 +4,6 @@ from __future__ import annotations
 
 from typing import Any, NamedTuple
 
-import jax
 import numpy as np
 
 from freehorizon._checks import as_vector, check_controls, check_fits, check_horizon, check_int
@@ -148,7 +147,9 @@ def solve_backend(
 
 def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Linearization | None = None) -> Solution:
     """The Solution of a program's (or a backend's) output; ``limits`` = (u_min, u_max), None: open."""
-    c = _Output(*jax.device_get(tuple(out[:6])))  # not D: it stays on the device
+    # not D: it stays on the device. np.asarray per array, not jax.device_get: on a CPU that
+    # copies each buffer at once, where device_get's asynchronous copies cost ~20 us an array.
+    c = _Output(*(None if a is None else np.asarray(a) for a in out[:6]))
     running, phi, iterations, status, rows = _unpack_meta(np.asarray(c.meta))
     trace = tuple(
         IterationRecord(
