@@ -107,6 +107,17 @@ class QuadraticRunningCost:
         w = u - self.u_target
         return 0.5 * e @ (self.Q @ e) + 0.5 * w @ (self.R @ w)
 
+    def derivatives(self, x, u):
+        """(cx [n], cu [m], cxx [n, n], cuu [m, m], cux [m, n]) at one (x, u), in closed form:
+        Qs e, Rs w, Qs, Rs, 0 with Qs, Rs the symmetric parts (Q itself for the symmetric Q the
+        constructor checks; a wrapped error has de/dx = I, module docstring). The solver uses
+        them in place of autodiff: XLA's CPU runtime runs autodiff's small matrix products as a
+        kernel each, these as a few fused elementwise loops."""
+        e = state_error(x, self.x_target, self.wrap)
+        w = u - self.u_target
+        Qs, Rs = _sym(self.Q), _sym(self.R)
+        return _mv(Qs, e), _mv(Rs, w), Qs, Rs, jnp.zeros((w.shape[0], e.shape[0]), e.dtype)
+
 
 @jax.tree_util.register_dataclass
 @dataclasses.dataclass(frozen=True, eq=False)
@@ -125,6 +136,23 @@ class QuadraticTerminalCost:
     def __call__(self, x):
         e = state_error(x, self.x_target, self.wrap)
         return 0.5 * e @ (self.S @ e)
+
+    def derivatives(self, x):
+        """(px [n], pxx [n, n]) at x in closed form: Se, S (see
+        :meth:`QuadraticRunningCost.derivatives`)."""
+        e = state_error(x, self.x_target, self.wrap)
+        Ss = _sym(self.S)
+        return _mv(Ss, e), Ss
+
+
+def _mv(A, x):
+    """A @ x as a broadcast product and a sum: XLA's CPU backend fuses it with its neighbours."""
+    return jnp.sum(A * x[None, :], axis=1)
+
+
+def _sym(A):
+    """0.5 (A + A'): A itself, bit for bit, when A is symmetric."""
+    return 0.5 * (A + A.T)
 
 
 def zero_terminal_cost(x):

@@ -157,16 +157,14 @@ class JaxBackend:
 
         def stage(x, u):  # f', c', c'' of one stage
             fx, fu = jax.jacfwd(self.f, argnums=(0, 1))(x, u)
-            cx, cu = jax.grad(self.c, argnums=(0, 1))(x, u)
-            (cxx, _), (cux, cuu) = jax.hessian(self.c, argnums=(0, 1))(x, u)
-            return fx, fu, cx, cu, cxx, cuu, cux
+            return (fx, fu) + cost_derivatives(self.c, x, u)
 
         fx, fu, cx, cu, cxx, cuu, cux = active_stages(
             stage, xs[:-1], us, T, blocked=self.blocked, start=start,
             previous=None if previous is None else tuple(previous[:7]),  # fx .. cux: the stage fields
         )
         x_T = xs[T]
-        D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, jax.grad(self.phi)(x_T), jax.hessian(self.phi)(x_T))
+        D = Derivatives(fx, fu, cx, cu, cxx, cuu, cux, *terminal_derivatives(self.phi, x_T))
         if self.second_order:  # computed only when the solver is in its DDP phase
             n, m = xs.shape[1], us.shape[1]
             Tp = us.shape[0]
@@ -183,3 +181,23 @@ class JaxBackend:
             )
             D = D._replace(fxx=fxx, fuu=fuu, fux=fux)
         return D
+
+
+def cost_derivatives(c: Callable, x, u):
+    """(cx, cu, cxx, cuu, cux) of a running cost at one (x, u): the cost's own exact
+    ``derivatives(x, u)`` where it has one (the quadratic costs of :mod:`freehorizon.costs`),
+    else autodiff."""
+    own = getattr(c, "derivatives", None)
+    if own is not None:
+        return tuple(own(x, u))
+    cx, cu = jax.grad(c, argnums=(0, 1))(x, u)
+    (cxx, _), (cux, cuu) = jax.hessian(c, argnums=(0, 1))(x, u)
+    return cx, cu, cxx, cuu, cux
+
+
+def terminal_derivatives(phi: Callable, x):
+    """(px, pxx) of a terminal cost at x: its own ``derivatives(x)`` where it has one, else autodiff."""
+    own = getattr(phi, "derivatives", None)
+    if own is not None:
+        return tuple(own(x))
+    return jax.grad(phi)(x), jax.hessian(phi)(x)
