@@ -10,9 +10,19 @@ compiled by XLA on first use, a few seconds each. :func:`enable_compilation_cach
 compiled programs on disk so that the next process skips that; the command line turns it on
 (``~/.cache/freehorizon/jax``; ``FREEHORIZON_CACHE_DIR`` moves it, an empty value turns it off).
 The library itself never writes to disk unless asked.
+
+Small loops: importing this package also sets XLA's CPU option that compiles a loop with a
+small iteration into one kernel (``XLA_FLAGS``; :mod:`freehorizon._xla`), which halves the time
+of small solves. It too is process-wide and only takes effect when freehorizon is imported
+before JAX runs its first computation; ``freehorizon.small_loops()`` says whether it did, and
+``FREEHORIZON_XLA_SMALL_LOOPS=0`` keeps XLA's default.
 """
 
-import jax
+from freehorizon import _xla
+
+_xla.configure()  # first: XLA reads its flags once, when the first JAX computation starts
+
+import jax  # noqa: E402
 
 jax.config.update("jax_enable_x64", True)
 
@@ -33,6 +43,7 @@ def enable_compilation_cache(path=None) -> str | None:
     return cache.enable(path)
 
 
+from freehorizon._xla import small_loops  # noqa: E402
 from freehorizon.problem import Problem  # noqa: E402
 from freehorizon.costs import quadratic_running_cost, quadratic_terminal_cost  # noqa: E402
 from freehorizon.ilqr import Options, Solution, Status, solve  # noqa: E402
@@ -56,6 +67,7 @@ from freehorizon.simulate import simulate  # noqa: E402
 
 __all__ = [
     "enable_compilation_cache",
+    "small_loops",
     "Problem",
     "quadratic_running_cost",
     "quadratic_terminal_cost",
