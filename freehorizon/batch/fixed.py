@@ -16,11 +16,10 @@ arithmetic (broadcast products, reductions) into other kernels.
 The batch pays, per lane, the iterations of its slowest lane and, inside each iteration, the
 branches a single solve skips (``lax.cond`` becomes a select under vmap: the DDP curvature and
 both backward sweeps are computed at every iteration). On a CPU that costs more than it saves:
-XLA already runs one lane's small matrix steps in well under a microsecond each, and the
-batched steps are no cheaper per lane (benchmarks/batch_unicycle.py measures it; the unicycle
-at T = 200, 64 lanes: rollout 70 us per lane batched vs 57 us alone, backward pass 0.4-0.7 ms
-per lane vs 0.8-1.1 ms alone, and the slowest lane sets the iterations). It is the layout
-for an accelerator, where one lane is bound by kernel launches.
+one solve's loops are single kernels there (freehorizon._xla), and the batched steps are no
+cheaper per lane, while the slowest lane sets the iterations (benchmarks/batch_unicycle.py:
+1,000 unicycle starts at T = 200, 16 lanes 6.9 s against 1.2 s for one solve per start). It is
+the layout for an accelerator, where one lane is bound by kernel launches.
 """
 
 from __future__ import annotations
