@@ -17,9 +17,10 @@ float64, unless
 
 - ``XLA_FLAGS`` already sets ``xla_cpu_small_while_loop_byte_threshold`` (that value is kept),
 - ``FREEHORIZON_XLA_SMALL_LOOPS=0`` is set (XLA's default stays), or
-- JAX has already started: then it cannot take effect; :func:`small_loops` says so, and the
-  solver is slower but its results are the same (to round-off: the one-kernel loop rounds like
-  the per-operation one up to the order of operations).
+- JAX has already started: then it cannot take effect; one :class:`SmallLoopsWarning` says so
+  and how to fix it, :func:`small_loops` returns False, and the solver is slower but its results
+  are the same (to round-off: the one-kernel loop rounds like the per-operation one up to the
+  order of operations).
 
 The option is process-wide: it applies to the user's own JAX programs in the same process too
 (their small loops become single kernels, which is what XLA does below 1 KiB already).
@@ -30,6 +31,7 @@ from __future__ import annotations
 
 import os
 import re
+import warnings
 
 OPTION = "xla_cpu_small_while_loop_byte_threshold"
 SMALL_LOOP_BYTES = 8 * 2**20  # bytes one loop iteration may access and still be compiled as one kernel
@@ -63,6 +65,10 @@ def _jax_started() -> bool | None:
 _state = {"set": False}
 
 
+class SmallLoopsWarning(UserWarning):
+    """JAX started before ``import freehorizon``: XLA runs small loops op by op (slower solves)."""
+
+
 def configure() -> None:
     """Add the small-loop option to ``XLA_FLAGS`` (module docstring); called by ``import freehorizon``."""
     if os.environ.get(OPT_OUT, "").strip() == "0":
@@ -71,7 +77,18 @@ def configure() -> None:
     if OPTION in flags:
         _state["set"] = True
         return
-    if _jax_started() is not False:  # too late (or unknown): XLA keeps the flags it read
+    started = _jax_started()
+    if started:  # too late: XLA keeps the flags it read
+        warnings.warn(
+            "JAX ran a computation before `import freehorizon`, so XLA compiles small loops op by op "
+            "and small solves run about 2x slower (results are the same). Import freehorizon before "
+            f"using JAX, or start Python with XLA_FLAGS=--xla_backend_extra_options={OPTION}="
+            f"{SMALL_LOOP_BYTES} (or {OPT_OUT}=0 to silence this).",
+            SmallLoopsWarning,
+            stacklevel=3,
+        )
+        return
+    if started is None:  # unknown JAX internals: leave XLA_FLAGS alone
         return
     os.environ["XLA_FLAGS"] = with_small_loops(flags)
     _state["set"] = True

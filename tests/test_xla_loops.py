@@ -76,3 +76,20 @@ def test_both_ways_compute_the_same_plans(children):
         assert it1 == it2
         assert abs(J1 - J2) <= 1e-12 * abs(J2)
         assert max(abs(a - b) for r1, r2 in zip(us1, us2) for a, b in zip(r1, r2)) < 1e-9
+
+
+def test_jax_started_first_gives_one_warning_naming_the_fix():
+    code = (
+        "import warnings, jax.numpy as jnp\n"
+        "jnp.ones(2).block_until_ready()\n"
+        "with warnings.catch_warnings(record=True) as w:\n"
+        "    warnings.simplefilter('always')\n"
+        "    import freehorizon as fh\n"
+        "print(fh.small_loops(), [str(x.message) for x in w if x.category.__name__ == 'SmallLoopsWarning'])\n"
+    )
+    env = dict(os.environ, XLA_FLAGS="")
+    env.pop(_xla.OPT_OUT, None)
+    out = subprocess.run([sys.executable, "-c", code], env=env, capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    assert out.stdout.startswith("False [")
+    assert "Import freehorizon before using JAX" in out.stdout and _xla.OPTION in out.stdout
