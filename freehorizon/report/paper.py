@@ -136,6 +136,9 @@ _THEORY = "docs/theory.md (2026-12-15)"
 _THEORY_CARTPOLE = "docs/theory.md (2026-12-16, the wrapped pole angle)"
 _MUJOCO = "docs/mujoco.md (2026-12-15)"
 _NOISE = "disturbance case 1 (20 trials, 200 steps)"
+_MPC_NOISE = "docs/mpc.md (2026-12-16)"
+RESOLVE_ROUNDOFF = ("re-solves that do not reach Omega_M follow their T_max plan, which moves with round-off: "
+                    "three trials differ by 0.8-1.3 between two compilations of the same arithmetic (docs/mpc.md)")
 
 
 def _doc(value, source, *, tol=0.0, why_tol=EXACT, known=""):
@@ -160,9 +163,10 @@ PROJECT: dict[str, Reference] = {
     "mpc case 2: MPC-80 J(200)": _cost(4.730, _MPC, 4),
     "mpc case 1: ours+MPC-20 after T* J(200)": _cost(287.212, _MPC, 6),
     "mpc case 2: ours+MPC-20 after T* J(200)": _cost(4.753, _MPC, 4),
-    **{f"{_NOISE} level {lv:g}: {p} J mean": _cost(v, _MPC, 6) for lv, p, v in (
+    **{f"{_NOISE} level {lv:g}: {p} J mean": _cost(v, _MPC_NOISE, 6, known=RESOLVE_ROUNDOFF if p == "ours-resolve" else "")
+       for lv, p, v in (
         (0.0003, "ours", 287.512), (0.0003, "MPC-80", 287.242), (0.001, "ours", 287.854),
-        (0.001, "ours-resolve", 287.906), (0.001, "MPC-80", 287.501), (0.003, "ours", 289.531),
+        (0.001, "ours-resolve", 288.063), (0.001, "MPC-80", 287.501), (0.003, "ours", 289.531),
         (0.003, "MPC-80", 288.727))},
     **{f"{_NOISE} level {lv:g}: {p} trials reaching Omega_M": _doc(v, _MPC) for lv, p, v in (
         (0.0003, "ours", 20), (0.001, "ours", 18), (0.001, "MPC-80", 16), (0.003, "ours", 13), (0.003, "MPC-80", 8))},
