@@ -23,10 +23,9 @@ A part that cannot run here (a missing optional dependency) is reported as skipp
 ``--quick``: small horizons and coarse grids, for checking the report's structure (its numbers
 are not the paper's): 113 s on 2 cores with an empty compilation cache, 64 s with a warm one. Progress: one bar per part on stderr.
 
-The full run takes about 70 minutes on 2 cores, 40 of them the MuJoCo swimmers (measured per
-part on a shared 2-core VM, 2026-12-16: car 27 s, mpc 97 s, theory 62 s with the compilation
-cache warm, disturbance 305 s, limits 284 s, maps 200 s; the fish's and swimmers' sweeps take
-about 9 and 40 minutes by docs/mujoco.md).
+The full run takes about 26 minutes on 2 cores, 14 of them the MuJoCo swimmers (2026-12-16, a
+quiet 2-core VM: car 16 s, mpc 20 s, theory 65 s, fish 197 s, disturbance 158 s, limits 123 s,
+swimmer 830 s, maps 134 s).
 """
 
 from __future__ import annotations
