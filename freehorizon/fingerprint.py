@@ -403,7 +403,26 @@ def code_fingerprint(*code) -> str:
     in ``code``. A module without a readable ``.py`` source raises :class:`Unfingerprintable`.
     """
     h = hashlib.sha256()
-    modules: set[str] = set()
+    objects, modules = _code_parts(code)
+    for name, tree in objects:
+        _Walk._put(h, "object", name.encode())
+        _Walk._put(h, "ast", ast.dump(tree).encode())
+    for name in modules:
+        _Walk._put(h, "module", name.encode())
+        _Walk._put(h, "ast", _module_ast(name).encode())
+    return h.hexdigest()
+
+
+def code_modules(*code) -> tuple[str, ...]:
+    """The package modules :func:`code_fingerprint` of ``code`` reads, sorted: what a caller imports
+    when it stamps results, so that the code it runs is the code it hashed."""
+    return _code_parts(code)[1]
+
+
+def _code_parts(code) -> tuple[list[tuple[str, ast.AST]], tuple[str, ...]]:
+    """(name, syntax tree) of each function or class in ``code``, sorted by name, and the sorted
+    closure of the package modules they and the named modules import."""
+    objects, modules = [], set()
     for item in sorted(code, key=_code_name):
         if isinstance(item, str):
             modules.add(item)
@@ -414,13 +433,9 @@ def code_fingerprint(*code) -> str:
         except (OSError, TypeError) as exc:
             raise Unfingerprintable(f"code {_code_name(item)}: its source cannot be read ({exc})") from exc
         tree = _without_docstrings(ast.parse(source))
-        _Walk._put(h, "object", _code_name(item).encode())
-        _Walk._put(h, "ast", ast.dump(tree).encode())
+        objects.append((_code_name(item), tree))
         modules |= _imports(tree, module, _is_package(module))
-    for name in sorted(_module_closure(modules)):
-        _Walk._put(h, "module", name.encode())
-        _Walk._put(h, "ast", _module_ast(name).encode())
-    return h.hexdigest()
+    return objects, tuple(sorted(_module_closure(modules)))
 
 
 def _code_name(item) -> str:

@@ -12,6 +12,7 @@ from __future__ import annotations
 
 import base64
 import dataclasses
+import importlib
 import json
 import re
 import shutil
@@ -279,6 +280,23 @@ def test_code_stamps_are_per_part():
     assert len({s["code"] for s in stamps.values()}) == len(stamps)  # each part its own code
 
 
+def test_a_stamp_is_taken_once_per_process_and_imports_what_it_hashes(tmp_path, monkeypatch):
+    _package(tmp_path, "fhstamppkg", CODE)
+    monkeypatch.syspath_prepend(str(tmp_path))
+    for key in [k for k in sys.modules if k.startswith("fhstamppkg")]:
+        monkeypatch.delitem(sys.modules, key)
+    a = importlib.import_module("fhstamppkg.a")
+    monkeypatch.setattr(rp, "_STAMPS", {})
+    part = rp.Part("fhstamp", "a temporary part", a.f, lambda quick: {})
+    first = rp.code_stamp(part)
+    assert "fhstamppkg.b" in sys.modules  # imported when stamped, though only f's body imports it
+    (tmp_path / "fhstamppkg" / "b.py").write_text("def g(x):\n    return 3 * x\n")  # edited mid-run
+    assert rp.code_stamp(part) == first  # the stamp is of the code this process loaded
+    assert code_fingerprint(a.f, rp.Steps, "freehorizon.report.serialize") != first["code"]  # the disk's is other
+    for key in [k for k in sys.modules if k.startswith("fhstamppkg")]:
+        del sys.modules[key]
+
+
 SETTINGS = {"part": "car", "config": {"T": 1}, "code": {"freehorizon": "1", "code": "new"}}
 OLD = dict(SETTINGS, code={"freehorizon": "1", "code": "old"})
 
@@ -327,6 +345,7 @@ def copied_run(quick_run, tmp_path):
 
 def _other_code(monkeypatch):
     monkeypatch.setattr(rp, "code_fingerprint", lambda *code: "0" * 64)
+    monkeypatch.setattr(rp, "_STAMPS", {})  # stamps are taken once per process: take them again
 
 
 def _mtimes(out):

@@ -45,6 +45,7 @@ import dataclasses
 import datetime
 import enum
 import html
+import importlib
 import json
 import math
 import os
@@ -53,7 +54,7 @@ import time
 from pathlib import Path
 from typing import Any, Callable, Sequence
 
-from freehorizon.fingerprint import code_fingerprint
+from freehorizon.fingerprint import code_fingerprint, code_modules
 from freehorizon.progress import Progress, ProgressEvent, report
 from freehorizon.report.paper import Reference, references
 from freehorizon.report.serialize import to_jsonable
@@ -262,13 +263,25 @@ def replay(part: Part, quick: bool, path: Path) -> PartResult:
 # ----------------------------------------------------------------------------- the code a part ran with
 
 
+_STAMPS: dict[str, dict] = {}  # part name -> its code_stamp, computed once per process
+
+
 def code_stamp(part: Part) -> dict:
     """The code a part's stored results come from: ``{"freehorizon": version, "code": sha256 hex}``
-    (module docstring: what ``code`` covers). The same in every process for the same source."""
-    import freehorizon
+    (module docstring: what ``code`` covers). The same in every process for the same source.
 
-    return {"freehorizon": freehorizon.__version__,
-            "code": code_fingerprint(part.run, Steps, "freehorizon.report.serialize", *part.code)}
+    Computed once per process, at the first call (a run stamps every part it selects before it
+    computes anything), and every module it hashes is imported then: a source file edited while
+    a long run goes on neither changes the stamp nor the code the run executes.
+    """
+    if part.name not in _STAMPS:
+        import freehorizon
+
+        code = (part.run, Steps, "freehorizon.report.serialize", *part.code)
+        for name in code_modules(*code):
+            importlib.import_module(name)
+        _STAMPS[part.name] = {"freehorizon": freehorizon.__version__, "code": code_fingerprint(*code)}
+    return dict(_STAMPS[part.name])
 
 
 def stamp_text(stamp: dict | None) -> str:
