@@ -75,13 +75,17 @@ def test_asymmetric_weights_differentiate_as_their_symmetric_part():
 
 
 class _Plain:
-    """The same cost as a plain callable (no ``derivatives``): the solver differentiates it by autodiff."""
+    """The same cost as a plain callable: the solver differentiates it by autodiff. Its
+    ``derivatives``, deliberately wrong, must never be used: only the library's classes are trusted."""
 
     def __init__(self, cost):
         self.cost = cost
 
     def __call__(self, *args):
         return self.cost(*args)
+
+    def derivatives(self, *args):
+        raise AssertionError("a user cost's own `derivatives` was called")
 
 
 def test_a_solve_with_closed_form_derivatives_equals_the_autodiff_solve():

@@ -18,6 +18,7 @@ from typing import Any, Callable, NamedTuple, Protocol
 import jax
 import jax.numpy as jnp
 
+from freehorizon.costs import QuadraticRunningCost, QuadraticTerminalCost
 from freehorizon.ilqr.padding import active_stages, scan_active
 
 
@@ -184,20 +185,20 @@ class JaxBackend:
 
 
 def cost_derivatives(c: Callable, x, u):
-    """(cx, cu, cxx, cuu, cux) of a running cost at one (x, u): the cost's own exact
-    ``derivatives(x, u)`` where it has one (the quadratic costs of :mod:`freehorizon.costs`),
-    else autodiff."""
-    own = getattr(c, "derivatives", None)
-    if own is not None:
-        return tuple(own(x, u))
+    """(cx, cu, cxx, cuu, cux) of a running cost at one (x, u): in closed form for the library's
+    :class:`~freehorizon.costs.QuadraticRunningCost` (its ``derivatives``, tested against
+    autodiff), by autodiff for every other cost. Only the library's own classes: a user's cost
+    is differentiated by JAX, so no method of it that happens to share the name is trusted."""
+    if isinstance(c, QuadraticRunningCost):
+        return c.derivatives(x, u)
     cx, cu = jax.grad(c, argnums=(0, 1))(x, u)
     (cxx, _), (cux, cuu) = jax.hessian(c, argnums=(0, 1))(x, u)
     return cx, cu, cxx, cuu, cux
 
 
 def terminal_derivatives(phi: Callable, x):
-    """(px, pxx) of a terminal cost at x: its own ``derivatives(x)`` where it has one, else autodiff."""
-    own = getattr(phi, "derivatives", None)
-    if own is not None:
-        return tuple(own(x))
+    """(px, pxx) of a terminal cost at x: closed form for :class:`~freehorizon.costs.QuadraticTerminalCost`,
+    else autodiff (see :func:`cost_derivatives`)."""
+    if isinstance(phi, QuadraticTerminalCost):
+        return phi.derivatives(x)
     return jax.grad(phi)(x), jax.hessian(phi)(x)
