@@ -245,12 +245,12 @@ def test_solver_bytes_bounds_xla_memory_analysis(monkeypatch):
     program = solve_module._program
 
     def spy(*args, **kwargs):
-        prog, data = program(*args, **kwargs)
+        prog, data, key = program(*args, **kwargs)
 
         def call(*call_args):
             raise _Captured(prog, call_args)
 
-        return call, data
+        return call, data, key
 
     monkeypatch.setattr(solve_module, "_program", spy)
     p, Tp = car(1), 4000
