@@ -62,41 +62,37 @@ def _jax_started() -> bool | None:
         return None
 
 
-_state = {"set": False}
-
-
 class SmallLoopsWarning(UserWarning):
     """JAX started before ``import freehorizon``: XLA runs small loops op by op (slower solves)."""
 
 
+_state = {"set": False}  # whether the XLA_FLAGS that XLA reads set the option (recorded by configure)
+
+
 def configure() -> None:
     """Add the small-loop option to ``XLA_FLAGS`` (module docstring); called by ``import freehorizon``."""
-    if os.environ.get(OPT_OUT, "").strip() == "0":
-        return
     flags = os.environ.get("XLA_FLAGS", "")
-    if OPTION in flags:
-        _state["set"] = True
-        return
-    started = _jax_started()
-    if started:  # too late: XLA keeps the flags it read
-        warnings.warn(
-            "JAX ran a computation before `import freehorizon`, so XLA compiles small loops op by op "
-            "and small solves run about 2x slower (results are the same). Import freehorizon before "
-            f"using JAX, or start Python with XLA_FLAGS=--xla_backend_extra_options={OPTION}="
-            f"{SMALL_LOOP_BYTES} (or {OPT_OUT}=0 to silence this).",
-            SmallLoopsWarning,
-            stacklevel=3,
-        )
-        return
-    if started is None:  # unknown JAX internals: leave XLA_FLAGS alone
-        return
-    os.environ["XLA_FLAGS"] = with_small_loops(flags)
-    _state["set"] = True
+    if OPTION not in flags and os.environ.get(OPT_OUT, "").strip() != "0":
+        started = _jax_started()
+        if started:  # too late: XLA keeps the flags it read
+            warnings.warn(
+                "JAX ran a computation before `import freehorizon`, so XLA compiles small loops op by op "
+                "and small solves run about 2x slower (results are the same). Import freehorizon before "
+                f"using JAX, or start Python with XLA_FLAGS=--xla_backend_extra_options={OPTION}="
+                f"{SMALL_LOOP_BYTES} (or {OPT_OUT}=0 to silence this).",
+                SmallLoopsWarning,
+                stacklevel=3,
+            )
+        elif started is False:  # None: unknown JAX internals, XLA_FLAGS left alone
+            flags = with_small_loops(flags)
+            os.environ["XLA_FLAGS"] = flags
+    _state["set"] = OPTION in flags
 
 
 def small_loops() -> bool:
     """Whether this process's XLA compiles freehorizon's small loops as single kernels: False when
     JAX had started before ``import freehorizon`` (import freehorizon first, or put
     ``--xla_backend_extra_options=xla_cpu_small_while_loop_byte_threshold=8388608`` in
-    ``XLA_FLAGS``) or ``FREEHORIZON_XLA_SMALL_LOOPS=0`` is set."""
+    ``XLA_FLAGS``) or ``FREEHORIZON_XLA_SMALL_LOOPS=0`` is set and ``XLA_FLAGS`` does not set
+    the option itself."""
     return _state["set"]

@@ -150,7 +150,7 @@ def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Line
     # not D: it stays on the device. np.asarray per array, not jax.device_get: on a CPU that
     # copies each buffer at once, where device_get's asynchronous copies cost ~20 us an array.
     c = _Output(*(None if a is None else np.asarray(a) for a in out[:6]))
-    running, phi, iterations, status, rows = _unpack_meta(np.asarray(c.meta))
+    running, phi, iterations, status, rows = _unpack_meta(c.meta)
     trace = tuple(
         IterationRecord(
             iteration=i,
