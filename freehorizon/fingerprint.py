@@ -32,29 +32,20 @@ the walk's stack (its depth), never by ``id()``; strings are hashed by value, ne
 What the walk cannot hash (a SWIG or C object without data it can read, a generator, a lock)
 raises :class:`Unfingerprintable`, naming the path to it, e.g.
 ``problem.dynamics -> closure 'sim' -> <SwigPyObject>``.
-
-:func:`code_fingerprint` is the other key: the sha256 of the source code a computation runs
-(:mod:`freehorizon.report.reproduce` stamps each stored part with it). It hashes the package's
-own modules by their syntax tree, so a comment, a docstring or a file's formatting, location or
-timestamp does not count, and ``.pyc`` files are never read.
 """
 
 from __future__ import annotations
 
-import ast
 import dataclasses
 import dis
 import enum
 import functools
 import hashlib
 import importlib.metadata
-import importlib.util
-import inspect
 import os
 import struct
 import sys
 import sysconfig
-import textwrap
 import types
 from pathlib import Path
 
@@ -382,153 +373,3 @@ def _is_jax_array(obj) -> bool:
 def _is_mj_model(obj) -> bool:
     mujoco = sys.modules.get("mujoco")
     return mujoco is not None and isinstance(obj, mujoco.MjModel)
-
-
-# ----------------------------------------------------------------------------- the code a computation runs
-
-
-def code_fingerprint(*code) -> str:
-    """The sha256 hex digest of the source code that ``code`` runs, the same in every process.
-
-    ``code``: module names (``"freehorizon.experiments.car"``) and functions or classes. A
-    function or class counts its own source; a module its whole file. Every module of the same
-    top-level package that any of them imports is added (import statements at module level and
-    inside functions, relative ones resolved), transitively, with the parent packages of each
-    (an import runs their ``__init__``). Each counts as its syntax tree without docstrings and
-    positions (``ast.dump``), named by its module and qualified name: comments, docstrings,
-    blank lines, the checkout's folder, timestamps and ``.pyc`` files leave the digest
-    unchanged; any other edit changes it, as does a Python whose syntax trees differ. Modules
-    outside the package (jax, numpy, mujoco) are not read: their versions pin them. A module
-    reached only through ``importlib.import_module`` of a computed name is not found: name it
-    in ``code``. A module without a readable ``.py`` source raises :class:`Unfingerprintable`.
-    """
-    h = hashlib.sha256()
-    objects, modules = _code_parts(code)
-    for name, tree in objects:
-        _Walk._put(h, "object", name.encode())
-        _Walk._put(h, "ast", ast.dump(tree).encode())
-    for name in modules:
-        _Walk._put(h, "module", name.encode())
-        _Walk._put(h, "ast", _module_ast(name).encode())
-    return h.hexdigest()
-
-
-def code_modules(*code) -> tuple[str, ...]:
-    """The package modules :func:`code_fingerprint` of ``code`` reads, sorted: what a caller imports
-    when it stamps results, so that the code it runs is the code it hashed."""
-    return _code_parts(code)[1]
-
-
-def _code_parts(code) -> tuple[list[tuple[str, ast.AST]], tuple[str, ...]]:
-    """(name, syntax tree) of each function or class in ``code``, sorted by name, and the sorted
-    closure of the package modules they and the named modules import."""
-    objects, modules = [], set()
-    for item in sorted(code, key=_code_name):
-        if isinstance(item, str):
-            modules.add(item)
-            continue
-        module = getattr(item, "__module__", None)
-        try:
-            source = textwrap.dedent(inspect.getsource(item))
-        except (OSError, TypeError) as exc:
-            raise Unfingerprintable(f"code {_code_name(item)}: its source cannot be read ({exc})") from exc
-        tree = _without_docstrings(ast.parse(source))
-        objects.append((_code_name(item), tree))
-        modules |= _imports(tree, module, _is_package(module))
-    return objects, tuple(sorted(_module_closure(modules)))
-
-
-def _code_name(item) -> str:
-    return item if isinstance(item, str) else _qualname(item)
-
-
-def _without_docstrings(tree: ast.AST) -> ast.AST:
-    for node in ast.walk(tree):
-        if isinstance(node, (ast.Module, ast.ClassDef, ast.FunctionDef, ast.AsyncFunctionDef)) and node.body:
-            first = node.body[0]
-            if isinstance(first, ast.Expr) and isinstance(first.value, ast.Constant) and isinstance(
-                    first.value.value, str):
-                node.body = node.body[1:] or [ast.Pass()]
-    return tree
-
-
-def _source_file(module: str) -> Path:
-    """The ``.py`` file of ``module``, found from its top-level package's folder (nothing is imported)."""
-    top, *rest = module.split(".")
-    spec = importlib.util.find_spec(top)
-    if spec is None or not spec.submodule_search_locations:
-        raise Unfingerprintable(f"code {module}: {top} is not a package with a source folder")
-    base = Path(next(iter(spec.submodule_search_locations))).joinpath(*rest)
-    for path in (base / "__init__.py", base.with_suffix(".py")):
-        if path.is_file():
-            return path
-    raise Unfingerprintable(f"code {module}: no source file {base}.py or {base}/__init__.py")
-
-
-def _is_package(module: str | None) -> bool:
-    return bool(module) and _source_file(module).name == "__init__.py"
-
-
-def _imports(tree: ast.AST, module: str | None, is_package: bool) -> set[str]:
-    """The modules of ``module``'s top-level package that ``tree`` imports (submodules named by
-    ``from X import name`` included)."""
-    if not module:
-        return set()
-    top = module.split(".")[0]
-    found = set()
-    for node in ast.walk(tree):
-        if isinstance(node, ast.Import):
-            found |= {alias.name for alias in node.names}
-        elif isinstance(node, ast.ImportFrom):
-            if node.level:
-                here = module.split(".") if is_package else module.split(".")[:-1]
-                base = ".".join(here[:len(here) - node.level + 1] + ([node.module] if node.module else []))
-            else:
-                base = node.module or ""
-            found.add(base)
-            for alias in node.names:
-                try:
-                    _source_file(f"{base}.{alias.name}")
-                    found.add(f"{base}.{alias.name}")
-                except Unfingerprintable:
-                    pass  # a name defined in ``base``, not a submodule
-    return {m for m in found if m == top or m.startswith(top + ".")}
-
-
-def _module_closure(modules: set[str]) -> set[str]:
-    seen: set[str] = set()
-    todo = list(modules)
-    while todo:
-        name = todo.pop()
-        parts = name.split(".")
-        for k in range(1, len(parts) + 1):
-            parent = ".".join(parts[:k])
-            if parent not in seen:
-                seen.add(parent)
-                todo += sorted(_module_imports(parent))
-    return seen
-
-
-def _module_imports(module: str) -> set[str]:
-    return _parsed(module)[1]
-
-
-def _module_ast(module: str) -> str:
-    return _parsed(module)[0]
-
-
-def _parsed(module: str) -> tuple[str, set[str]]:
-    path = _source_file(module)
-    stat = path.stat()
-    return _parse_file(module, str(path), stat.st_mtime_ns, stat.st_size)
-
-
-@functools.lru_cache(maxsize=None)
-def _parse_file(module: str, path: str, mtime_ns: int, size: int) -> tuple[str, frozenset[str]]:
-    """A module's syntax tree (no docstrings, no positions) and its imports; the file's time and
-    size only key this cache, they are not hashed."""
-    try:
-        tree = _without_docstrings(ast.parse(Path(path).read_bytes(), filename=path))
-    except (OSError, SyntaxError, ValueError) as exc:
-        raise Unfingerprintable(f"code {module}: {path} cannot be parsed ({exc})") from exc
-    return ast.dump(tree), frozenset(_imports(tree, module, Path(path).name == "__init__.py"))

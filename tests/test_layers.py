@@ -42,7 +42,7 @@ LAYERS = {
     "policy": 7, "mpc": 7, "certify": 7, "batch": 7,
     "systems": 8,
     "experiments": 9,
-    "report": 10,
+    "report": 10, "reproduce": 10,
     "commands": 11,
     "cli": 12, "__main__": 12,
 }

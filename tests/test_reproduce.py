@@ -22,9 +22,12 @@ import pytest
 from typer.testing import CliRunner
 
 from freehorizon.cli import app
-from freehorizon.fingerprint import code_fingerprint
-from freehorizon.report import paper
-from freehorizon.report import reproduce as rp
+from freehorizon.reproduce import car, references, stamps
+from freehorizon.reproduce.parts import PARTS
+from freehorizon.reproduce.plan import Action, plan
+from freehorizon.reproduce.stamps import code_fingerprint, code_stamp
+from freehorizon.reproduce.steps import STEPS, Part, Steps
+from freehorizon.reproduce.verdicts import VERDICTS, compare
 
 runner = CliRunner()
 PNG = b"\x89PNG\r\n\x1a\n"
@@ -36,20 +39,20 @@ PNG = b"\x89PNG\r\n\x1a\n"
 @pytest.fixture
 def refs(monkeypatch):
     table = {
-        "exact": paper.Reference(80, "test"),
-        "one per cent": paper.Reference(100.0, "test", tol=1e-2, known="a documented reason"),
-        "above": paper.Reference(1.0, "test", kind="above", tol=1e-3),
-        "below": paper.Reference(1.0, "test", kind="below"),
-        "claim": paper.Reference(False, "test", kind="same"),
+        "exact": references.Reference(80, "test"),
+        "one per cent": references.Reference(100.0, "test", tol=1e-2, known="a documented reason"),
+        "above": references.Reference(1.0, "test", kind="above", tol=1e-3),
+        "below": references.Reference(1.0, "test", kind="below"),
+        "claim": references.Reference(False, "test", kind="same"),
     }
     for key, ref in table.items():
-        monkeypatch.setitem(paper.PAPER, key, ref)
-    monkeypatch.setitem(paper.PROJECT, "exact", paper.Reference(81, "docs"))
+        monkeypatch.setitem(references.PAPER, key, ref)
+    monkeypatch.setitem(references.PROJECT, "exact", references.Reference(81, "docs"))
     return table
 
 
 def _verdict(quantity, ours):
-    (row,) = rp.compare(quantity, ours)[:1]
+    (row,) = compare(quantity, ours)[:1]
     return row
 
 
@@ -67,31 +70,31 @@ def test_verdicts_follow_each_references_rule(refs):
     assert _verdict("claim", True).verdict == "differs"
     missing = _verdict("exact", None)
     assert missing.verdict == "differs" and "not obtained" in missing.why and missing.ratio is None
-    (new,) = rp.compare("no such quantity", 3.0)
+    (new,) = compare("no such quantity", 3.0)
     assert new.verdict == "new" and new.reference is None and new.ratio is None
 
 
 def test_a_quantity_with_a_paper_and_a_documented_value_gets_a_row_for_each(refs):
-    paper_row, docs_row = rp.compare("exact", 81)
+    paper_row, docs_row = compare("exact", 81)
     assert (paper_row.source, paper_row.verdict) == ("test", "differs")
     assert (docs_row.source, docs_row.verdict) == ("docs", "reproduced")
 
 
 def test_a_reference_rule_is_checked_when_it_is_made():
     with pytest.raises(ValueError, match="`kind`"):
-        paper.Reference(1.0, "x", kind="close")
+        references.Reference(1.0, "x", kind="close")
     with pytest.raises(ValueError, match="`value`"):
-        paper.Reference(0.0, "x")  # a ratio to zero
+        references.Reference(0.0, "x")  # a ratio to zero
     with pytest.raises(ValueError, match="`tol`"):
-        paper.Reference(1.0, "x", tol=-1.0)
+        references.Reference(1.0, "x", tol=-1.0)
 
 
 def test_the_papers_table_ii_and_t_star_are_exact():
     for case, row in ((1, (80, 70, 130, 130)), (2, (40, 60, 90, 90))):
         for policy, value in zip(("ours", "MPC-20", "MPC-40", "MPC-80"), row):
-            ref = paper.PAPER[f"mpc case {case}: {policy} transfer time (10-step grid)"]
+            ref = references.PAPER[f"mpc case {case}: {policy} transfer time (10-step grid)"]
             assert (ref.value, ref.kind, ref.tol) == (value, "equal", 0.0) and "Table II" in ref.source
-    assert paper.PAPER["car case 1: T* (10-step grid)"].value == 80
+    assert references.PAPER["car case 1: T* (10-step grid)"].value == 80
 
 
 # ----------------------------------------------------------------------------- the command
@@ -138,7 +141,7 @@ def quick_run(tmp_path_factory):
 def test_quick_report_has_a_section_per_part_and_complete_rows(quick_run):
     md = (quick_run / "report.md").read_text()
     sections = _sections(md)
-    assert list(sections) == list(rp.PARTS)  # every part has its section; those not run say how to run them
+    assert list(sections) == list(PARTS)  # every part has its section; those not run say how to run them
     for name, body in sections.items():
         if name not in ("car", "theory"):
             assert f"not run yet: `freehorizon reproduce --quick --only {name} --out {quick_run}`" in body
@@ -146,7 +149,7 @@ def test_quick_report_has_a_section_per_part_and_complete_rows(quick_run):
         rows = _table_rows(body)
         assert rows, name
         for quantity, reference, source, ours, ratio, verdict, why in rows:
-            assert verdict in rp.VERDICTS and why
+            assert verdict in VERDICTS and why
             if verdict == "new":
                 assert (reference, ratio) == ("-", "-")
             elif ratio != "-":  # the ratio is ours / the reference
@@ -197,7 +200,7 @@ def test_a_rerun_derives_the_rows_again_with_the_current_references(quick_run, m
 
     _forbid(monkeypatch, car_experiment, "run")
     key = "car case 2: J^M"
-    monkeypatch.setitem(paper.PROJECT, key, paper.Reference(1.0, "a changed reference", tol=1e-3))
+    monkeypatch.setitem(references.PROJECT, key, references.Reference(1.0, "a changed reference", tol=1e-3))
     res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--out", str(quick_run)])
     assert res.exit_code == 0, res.output
     row = next(r for r in _table_rows(_sections((quick_run / "report.md").read_text())["car"]) if r[0] == key)
@@ -209,7 +212,7 @@ def test_an_unfinished_part_resumes_at_its_first_unfinished_step(quick_run, monk
 
     rows_before = json.loads((quick_run / "theory" / "result.json").read_text())["rows"]
     (quick_run / "theory" / "result.json").unlink()
-    (quick_run / "theory" / rp.STEPS / "discount.json").unlink()
+    (quick_run / "theory" / STEPS / "discount.json").unlink()
 
     _forbid(monkeypatch, theory_experiment, "system_sweep", "m_convergence_experiment")
     calls = []
@@ -232,7 +235,7 @@ def test_a_part_that_cannot_run_here_is_reported_as_skipped_with_why(tmp_path, m
         raise AssertionError("a part that cannot run was run")
 
     why = "freehorizon.batch.first_hitting_times is not importable (test)"
-    monkeypatch.setitem(rp.PARTS, "maps", dataclasses.replace(rp.PARTS["maps"], run=boom, missing=lambda: why))
+    monkeypatch.setitem(PARTS, "maps", dataclasses.replace(PARTS["maps"], run=boom, missing=lambda: why))
     res = runner.invoke(app, ["reproduce", "--quick", "--only", "maps", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     assert f"maps: skipped ({why})" in res.output
@@ -275,8 +278,8 @@ def test_code_fingerprint_follows_imports_and_ignores_docstrings_comments_and_th
 
 
 def test_code_stamps_are_per_part():
-    stamps = {name: rp.code_stamp(part) for name, part in rp.PARTS.items()}
-    assert stamps == {name: rp.code_stamp(part) for name, part in rp.PARTS.items()}  # stable
+    stamps = {name: code_stamp(part) for name, part in PARTS.items()}
+    assert stamps == {name: code_stamp(part) for name, part in PARTS.items()}  # stable
     assert len({s["code"] for s in stamps.values()}) == len(stamps)  # each part its own code
 
 
@@ -286,13 +289,13 @@ def test_a_stamp_is_taken_once_per_process_and_imports_what_it_hashes(tmp_path, 
     for key in [k for k in sys.modules if k.startswith("fhstamppkg")]:
         monkeypatch.delitem(sys.modules, key)
     a = importlib.import_module("fhstamppkg.a")
-    monkeypatch.setattr(rp, "_STAMPS", {})
-    part = rp.Part("fhstamp", "a temporary part", a.f, lambda quick: {})
-    first = rp.code_stamp(part)
+    monkeypatch.setattr(stamps, "_STAMPS", {})
+    part = Part("fhstamp", "a temporary part", a.f, lambda quick: {})
+    first = code_stamp(part)
     assert "fhstamppkg.b" in sys.modules  # imported when stamped, though only f's body imports it
     (tmp_path / "fhstamppkg" / "b.py").write_text("def g(x):\n    return 3 * x\n")  # edited mid-run
-    assert rp.code_stamp(part) == first  # the stamp is of the code this process loaded
-    assert code_fingerprint(a.f, rp.Steps, "freehorizon.report.serialize") != first["code"]  # the disk's is other
+    assert code_stamp(part) == first  # the stamp is of the code this process loaded
+    assert code_fingerprint(a.f, Steps, "freehorizon.report.serialize") != first["code"]  # the disk's is other
     for key in [k for k in sys.modules if k.startswith("fhstamppkg")]:
         del sys.modules[key]
 
@@ -302,28 +305,28 @@ OLD = dict(SETTINGS, code={"freehorizon": "1", "code": "old"})
 
 
 def test_plan_never_replays_a_stale_part_unasked():
-    A = rp.Action
+    A = Action
     no_code = {k: v for k, v in SETTINGS.items() if k != "code"}
-    assert rp.plan("car", SETTINGS, SETTINGS, complete=True) is A.REPLAY
-    assert rp.plan("car", SETTINGS, SETTINGS, complete=False) is A.COMPUTE  # resumed
-    assert rp.plan("car", None, SETTINGS, complete=False) is A.COMPUTE
+    assert plan("car", SETTINGS, SETTINGS, complete=True) is A.REPLAY
+    assert plan("car", SETTINGS, SETTINGS, complete=False) is A.COMPUTE  # resumed
+    assert plan("car", None, SETTINGS, complete=False) is A.COMPUTE
     for stored in (OLD, no_code):  # another code, or none recorded ("unknown code")
         for complete in (True, False):
-            assert rp.plan("car", stored, SETTINGS, complete=complete) is A.STALE
-            assert rp.plan("car", stored, SETTINGS, complete=complete, redo="stale") is A.REDO
-            assert rp.plan("car", stored, SETTINGS, complete=complete, touch=("car",)) is A.TOUCH
-            assert rp.plan("car", stored, SETTINGS, complete=complete, redo=("mpc",)) is A.STALE
-    assert rp.plan("car", SETTINGS, SETTINGS, complete=True, redo="stale") is A.REPLAY  # current: not stale
-    assert rp.plan("car", SETTINGS, SETTINGS, complete=True, redo="all") is A.REDO
-    assert rp.plan("car", SETTINGS, SETTINGS, complete=True, redo=("car",)) is A.REDO
+            assert plan("car", stored, SETTINGS, complete=complete) is A.STALE
+            assert plan("car", stored, SETTINGS, complete=complete, redo="stale") is A.REDO
+            assert plan("car", stored, SETTINGS, complete=complete, touch=("car",)) is A.TOUCH
+            assert plan("car", stored, SETTINGS, complete=complete, redo=("mpc",)) is A.STALE
+    assert plan("car", SETTINGS, SETTINGS, complete=True, redo="stale") is A.REPLAY  # current: not stale
+    assert plan("car", SETTINGS, SETTINGS, complete=True, redo="all") is A.REDO
+    assert plan("car", SETTINGS, SETTINGS, complete=True, redo=("car",)) is A.REDO
     other = dict(OLD, config={"T": 2})  # other settings: open_results refuses them unless --force
-    assert rp.plan("car", other, SETTINGS, complete=True) is A.COMPUTE
+    assert plan("car", other, SETTINGS, complete=True) is A.COMPUTE
     with pytest.raises(ValueError, match="`redo`"):
-        rp.plan("car", OLD, SETTINGS, complete=True, redo="stal")
+        plan("car", OLD, SETTINGS, complete=True, redo="stal")
     with pytest.raises(ValueError, match="`touch`"):
-        rp.plan("car", OLD, SETTINGS, complete=True, touch=("nope",))
+        plan("car", OLD, SETTINGS, complete=True, touch=("nope",))
     with pytest.raises(ValueError, match="both select"):
-        rp.plan("car", OLD, SETTINGS, complete=True, redo="stale", touch="all")
+        plan("car", OLD, SETTINGS, complete=True, redo="stale", touch="all")
 
 
 @pytest.mark.parametrize("args, flag", [(["--redo", "nope"], "`--redo`"), (["--touch", ""], "`--touch`"),
@@ -344,8 +347,8 @@ def copied_run(quick_run, tmp_path):
 
 
 def _other_code(monkeypatch):
-    monkeypatch.setattr(rp, "code_fingerprint", lambda *code: "0" * 64)
-    monkeypatch.setattr(rp, "_STAMPS", {})  # stamps are taken once per process: take them again
+    monkeypatch.setattr(stamps, "code_fingerprint", lambda *code: "0" * 64)
+    monkeypatch.setattr(stamps, "_STAMPS", {})  # stamps are taken once per process: take them again
 
 
 def _mtimes(out):
@@ -374,8 +377,8 @@ def test_a_part_stored_by_other_code_is_not_replayed(copied_run, monkeypatch):
     # --touch keeps car's stored results as this code's; theory, outside --only, is reported stale, not replayed
     res = runner.invoke(app, ["reproduce", "--quick", "--only", "car", "--touch", "car", "--out", str(copied_run)])
     assert res.exit_code == 0, res.output
-    assert json.loads((copied_run / "car" / "result.json").read_text())["settings"]["code"] == rp.code_stamp(
-        rp.PARTS["car"])
+    assert json.loads((copied_run / "car" / "result.json").read_text())["settings"]["code"] == code_stamp(
+        PARTS["car"])
     sections = _sections((copied_run / "report.md").read_text())
     assert _table_rows(sections["car"]) and "Code: freehorizon" in sections["car"]
     assert not _table_rows(sections["theory"]) and "stale: computed by other code" in sections["theory"]
@@ -397,7 +400,7 @@ def test_redo_part_recomputes_exactly_that_part(copied_run, monkeypatch):
     res = runner.invoke(app, ["reproduce", "--quick", "--only", "car,theory", "--redo", "car", "--out",
                               str(copied_run)])
     assert res.exit_code == 0, res.output
-    assert len(calls) == len(rp._car_config(True)["cases"])  # every step of car computed again, once
+    assert len(calls) == len(car.config(True)["cases"])  # every step of car computed again, once
     assert json.loads((copied_run / "car" / "result.json").read_text())["rows"] == rows_before  # deterministic
     assert _mtimes(copied_run)[copied_run / "theory" / "result.json"] == theory_before
     assert "theory: complete" in res.output
@@ -408,7 +411,7 @@ def test_quick_run_of_every_part(tmp_path):
     res = runner.invoke(app, ["reproduce", "--quick", "--out", str(tmp_path)])
     assert res.exit_code == 0, res.output
     sections = _sections((tmp_path / "report.md").read_text())
-    assert list(sections) == list(rp.PARTS)
+    assert list(sections) == list(PARTS)
     for name, body in sections.items():
-        part = rp.PARTS[name]
+        part = PARTS[name]
         assert ("Skipped: " + part.missing()) in body if part.missing() else _table_rows(body), name

@@ -2,19 +2,19 @@
 
 Every experiment, one report.
 
-Runs the parts of :data:`freehorizon.report.reproduce.PARTS` (all, or those ``--only`` names, in
+Runs the parts of :data:`freehorizon.reproduce.parts.PARTS` (all, or those ``--only`` names, in
 the registry's order), each in its own results folder ``DIR/<part>/``
 (:func:`freehorizon.commands._common.open_results`: files renamed into place, ``result.json``
 written last), then writes ``DIR/report.md`` and ``DIR/report.html`` (figures embedded) over
 every part the folder holds. Resumable: a part whose ``result.json`` holds these settings is
 skipped (no experiment runs; its rows are derived again from its stored step data with the
-current references of :mod:`freehorizon.report.paper`), an unfinished one resumes at its first
+current references of :mod:`freehorizon.reproduce.references`), an unfinished one resumes at its first
 unfinished step.
 Every ``--only`` name and every part folder is checked before any work: a part folder of other
 settings (a quick run's, an older configuration's) is refused unless ``--force``, which redoes it.
-A part folder records the code it was computed by (:func:`freehorizon.report.reproduce.code_stamp`);
+A part folder records the code it was computed by (:func:`freehorizon.reproduce.stamps.code_stamp`);
 one of these settings but other code, or none recorded, is *stale*
-(:func:`freehorizon.report.reproduce.plan`, the ``redo`` and ``touch`` arguments): the run is
+(:func:`freehorizon.reproduce.plan.plan`, the ``redo`` and ``touch`` arguments): the run is
 refused, naming the stale parts, unless ``--redo stale|all|PART,...`` (recompute them afresh) or
 ``--touch stale|all|PART,...`` (keep their stored results as this code's, e.g. after a change
 that cannot affect them). A stale part outside ``--only`` is not replayed into the report: its
@@ -40,7 +40,11 @@ import typer
 
 from freehorizon.commands._common import (RESULT, STARTED, ResultsFolder, _stored_settings, open_results,
                                           rich_progress)
-from freehorizon.report import reproduce as reproduce_report
+from freehorizon.reproduce.parts import PARTS
+from freehorizon.reproduce.plan import REDO_WORDS, Action, plan
+from freehorizon.reproduce.render import report_html, report_markdown
+from freehorizon.reproduce.stamps import code_stamp, stamp_text
+from freehorizon.reproduce.steps import CHECKPOINT, STEPS, PartResult, replay
 
 DEFAULT_OUT = {False: Path("results/reproduce"), True: Path("results/reproduce-quick")}
 
@@ -48,7 +52,7 @@ DEFAULT_OUT = {False: Path("results/reproduce"), True: Path("results/reproduce-q
 def parse_only(text: str | None) -> tuple[str, ...]:
     """``"car,mpc"`` -> those parts in the registry's order; an unknown name or an empty list is a
     ValueError naming ``--only``."""
-    known = tuple(reproduce_report.PARTS)
+    known = tuple(PARTS)
     if text is None:
         return known
     names = [v.strip() for v in text.split(",") if v.strip()]
@@ -63,7 +67,7 @@ def parse_which(text: str | None, flag: str, selected: tuple[str, ...]) -> str |
     parts, each one of ``selected`` (the ``--only`` parts); else a ValueError naming ``flag``."""
     if text is None:
         return ()
-    if text.strip() in reproduce_report.REDO_WORDS:
+    if text.strip() in REDO_WORDS:
         return text.strip()
     names = [v.strip() for v in text.split(",") if v.strip()]
     outside = [v for v in names if v not in selected]
@@ -75,10 +79,10 @@ def parse_which(text: str | None, flag: str, selected: tuple[str, ...]) -> str |
 
 def part_settings(name: str, quick: bool) -> dict:
     """The settings a part's folder records: the command, the part, the mode, the part's config and
-    ``code``, the :func:`~freehorizon.report.reproduce.code_stamp` of this code (JSON values)."""
-    part = reproduce_report.PARTS[name]
+    ``code``, the :func:`~freehorizon.reproduce.stamps.code_stamp` of this code (JSON values)."""
+    part = PARTS[name]
     return json.loads(json.dumps({"command": "reproduce", "part": name, "quick": quick, "config": part.config(quick),
-                                  "code": reproduce_report.code_stamp(part)}))
+                                  "code": code_stamp(part)}))
 
 
 def _stored(folder: Path) -> tuple[dict | None, bool]:
@@ -88,26 +92,26 @@ def _stored(folder: Path) -> tuple[dict | None, bool]:
     return (stored, True) if stored is not None else (_stored_settings(folder / STARTED), False)
 
 
-def _complete(name: str, folder: Path, quick: bool) -> tuple[reproduce_report.PartResult | None, str]:
+def _complete(name: str, folder: Path, quick: bool) -> tuple[PartResult | None, str]:
     """A part folder complete with this mode's settings and this code, replayed (rows from its stored
     steps), else None; with why it is stale ("" when it is not)."""
     settings = part_settings(name, quick)
     stored, complete = _stored(folder)
-    action = reproduce_report.plan(name, stored, settings, complete=complete)
-    if action is reproduce_report.Action.STALE:
+    action = plan(name, stored, settings, complete=complete)
+    if action is Action.STALE:
         return None, _stale_why(stored, settings)
-    if action is not reproduce_report.Action.REPLAY:
+    if action is not Action.REPLAY:
         return None, ""
     return _replay(name, folder, quick, settings["code"]), ""
 
 
-def _replay(name: str, folder: Path, quick: bool, code: dict) -> reproduce_report.PartResult:
-    return dataclasses.replace(reproduce_report.replay(reproduce_report.PARTS[name], quick, folder), code=code)
+def _replay(name: str, folder: Path, quick: bool, code: dict) -> PartResult:
+    return dataclasses.replace(replay(PARTS[name], quick, folder), code=code)
 
 
 def _stale_why(stored: dict, settings: dict) -> str:
-    return (f"computed by other code ({reproduce_report.stamp_text(stored.get('code'))}; this is "
-            f"{reproduce_report.stamp_text(settings['code'])})")
+    return (f"computed by other code ({stamp_text(stored.get('code'))}; this is "
+            f"{stamp_text(settings['code'])})")
 
 
 def _touch(folder: Path, settings: dict) -> None:
@@ -134,7 +138,7 @@ def reproduce_command(
     quick: bool = typer.Option(False, "--quick", help="Small horizons and coarse grids (under 3 minutes): checks "
                                "the report's structure; the numbers are not the paper's."),
     only: str = typer.Option(None, "--only", help="Comma-separated parts to run: "
-                             + ", ".join(reproduce_report.PARTS) + " (default: all)."),
+                             + ", ".join(PARTS) + " (default: all)."),
     out: Path = typer.Option(None, "--out", help="Report folder (default results/reproduce, or "
                              "results/reproduce-quick with --quick): report.md, report.html, one folder per part."),
     force: bool = typer.Option(False, "--force", help="Redo the selected parts whose folders hold other settings."),
@@ -149,8 +153,7 @@ def reproduce_command(
     redo_which, touch_which = parse_which(redo, "--redo", names), parse_which(touch, "--touch", names)
     root = Path(out) if out is not None else DEFAULT_OUT[quick]
     _check_root(root)
-    parts = reproduce_report.PARTS
-    Action = reproduce_report.Action
+    parts = PARTS
     actions, settings, missing, stale, restamp = {}, {}, {}, {}, set()
     for name in names:  # every check before any work
         if parts[name].missing():
@@ -159,7 +162,7 @@ def reproduce_command(
         settings[name] = part_settings(name, quick)
         stored, complete = _stored(root / name)
         try:
-            actions[name] = reproduce_report.plan(name, stored, settings[name], complete=complete,
+            actions[name] = plan(name, stored, settings[name], complete=complete,
                                                   redo=redo_which, touch=touch_which)
         except ValueError as exc:
             raise ValueError(f"`--redo` and `--touch` both select part {name!r}; pass it to one of them") from exc
@@ -181,7 +184,7 @@ def reproduce_command(
             done[name] = _replay(name, root / name, quick, settings[name]["code"])
             continue
         todo[name] = open_results(root / name, settings[name], force=force or action is Action.REDO,
-                                  checkpoints=(reproduce_report.STEPS, reproduce_report.CHECKPOINT),
+                                  checkpoints=(STEPS, CHECKPOINT),
                                   may_differ=("code",) if action is Action.TOUCH else ())
     for name in done:
         typer.echo(f"{name}: complete in {root / name}, skipped")
@@ -208,13 +211,13 @@ def reproduce_command(
         if stale_why:
             why = f"stale: {stale_why}; `{run} --redo {name}` recomputes it, `--touch {name}` keeps its stored results"
         why = why or f"not run yet: `{run}`"
-        results.append(reproduce_report.PartResult(name, part.title, quick, (), (), (), 0.0, skipped=why))
+        results.append(PartResult(name, part.title, quick, (), (), (), 0.0, skipped=why))
     command = " ".join(["freehorizon reproduce", *mode, "--out", str(root)])
     invocation = " ".join(["freehorizon reproduce", *mode, *(["--only", ",".join(names)] if only is not None else []),
                            "--out", str(root)])
     wall = time.perf_counter() - t0
     writer = ResultsFolder(root, {})
-    for name, text in (("report.md", reproduce_report.report_markdown), ("report.html", reproduce_report.report_html)):
+    for name, text in (("report.md", report_markdown), ("report.html", report_html)):
         writer.write_text(name, text(results, root, quick=quick, command=command, invocation=invocation,
                                      wall_seconds=wall))
     typer.echo(f"wrote {root / 'report.md'} and {root / 'report.html'} ({wall:.0f} s)")
