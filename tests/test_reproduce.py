@@ -415,3 +415,20 @@ def test_quick_run_of_every_part(tmp_path):
     for name, body in sections.items():
         part = PARTS[name]
         assert ("Skipped: " + part.missing()) in body if part.missing() else _table_rows(body), name
+
+
+def test_fish_box_rows_read_the_exact_pass():
+    pytest.importorskip("mujoco")
+    from freehorizon.reproduce import fish_box
+    from freehorizon.systems.fish import RADIUS
+
+    exact = [{"T": 123, "phi_T": 31.0, "status": "MAX_ITERATIONS"}, {"T": 124, "phi_T": 30.0, "status": "MAX_ITERATIONS"}]
+    d = {"T_grid": 125, "T_star": 124, "J_M": 48.2, "M": 30.0, "exact": exact}
+    rows = {r.quantity.removeprefix("fish: "): r.ours for r in fish_box.box_rows("fish", d)}
+    assert rows["horizons of the exact pass"] == 2 and rows["converged horizons of the exact pass"] == 0
+    assert rows["the plan at T* converged"] is False  # the row at T* stopped at its budget
+    # phi = M at T*: the torso on the sphere of radius RADIUS about the target (round-off only)
+    assert rows["torso's distance to the target at T* (m)"] == pytest.approx(RADIUS, rel=1e-15)
+    exact[1]["status"] = "CONVERGED"
+    rows = {r.quantity.removeprefix("fish: "): r.ours for r in fish_box.box_rows("fish", d)}
+    assert rows["converged horizons of the exact pass"] == 1 and rows["the plan at T* converged"] is True

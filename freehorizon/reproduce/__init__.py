@@ -6,8 +6,9 @@ their ratio and a verdict.
   results folder so a killed part resumes at its first unfinished step and a complete one is
   replayed from its stored step data.
 - one module per part, each defining ``config(quick)``, ``run(quick, out, progress)`` and
-  ``PART``: :mod:`car`, :mod:`mpc`, :mod:`theory`, :mod:`fish`, :mod:`disturbance`,
-  :mod:`limits`, :mod:`swimmer`, :mod:`maps` (the MuJoCo parts share :mod:`sweeps`);
+  ``PART``: :mod:`car`, :mod:`mpc`, :mod:`theory`, :mod:`fish`, :mod:`fish_box`,
+  :mod:`disturbance`, :mod:`limits`, :mod:`swimmer`, :mod:`maps` (the MuJoCo parts share
+  :mod:`sweeps`);
   :mod:`~freehorizon.reproduce.parts` holds the registry ``PARTS``, in the report's order.
 - :mod:`~freehorizon.reproduce.references`: the numbers compared with (the paper's, the authors'
   code's, this project's documented ones) and the rule each is judged by;
