@@ -22,11 +22,11 @@ import pytest
 from typer.testing import CliRunner
 
 from freehorizon.cli import app
-from freehorizon.reproduce import car, references, stamps
+from freehorizon.reproduce import car, references, render, stamps, verdicts
 from freehorizon.reproduce.parts import PARTS
 from freehorizon.reproduce.plan import Action, plan
 from freehorizon.reproduce.stamps import code_fingerprint, code_stamp
-from freehorizon.reproduce.steps import STEPS, Part, Steps
+from freehorizon.reproduce.steps import STEPS, Part, PartResult, Steps
 from freehorizon.reproduce.verdicts import VERDICTS, compare
 
 runner = CliRunner()
@@ -76,8 +76,29 @@ def test_verdicts_follow_each_references_rule(refs):
 
 def test_a_quantity_with_a_paper_and_a_documented_value_gets_a_row_for_each(refs):
     paper_row, docs_row = compare("exact", 81)
-    assert (paper_row.source, paper_row.verdict) == ("test", "differs")
-    assert (docs_row.source, docs_row.verdict) == ("docs", "reproduced")
+    assert (paper_row.source, paper_row.verdict, paper_row.family) == ("test", "differs", "paper")
+    assert (docs_row.source, docs_row.verdict, docs_row.family) == ("docs", "reproduced", "published")
+
+
+def test_verdicts_are_counted_per_family(refs):
+    rows = [*compare("exact", 81), *compare("claim", False), *compare("no such quantity", 1.0)]
+    assert verdicts.counts(rows) == {"paper reproduced": 1, "paper differs": 1, "published reproduced": 1,
+                                     "published differs": 0, "new": 1}
+    result = PartResult("p", "a part", False, tuple(rows), (), (), 1.0)
+    md = render.report_markdown([result], None, quick=False, command="c", invocation="c", wall_seconds=0.0)
+    assert "| [p](#p) | 4 | 1 | 1 | 1 | 0 | 1 | 1 |" in md and "| **all parts** | 4 | 1 | 1 | 1 | 0 | 1 | 1 |" in md
+
+
+def test_a_quick_run_says_its_new_rows_are_not_comparable(refs, tmp_path):
+    class Out:
+        path = tmp_path
+
+    rows = [*compare("exact", 80), *compare("no such quantity", 1.0)]
+    quick = Steps("p", Out, 0, None).result("a part", True, rows, config={})
+    assert [r.why for r in quick.rows if r.verdict == "new"] == [verdicts.QUICK_NEW]
+    assert quick.rows[0] == rows[0]  # a compared row keeps its verdict and reason
+    full = Steps("p", Out, 0, None).result("a part", False, rows, config={})
+    assert "measured by this run" in full.rows[-1].why and full.rows[-1].why != verdicts.QUICK_NEW
 
 
 def test_a_reference_rule_is_checked_when_it_is_made():
@@ -422,11 +443,13 @@ def test_fish_box_rows_read_the_exact_pass():
     from freehorizon.reproduce import fish_box
     from freehorizon.systems.fish import RADIUS
 
-    exact = [{"T": 123, "phi_T": 31.0, "status": "MAX_ITERATIONS"}, {"T": 124, "phi_T": 30.0, "status": "MAX_ITERATIONS"}]
-    d = {"T_grid": 125, "T_star": 124, "J_M": 48.2, "M": 30.0, "exact": exact}
+    exact = [{"T": 123, "phi_T": 31.0, "status": "MAX_ITERATIONS", "iterations": 100},
+             {"T": 124, "phi_T": 30.0, "status": "MAX_ITERATIONS", "iterations": 100}]
+    d = {"T_grid": 125, "T_star": 124, "J_M": 48.2, "M": 30.0, "exact": exact, "grid": [{"iterations": 7}]}
     rows = {r.quantity.removeprefix("fish: "): r.ours for r in fish_box.box_rows("fish", d)}
     assert rows["horizons of the exact pass"] == 2 and rows["converged horizons of the exact pass"] == 0
     assert rows["the plan at T* converged"] is False  # the row at T* stopped at its budget
+    assert rows["iLQR iterations, both passes"] == 207
     # phi = M at T*: the torso on the sphere of radius RADIUS about the target (round-off only)
     assert rows["torso's distance to the target at T* (m)"] == pytest.approx(RADIUS, rel=1e-15)
     exact[1]["status"] = "CONVERGED"

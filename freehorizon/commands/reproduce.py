@@ -21,11 +21,8 @@ that cannot affect them). A stale part outside ``--only`` is not replayed into t
 section says it is stale and names both flags.
 A part that cannot run here (a missing optional dependency) is reported as skipped, with why.
 ``--quick``: small horizons and coarse grids, for checking the report's structure (its numbers
-are not the paper's): 113 s on 2 cores with an empty compilation cache, 64 s with a warm one. Progress: one bar per part on stderr.
-
-The full run takes about 26 minutes on 2 cores, 14 of them the MuJoCo swimmers (2026-12-16, a
-quiet 2-core VM: car 16 s, mpc 20 s, theory 65 s, fish 197 s, disturbance 158 s, limits 123 s,
-swimmer 830 s, maps 134 s).
+are not the paper's; rows without a reference say they are not comparable). Progress: one bar
+per part on stderr. How long a full and a quick run take: docs/report/README.md.
 """
 
 from __future__ import annotations

@@ -5,7 +5,8 @@ The documented MuJoCo result: box limits on the model's ctrlrange (``fish(case, 
 (:class:`freehorizon.experiments.mujoco.SweepConfig`: rtol = gtol = 1e-6 over 3 steps), T* by a
 25-step grid then a 1-step pass (:func:`freehorizon.experiments.mujoco.sweep`). Its rows are the
 README's fish row: T* of both passes, J^M, how many horizons of the exact pass converged and
-whether the plan at T* did, and the torso's distance to the target at T*,
+whether the plan at T* did, the iterations of both passes, and the torso's distance to the
+target at T*,
 
     distance = r sqrt(phi(x_T*) / M)     (phi = 0.5 S |p - p*|^2 with S = 2 M / r^2, r = RADIUS)
 """
@@ -38,6 +39,7 @@ def box_rows(name: str, d: dict) -> list[Row]:
                     (f"{name}: converged horizons of the exact pass",
                      sum(r["status"] == "CONVERGED" for r in d["exact"])),
                     (f"{name}: the plan at T* converged", bool(hit) and hit[0]["status"] == "CONVERGED"),
+                    (f"{name}: iLQR iterations, both passes", sum(r["iterations"] for r in d["grid"] + d["exact"])),
                     (f"{name}: torso's distance to the target at T* (m)", distance))
 
 

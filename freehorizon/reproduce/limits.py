@@ -37,7 +37,8 @@ def run(quick: bool, out, progress: Progress | None) -> PartResult:
             bound = "none" if r["limit"] is None else f"{r['limit']:g}"  # inf is written as None
             rows += compared((f"limits case {case}, |{input_name}| <= {bound}: T*", r["T_star"]),
                              (f"limits case {case}, |{input_name}| <= {bound}: J^M", r["J_M"]))
-        rows += compared((f"limits case {case}, {input_name}: J^M does not fall as the limit tightens", d["monotone"]))
+        rows += compared((f"limits case {case}, {input_name}: J^M rises or stays at every tighter limit",
+                          d["monotone"]))
     notes = ("Not in the paper: box limits on one input (control-limited DDP, docs/solver.md). A tighter box cannot "
              "lower the global optimum; the search's local optima need not be ordered.",)
     return steps.result("Actuator limits and the free final time (this project)", quick, rows, notes, config=cfg)

@@ -192,7 +192,7 @@ PROJECT: dict[str, Reference] = {
     "swimmer6 (grid 100, 30 iterations): T* (1-step)": _doc(2901, _MUJOCO, known=UNCONVERGED),
     "fish case 1 without phi, T = 400: ends in Omega_M": Reference(True, _MUJOCO, kind="same",
                                                                    why_tol="a yes/no claim"),
-    **{f"limits case 1, {name}: J^M does not fall as the limit tightens": Reference(
+    **{f"limits case 1, {name}: J^M rises or stays at every tighter limit": Reference(
         True, "freehorizon/experiments/limits.py: a tighter box cannot lower the global optimum", kind="same",
         why_tol="a yes/no claim", known="the search returns local optima, which need not be ordered as the "
                                         "global optima are (freehorizon/experiments/limits.py)")
@@ -202,6 +202,16 @@ PROJECT: dict[str, Reference] = {
 }
 
 
+FAMILIES = ("paper", "published")  # PAPER's references, PROJECT's: what a verdict on each one says
+
+
 def references(key: str) -> tuple[Reference, ...]:
     """Every number ``key`` is compared with: the paper's (when it has one), then this project's documented one."""
-    return tuple(table[key] for table in (PAPER, PROJECT) if key in table)
+    return tuple(ref for _, ref in families(key))
+
+
+def families(key: str) -> tuple[tuple[str, Reference], ...]:
+    """(family, reference) of every number ``key`` is compared with: ``"paper"`` for :data:`PAPER`'s (does
+    this reproduce the paper or the authors' code?), then ``"published"`` for :data:`PROJECT`'s (a
+    regression test: does this code still give the number the project published?)."""
+    return tuple((family, table[key]) for family, table in zip(FAMILIES, (PAPER, PROJECT)) if key in table)

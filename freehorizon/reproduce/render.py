@@ -19,7 +19,7 @@ from pathlib import Path
 
 from freehorizon.reproduce.stamps import stamp_text
 from freehorizon.reproduce.steps import PartResult
-from freehorizon.reproduce.verdicts import RULES, Row
+from freehorizon.reproduce.verdicts import FAMILY_TEXT, RULES, Row
 
 
 def _fmt(v) -> str:
@@ -41,6 +41,28 @@ ROW_HEADER = ("quantity", "paper / documented", "source", "ours", "ratio", "verd
 
 def _row_cells(r: Row) -> tuple[str, ...]:
     return (r.quantity, _fmt(r.reference), r.source or "-", _fmt(r.ours), _fmt_ratio(r.ratio), r.verdict, r.why)
+
+
+SUMMARY_HEADER = ("part", "rows", "the paper: reproduced", "the paper: differs", "published: reproduced",
+                  "published: differs", "new", "seconds")
+TOTAL = "all parts"
+_FAMILIES = ("Two families of verdicts, counted apart: *the paper* compares with " + FAMILY_TEXT["paper"]
+             + "; *published* compares with " + FAMILY_TEXT["published"] + ".")
+_COUNTED = ("paper reproduced", "paper differs", "published reproduced", "published differs", "new")
+
+
+def _summary(results: list[PartResult]) -> list[tuple[str, tuple[str, ...]]]:
+    """(part, its summary cells after the name) per part, then the total over the parts that ran."""
+    found = []
+    for r in results:
+        c = r.counts()
+        found.append((r.name, (str(len(r.rows)), *(str(c[k]) for k in _COUNTED),
+                               "skipped: " + r.skipped if r.skipped else f"{r.seconds:.0f}")))
+    ran = [r for r in results if not r.skipped]
+    total = {k: sum(r.counts()[k] for r in ran) for k in _COUNTED}
+    found.append((TOTAL, (str(sum(len(r.rows) for r in ran)), *(str(total[k]) for k in _COUNTED),
+                          f"{sum(r.seconds for r in ran):.0f}")))
+    return found
 
 
 def _header(results: list[PartResult], *, quick: bool, command: str, invocation: str, wall_seconds: float) -> dict:
@@ -73,12 +95,11 @@ def report_markdown(results: list[PartResult], folder: Path, *, quick: bool, com
              f"Run: {h['date']}; {h['machine']}  ", f"Time: {h['time']}", ""]
     if h["quick"]:
         lines += [f"**{h['quick']}**", ""]
-    lines += ["Verdicts:", ""] + [f"- {rule}" for rule in RULES] + [""]
-    lines += ["| part | rows | reproduced | differs | new | seconds |", "|---|---|---|---|---|---|"]
-    for r in results:
-        c = r.counts()
-        lines.append(f"| [{r.name}](#{r.name}) | {len(r.rows)} | {c['reproduced']} | {c['differs']} | {c['new']} | "
-                     + ("skipped: " + r.skipped if r.skipped else f"{r.seconds:.0f}") + " |")
+    lines += ["Verdicts:", ""] + [f"- {rule}" for rule in RULES] + [""] + [_FAMILIES, ""]
+    lines += ["| " + " | ".join(SUMMARY_HEADER) + " |", "|" + "---|" * len(SUMMARY_HEADER)]
+    for name, cells in _summary(results):
+        link = f"[{name}](#{name})" if name != TOTAL else f"**{name}**"
+        lines.append("| " + " | ".join((link, *cells)) + " |")
     for r in results:
         lines += ["", f"## {r.name}", "", f"**{r.title}**", ""]
         if r.skipped:
@@ -111,13 +132,11 @@ def report_html(results: list[PartResult], folder: Path, *, quick: bool, command
     if h["quick"]:
         out.append(f"<p><b>{e(h['quick'])}</b></p>")
     out.append("<p>Verdicts:</p><ul>" + "".join(f"<li>{e(rule)}</li>" for rule in RULES) + "</ul>")
-    out.append("<table><tr><th>part</th><th>rows</th><th>reproduced</th><th>differs</th><th>new</th>"
-               "<th>seconds</th></tr>")
-    for r in results:
-        c = r.counts()
-        seconds = "skipped: " + r.skipped if r.skipped else f"{r.seconds:.0f}"
-        out.append(f"<tr><td><a href='#{e(r.name)}'>{e(r.name)}</a></td><td>{len(r.rows)}</td>"
-                   f"<td>{c['reproduced']}</td><td>{c['differs']}</td><td>{c['new']}</td><td>{e(seconds)}</td></tr>")
+    out.append(f"<p>{e(_FAMILIES)}</p>")
+    out.append("<table><tr>" + "".join(f"<th>{e(c)}</th>" for c in SUMMARY_HEADER) + "</tr>")
+    for name, cells in _summary(results):
+        link = f"<a href='#{e(name)}'>{e(name)}</a>" if name != TOTAL else f"<b>{e(name)}</b>"
+        out.append(f"<tr><td>{link}</td>" + "".join(f"<td>{e(c)}</td>" for c in cells) + "</tr>")
     out.append("</table>")
     for r in results:
         out.append(f"<section id='{e(r.name)}'><h2>{e(r.name)}</h2><p><b>{e(r.title)}</b></p>")

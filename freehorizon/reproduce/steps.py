@@ -22,7 +22,7 @@ from pathlib import Path
 from typing import Any, Callable
 
 from freehorizon.progress import Progress, ProgressEvent, report
-from freehorizon.reproduce.verdicts import VERDICTS, Row
+from freehorizon.reproduce.verdicts import QUICK_NEW, Row, counts
 from freehorizon.report.serialize import to_jsonable
 
 STEPS = "steps"  # out/steps/<step>.json: the step's data, written last
@@ -51,15 +51,17 @@ class PartResult:
     code: dict = dataclasses.field(default_factory=dict)
 
     def counts(self) -> dict[str, int]:
-        return {v: sum(r.verdict == v for r in self.rows) for v in VERDICTS}
+        """Rows per family and verdict (:func:`freehorizon.reproduce.verdicts.counts`)."""
+        return counts(self.rows)
 
     def summary(self) -> str:
-        """One line: the part, its verdict counts and its seconds (or why it was skipped)."""
+        """One line: the part, its verdict counts per family and its seconds (or why it was skipped)."""
         if self.skipped:
             return f"{self.name}: skipped ({self.skipped})"
         c = self.counts()
-        return (f"{self.name}: {len(self.rows)} rows, {c['reproduced']} reproduced, {c['differs']} differ, "
-                f"{c['new']} new ({self.seconds:.1f} s)")
+        return (f"{self.name}: {len(self.rows)} rows; the paper: {c['paper reproduced']} reproduced, "
+                f"{c['paper differs']} differ; published numbers: {c['published reproduced']} reproduced, "
+                f"{c['published differs']} differ; {c['new']} new ({self.seconds:.1f} s)")
 
 
 @dataclasses.dataclass(frozen=True)
@@ -133,6 +135,9 @@ class Steps:
         return stored["data"]
 
     def result(self, title: str, quick: bool, rows, notes=(), *, config: dict) -> PartResult:
+        """The part's result; in a quick run a new row says that its settings are not comparable."""
+        if quick:
+            rows = [dataclasses.replace(r, why=QUICK_NEW) if r.verdict == "new" else r for r in rows]
         return PartResult(self.name, title, quick, tuple(rows), tuple(self.figures), tuple(notes), self.seconds,
                           config=to_jsonable(config))
 

@@ -9,6 +9,10 @@ documented one) gives one row with
     verdict = "reproduced"  the reference's rule holds (|ratio - 1| <= tol, ratio > 1 + tol, ...)
               "differs"     it does not; ``why`` is the documented reason, or says there is none
               "new"         no reference exists: a measurement of this run
+
+and a ``family``, what its verdict is about: ``"paper"`` (the reference is the paper's or the
+authors' code's: does this reproduce the paper?) or ``"published"`` (this project's own published
+number: a regression test of this code against its docs); ``""`` for a new row.
 """
 
 from __future__ import annotations
@@ -17,7 +21,7 @@ import dataclasses
 import math
 from typing import Any
 
-from freehorizon.reproduce.references import Reference, references
+from freehorizon.reproduce.references import FAMILIES, Reference, families
 from freehorizon.report.serialize import to_jsonable
 
 VERDICTS = ("reproduced", "differs", "new")
@@ -31,6 +35,9 @@ RULES = (
     "docs/parameters.md) or says there is none.",
     "new: no published or documented value exists; the number is a measurement of this run.",
 )
+FAMILY_TEXT = {"paper": "the paper or the authors' code (does this reproduce the paper?)",
+               "published": "this project's published numbers (a regression test of this code against its docs)"}
+QUICK_NEW = "not comparable at --quick settings: measured by this run"
 
 
 @dataclasses.dataclass(frozen=True)
@@ -39,7 +46,8 @@ class Row:
 
     source: where the reference comes from; rule: the verdict rule as text; ratio: ours / reference
     (None for yes/no claims, a missing value or no reference); verdict: one of :data:`VERDICTS`;
-    why: the rule that held, or the documented reason for a difference.
+    why: the rule that held, or the documented reason for a difference; family: one of
+    :data:`~freehorizon.reproduce.references.FAMILIES`, "" for a new row (module docstring).
     """
 
     quantity: str
@@ -50,6 +58,7 @@ class Row:
     ratio: float | None
     verdict: str
     why: str
+    family: str = ""
 
 
 def _rule(ref: Reference) -> str:
@@ -78,12 +87,12 @@ def compare(quantity: str, ours) -> tuple[Row, ...]:
     ``ours`` None means the run did not produce the value (e.g. Omega_M not reached by T_max).
     """
     ours = to_jsonable(ours)
-    refs = references(quantity)
+    refs = families(quantity)
     if not refs:
         return (Row(quantity, ours, None, "", "", None, "new",
                     "no published or documented value: measured by this run"),)
     rows = []
-    for ref in refs:
+    for family, ref in refs:
         ratio = None
         if ref.kind != "same" and isinstance(ours, (int, float)) and not isinstance(ours, bool):
             ratio = float(ours) / float(ref.value)
@@ -94,8 +103,16 @@ def compare(quantity: str, ours) -> tuple[Row, ...]:
             missing = "ours: not obtained by this run; " if ours is None else ""
             verdict = "differs"
             why = missing + (f"known: {ref.known}" if ref.known else f"no documented reason ({rule} fails)")
-        rows.append(Row(quantity, ours, to_jsonable(ref.value), ref.source, rule, ratio, verdict, why))
+        rows.append(Row(quantity, ours, to_jsonable(ref.value), ref.source, rule, ratio, verdict, why, family))
     return tuple(rows)
+
+
+def counts(rows) -> dict[str, int]:
+    """How many rows of each family reproduced and differ (``"paper reproduced"``, ``"published differs"``,
+    ...) and how many are new."""
+    found = {f"{family} {verdict}": sum(r.family == family and r.verdict == verdict for r in rows)
+             for family in FAMILIES for verdict in ("reproduced", "differs")}
+    return found | {"new": sum(r.verdict == "new" for r in rows)}
 
 
 def compared(*pairs) -> list[Row]:
