@@ -19,7 +19,8 @@ def missing() -> str:
 
 def config(quick: bool) -> dict:
     if quick:
-        return {"car": {"x_range": [0, 20], "y_range": [-10, 15], "grid": 3, "T_max": 30}}
+        # 3 x 3 starts, a subset of the full run's 11 x 11, which all reach Omega_M by T_max = 150
+        return {"car": {"x_range": [0, 20], "y_range": [-10, 15], "grid": 3, "T_max": 150}}
     # 11 x 11 starts: each start is a search to T_max (the starts that never reach cost the whole sweep)
     return {"car": {"x_range": [0, 20], "y_range": [-10, 15], "grid": 11, "T_max": 150}}
 
