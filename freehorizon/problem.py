@@ -17,7 +17,7 @@ what the solvers vary.
 from __future__ import annotations
 
 import dataclasses
-from typing import TYPE_CHECKING, Callable, Protocol, runtime_checkable
+from typing import Callable, Protocol, runtime_checkable
 
 import jax
 import jax.numpy as jnp
@@ -27,9 +27,7 @@ from jax.experimental import checkify
 from freehorizon._checks import (
     as_vector, check_beta, check_bounds, check_fits, check_horizon, check_int, check_scalar,
 )
-
-if TYPE_CHECKING:  # the solver is built on Problem; only its types are needed here
-    from freehorizon.ilqr import Options, Solution
+from freehorizon.ilqr import Options, Solution, solve
 
 Array = jax.Array
 
@@ -77,13 +75,15 @@ class System(Protocol):
     def stage_costs(self, xs, us) -> tuple[np.ndarray, np.ndarray]: ...
     def capacities(self, T_max: int) -> list[int]: ...
     def replace(self, **changes) -> "System": ...
-    def solve(self, T: int, us_init=None, *, options: "Options | None" = None, capacity: int | None = None,
-              x0=None, extends: "Solution | None" = None) -> "Solution": ...
+    def solve(self, T: int, us_init=None, *, options: Options | None = None, capacity: int | None = None,
+              x0=None, extends: Solution | None = None) -> Solution: ...
 
 
 @dataclasses.dataclass(frozen=True, eq=False)
 class Problem:
     """f, c, phi, x0 and the sizes of the problem; see the module docstring for the math.
+
+    A Problem is a :class:`System` and the solver's :class:`freehorizon.ilqr.JaxProblem`.
 
     Args:
       dynamics: ``f(x [n], u [m]) -> x_next [n]``, JAX-traceable.
@@ -246,15 +246,13 @@ class Problem:
         check_fits(T_max, self.state_dim, self.control_dim, second_order=False, name="T_max")
         return [T_max]
 
-    def solve(self, T: int, us_init=None, *, options: "Options | None" = None, capacity: int | None = None,
-              x0=None, extends: "Solution | None" = None) -> "Solution":
+    def solve(self, T: int, us_init=None, *, options: Options | None = None, capacity: int | None = None,
+              x0=None, extends: Solution | None = None) -> Solution:
         """FH-OCP at horizon T: :func:`freehorizon.ilqr.solve` on this problem (same arguments).
 
         A padded horizon whose arrays cannot fit in memory is refused before anything is
         compiled (:func:`freehorizon._checks.check_fits`, with ``options.second_order``).
         """
-        from freehorizon.ilqr import Options, solve  # deferred: the solver is a layer above Problem
-
         _, padded = check_horizon(T, capacity)
         second_order = (options if isinstance(options, Options) else Options()).second_order
         check_fits(padded, self.state_dim, self.control_dim, second_order=second_order,

@@ -2,11 +2,11 @@
 
 The layers, lowest first (a package's modules share its layer):
 
-    0  _checks, progress, cache,    validation, the progress protocol, the compile cache,
-       fingerprint                  the hash of what defines a system
-    1  problem                      Problem and the System protocol
-    2  costs, integrators
-    3  ilqr                         the one iLQR/DDP solver
+    0  _checks, _xla, progress,     validation, XLA's flags, the progress protocol, the compile
+       cache, fingerprint           cache, the hash of what defines a system
+    1  costs, integrators
+    2  ilqr                         the one iLQR/DDP solver, typed against its JaxProblem protocol
+    3  problem                      Problem (a JaxProblem) and the System protocol
     4  horizon                      AC-OCP: the first-hitting-time search
     5  lqr
     6  simulate
@@ -18,8 +18,11 @@ The layers, lowest first (a package's modules share its layer):
     12 cli, __main__
 
 The test walks every module's ``ast`` (function bodies included, ``if TYPE_CHECKING:`` blocks
-excluded) and fails on an import that goes up. ``ALLOWED_UP`` lists the exceptions, each with
-its reason.
+excluded) and fails on an import that goes up. There is no exception: ``ALLOWED_UP`` is empty,
+and an entry added to it must say why the import cannot go the other way. The solver sits
+below ``problem`` because it reads a problem through the :class:`freehorizon.ilqr.JaxProblem`
+protocol, which ``Problem`` implements. Within a layer, modules import each other without an
+import circle (``test_no_import_circles``).
 """
 
 from __future__ import annotations
@@ -33,9 +36,9 @@ PACKAGE = Path(__file__).resolve().parents[1] / "freehorizon"
 
 LAYERS = {
     "_checks": 0, "_xla": 0, "progress": 0, "cache": 0, "fingerprint": 0,
-    "problem": 1,
-    "costs": 2, "integrators": 2,
-    "ilqr": 3,
+    "costs": 1, "integrators": 1,
+    "ilqr": 2,
+    "problem": 3,
     "horizon": 4,
     "lqr": 5,
     "simulate": 6,
@@ -47,11 +50,7 @@ LAYERS = {
     "cli": 12, "__main__": 12,
 }
 
-ALLOWED_UP = {
-    # Problem.solve (the System protocol) delegates to the solver, which is built on Problem:
-    # a deferred import inside the method, so importing problem never imports the solver.
-    ("problem", "ilqr"): "Problem.solve delegates to freehorizon.ilqr.solve",
-}
+ALLOWED_UP: dict[tuple[str, str], str] = {}  # (importer, imported) -> why it cannot go the other way
 
 
 def _modules():
@@ -77,8 +76,10 @@ def _is_type_checking(node: ast.If) -> bool:
     )
 
 
-def _imports(tree: ast.AST, parts: tuple[str, ...]):
-    """(line, top-level freehorizon module) for every import in ``tree``."""
+def _imported(tree: ast.AST, parts: tuple[str, ...]):
+    """(line, module, names) for every import of freehorizon in ``tree``: ``module`` dotted below
+    freehorizon (``"horizon.check"``; ``""`` for the package root), ``names`` what a ``from``
+    import takes from it (empty for ``import``)."""
     stack = [tree]
     while stack:
         node = stack.pop()
@@ -87,24 +88,69 @@ def _imports(tree: ast.AST, parts: tuple[str, ...]):
             continue
         if isinstance(node, ast.Import):
             for alias in node.names:
-                top = _top(alias.name)
-                if top:
-                    yield node.lineno, top
+                if _top(alias.name):
+                    yield node.lineno, alias.name.partition(".")[2], ()
         elif isinstance(node, ast.ImportFrom):
             if node.level:  # relative: resolve against the importing module's package
                 base = ("freehorizon",) + parts[: len(parts) - node.level]
                 module = ".".join(base + ((node.module,) if node.module else ()))
             else:
                 module = node.module or ""
-            if module == "freehorizon":  # from freehorizon import ilqr, horizon, ...
-                for alias in node.names:
-                    if alias.name in LAYERS:
-                        yield node.lineno, alias.name
-            else:
-                top = _top(module)
-                if top:
-                    yield node.lineno, top
+            if module == "freehorizon" or _top(module):
+                yield node.lineno, module.partition(".")[2], tuple(alias.name for alias in node.names)
         stack.extend(ast.iter_child_nodes(node))
+
+
+def _imports(tree: ast.AST, parts: tuple[str, ...]):
+    """(line, top-level freehorizon module) for every import in ``tree``."""
+    for line, module, names in _imported(tree, parts):
+        if module:
+            yield line, module.split(".")[0]
+        else:  # from freehorizon import ilqr, horizon, ...
+            yield from ((line, name) for name in names if name in LAYERS)
+
+
+def _import_graph(sources) -> dict[str, set[str]]:
+    """Module -> the modules it imports, over ``sources`` = (parts, source text) pairs; a package
+    is named by its folder (``"ilqr"`` for ilqr/__init__.py), a ``from`` import of a submodule
+    (``from freehorizon.horizon import check``) is an import of that submodule."""
+    trees = {
+        ".".join(parts[:-1] if parts[-1] == "__init__" else parts): (parts, ast.parse(text))
+        for parts, text in sources
+    }
+    graph: dict[str, set[str]] = {}
+    for me, (parts, tree) in trees.items():
+        targets = set()
+        for _, module, names in _imported(tree, parts):
+            targets.add(module)
+            targets.update(f"{module}.{name}" if module else name for name in names)
+        graph[me] = (targets & trees.keys()) - {me}
+    return graph
+
+
+def _circle(graph: dict[str, set[str]]) -> list[str] | None:
+    """One import circle of ``graph`` (a list of modules, the first repeated at the end), or None."""
+    done: set[str] = set()
+    for root in sorted(graph):
+        path, on_path, stack = [], set(), [(root, iter(sorted(graph[root])))]
+        if root in done:
+            continue
+        path.append(root)
+        on_path.add(root)
+        while stack:
+            node, children = stack[-1]
+            child = next(children, None)
+            if child is None:
+                stack.pop()
+                done.add(path.pop())
+                on_path.discard(node)
+            elif child in on_path:
+                return path[path.index(child):] + [child]
+            elif child not in done:
+                path.append(child)
+                on_path.add(child)
+                stack.append((child, iter(sorted(graph[child]))))
+    return None
 
 
 def test_every_module_has_a_layer():
@@ -134,3 +180,22 @@ def test_the_walker_sees_an_upward_import(tmp_path):
     assert [top for _, top in _imports(tree, ("ilqr", "solve"))] == ["cli"]
     guarded = ast.parse("from typing import TYPE_CHECKING\nif TYPE_CHECKING:\n    from freehorizon.cli import app\n")
     assert list(_imports(guarded, ("ilqr",))) == []
+
+
+def test_no_import_circles():
+    """No module imports itself through others (function bodies included), within a layer too."""
+    circle = _circle(_import_graph((parts, path.read_text()) for parts, path in _ALL))
+    assert circle is None, "import circle: " + " -> ".join(circle)
+
+
+def test_the_circle_finder_sees_a_planted_circle():
+    """The check itself can fail: a circle through a package's __init__ and a deferred import is found."""
+    sources = [
+        (("horizon", "__init__"), "from freehorizon.horizon.result import HorizonResult\n"),
+        (("horizon", "result"), "from freehorizon.horizon.check import CHECK_RTOL\n"),
+        (("horizon", "check"), "def f():\n    from freehorizon.horizon import HorizonResult\n"),
+        (("ilqr", "solve"), "from freehorizon.horizon import check\n"),
+    ]
+    assert _circle(_import_graph(sources)) == ["horizon", "horizon.result", "horizon.check", "horizon"]
+    without = sources[:2] + [(("horizon", "check"), "def f():\n    import numpy\n")] + sources[3:]
+    assert _circle(_import_graph(without)) is None

@@ -13,17 +13,16 @@ initializing every horizon. So the search is over T.
     starts.py      the initial guesses of restart horizons: ZeroStart, ReferenceStart, ...
     check.py       the consistency check: is a plan at hand cheaper than the answer?
     search.py      first_hitting_time
-    result.py      HorizonResult, HorizonRow, HorizonStatus
+    result.py      HorizonResult, HorizonRow, HorizonStatus; Check, CheaperPlan, LocalHorizon
     checkpoint.py  per-T checkpoints of a sweep (keyed on the system's fingerprint, verified rows, a lock)
     objective.py   acocp_cost: the AC-OCP objective, spelled once
     reference.py   reference_problem / reference_solve: the long-horizon reference with phi = 0
 """
 
-from freehorizon.horizon.check import Check, CheaperPlan, LocalHorizon
 from freehorizon.horizon.checkpoint import CheckpointWarning
 from freehorizon.horizon.objective import acocp_cost, acocp_cost_of
 from freehorizon.horizon.reference import reference_problem, reference_solve
-from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
+from freehorizon.horizon.result import Check, CheaperPlan, HorizonResult, HorizonRow, HorizonStatus, LocalHorizon
 from freehorizon.horizon.rule import AUTHORS_RULE, DEFAULT_STARTS, ZERO_ONLY, Rule, extend_controls
 from freehorizon.horizon.starts import ConstantStart, RandomStart, ReferenceStart, ZeroStart, corner_starts
 from freehorizon.horizon.search import first_hitting_time

@@ -11,7 +11,8 @@ with every plan at hand:
         A_T = sum_{k<T} beta^k c_k + beta^T max(phi(xs_ref[T]), M)   (an AC-OCP plan, if phi <= M)
   * the other searched horizons that end in Omega_M (with ``stop_at_hit=False``).
 
-Two findings, both relative to ``rtol`` (the Rule's ``check_rtol``):
+Two findings (:class:`~freehorizon.horizon.result.Check`, with the other result types in
+:mod:`freehorizon.horizon.result`), both relative to ``rtol`` (the Rule's ``check_rtol``):
 
   cheaper  a plan ending in Omega_M whose AC-OCP cost is below (1 - rtol) J^M (any plan ending
            in Omega_M when the search did not reach it): the answer is a worse local optimum.
@@ -25,75 +26,12 @@ A clean check proves nothing global: it only says that no plan at hand contradic
 
 from __future__ import annotations
 
-import dataclasses
-
 import numpy as np
 
 from freehorizon.horizon.objective import acocp_cost
-from freehorizon.horizon.result import HorizonRow
-from freehorizon.ilqr import Solution
-
+from freehorizon.horizon.result import Check, CheaperPlan, HorizonRow, LocalHorizon
 from freehorizon.horizon.rule import CHECK_RTOL
-
-
-@dataclasses.dataclass(frozen=True)
-class CheaperPlan:
-    """A plan at hand that ends in Omega_M: horizon T, AC-OCP cost, phi(x_T), where it came from.
-
-    ``source`` is ``"start:<label>"`` (a solve of the search), ``"reference"`` (a reference plan
-    cut at T) or ``"horizon"`` (another searched horizon). ``us`` [T, m] are its controls when
-    the check has them (a solve or a reference cut; a searched horizon replayed from a
-    checkpoint has none).
-    """
-
-    T: int
-    cost: float
-    phi: float
-    source: str
-    us: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
-
-
-@dataclasses.dataclass(frozen=True)
-class LocalHorizon:
-    """A searched horizon T whose J_T is above the cost F_T of a plan of the same horizon at hand."""
-
-    T: int
-    J_T: float
-    J_other: float
-    source: str
-
-
-@dataclasses.dataclass(frozen=True)
-class Check:
-    """What the consistency check found (see the module docstring).
-
-    cheaper: plans ending in Omega_M cheaper than the answer, cheapest first. local: horizons
-    whose solve is beaten by a reference cut. compared: how many plans were compared.
-    adopted: the plan the result returns instead of the first hit (``Rule(adopt_cheaper=True)``).
-    """
-
-    cheaper: tuple[CheaperPlan, ...] = ()
-    local: tuple[LocalHorizon, ...] = ()
-    compared: int = 0
-    adopted: CheaperPlan | None = None
-
-    @property
-    def clean(self) -> bool:
-        return not self.cheaper
-
-    @property
-    def message(self) -> str:
-        if self.adopted is not None:
-            p = self.adopted
-            return (f"adopted a cheaper plan ending in Omega_M at T = {p.T} (J = {p.cost:.6g}, from {p.source}) "
-                    "instead of the first hit of the rule.")
-        if self.cheaper:
-            p = self.cheaper[0]
-            return (f"a plan ending in Omega_M at T = {p.T} costs {p.cost:.6g} (from {p.source}), less than "
-                    "the answer: the search's branch is a worse local optimum. Add starts to the Rule "
-                    "(e.g. ReferenceStart(), corner_starts(...)) or keep Rule(adopt_cheaper=True), the default.")
-        note = f"; {len(self.local)} horizon(s) beaten by a reference cut at the same T" if self.local else ""
-        return f"no plan at hand ending in Omega_M is cheaper ({self.compared} compared){note}."
+from freehorizon.ilqr import Solution
 
 
 def _reference_cuts(system, ref: Solution, M: float, beta: float):

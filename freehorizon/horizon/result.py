@@ -1,16 +1,15 @@
-"""What a first-hitting-time search returns: one row per solved horizon and the AC-OCP result."""
+"""What a first-hitting-time search returns: one row per solved horizon, what the consistency
+check after it found (:mod:`freehorizon.horizon.check` computes it) and the AC-OCP result."""
 
 from __future__ import annotations
 
 import dataclasses
 import enum
-from typing import TYPE_CHECKING
+
+import numpy as np
 
 from freehorizon.horizon.rule import Rule
 from freehorizon.ilqr import Solution, Status
-
-if TYPE_CHECKING:
-    from freehorizon.horizon.check import Check
 
 
 class HorizonStatus(enum.Enum):
@@ -78,6 +77,66 @@ class HorizonRow:
 
 
 @dataclasses.dataclass(frozen=True)
+class CheaperPlan:
+    """A plan at hand that ends in Omega_M: horizon T, AC-OCP cost, phi(x_T), where it came from.
+
+    ``source`` is ``"start:<label>"`` (a solve of the search), ``"reference"`` (a reference plan
+    cut at T) or ``"horizon"`` (another searched horizon). ``us`` [T, m] are its controls when
+    the check has them (a solve or a reference cut; a searched horizon replayed from a
+    checkpoint has none).
+    """
+
+    T: int
+    cost: float
+    phi: float
+    source: str
+    us: np.ndarray | None = dataclasses.field(default=None, repr=False, compare=False)
+
+
+@dataclasses.dataclass(frozen=True)
+class LocalHorizon:
+    """A searched horizon T whose J_T is above the cost F_T of a plan of the same horizon at hand."""
+
+    T: int
+    J_T: float
+    J_other: float
+    source: str
+
+
+@dataclasses.dataclass(frozen=True)
+class Check:
+    """What the consistency check found (:mod:`freehorizon.horizon.check` says how).
+
+    cheaper: plans ending in Omega_M cheaper than the answer, cheapest first. local: horizons
+    whose solve is beaten by a reference cut. compared: how many plans were compared.
+    adopted: the plan the result returns instead of the first hit (``Rule(adopt_cheaper=True)``).
+    """
+
+    cheaper: tuple[CheaperPlan, ...] = ()
+    local: tuple[LocalHorizon, ...] = ()
+    compared: int = 0
+    adopted: CheaperPlan | None = None
+
+    @property
+    def clean(self) -> bool:
+        return not self.cheaper
+
+    @property
+    def message(self) -> str:
+        if self.adopted is not None:
+            p = self.adopted
+            return (f"adopted a cheaper plan ending in Omega_M at T = {p.T} (J = {p.cost:.6g}, from {p.source}) "
+                    "instead of the first hit of the rule.")
+        if self.cheaper:
+            p = self.cheaper[0]
+            return (f"a plan ending in Omega_M at T = {p.T} costs {p.cost:.6g} (from {p.source}), less than "
+                    "the answer: the search's branch is a worse local optimum. Add starts to the Rule "
+                    "(e.g. ReferenceStart(), corner_starts(...)) or keep Rule(adopt_cheaper=True), the default.")
+        note = f"; {len(self.local)} horizon(s) beaten by a reference cut at the same T" if self.local else ""
+        return f"no plan at hand ending in Omega_M is cheaper ({self.compared} compared){note}."
+
+
+@dataclasses.dataclass(frozen=True)
 class HorizonResult:
     """The AC-OCP solution.
 
@@ -96,7 +155,7 @@ class HorizonResult:
     T_max: int
     M: float
     beta: float
-    check: "Check | None" = None
+    check: Check | None = None
 
     def __post_init__(self):
         if self.T_star is not None and not (self.solution.T == self.T_star and self.solution.terminal_cost <= self.M):

@@ -45,10 +45,10 @@ import functools
 import numpy as np
 
 from freehorizon._checks import check_controls, check_int
-from freehorizon.horizon.check import Check, consistency_check
+from freehorizon.horizon.check import consistency_check
 from freehorizon.horizon.checkpoint import BadRow, _Checkpoint, sweep_settings
 from freehorizon.horizon.objective import acocp_cost_of
-from freehorizon.horizon.result import HorizonResult, HorizonRow, HorizonStatus
+from freehorizon.horizon.result import Check, HorizonResult, HorizonRow, HorizonStatus
 from freehorizon.horizon.rule import LOOSE_MARGIN, Rule, extend_controls, improves
 from freehorizon.horizon.starts import StartContext
 from freehorizon.ilqr import Options, Solution, Status

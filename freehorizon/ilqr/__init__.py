@@ -28,13 +28,13 @@ backends that are not JAX-traceable (MuJoCo's C library) run the same step funct
 Python (:func:`solve_backend`).
 
 Modules: result (Solution, Status, IterationRecord), options (Options and the iteration's
-named thresholds), backend (the Backend protocol, Derivatives, Rollout, JaxBackend), padding,
-boxqp (the box QP of a stage, the small SPD solves), riccati (backward_pass), iterate (the
-step), program (compiled programs), solve.
+named thresholds), backend (the JaxProblem and Backend protocols, Derivatives, Rollout,
+JaxBackend), padding, boxqp (the box QP of a stage, the small SPD solves), riccati
+(backward_pass), iterate (the step), program (compiled programs), solve.
 """
 
 from freehorizon._checks import check_horizon
-from freehorizon.ilqr.backend import Backend, Derivatives, JaxBackend, Rollout
+from freehorizon.ilqr.backend import Backend, Derivatives, JaxBackend, JaxProblem, Rollout
 from freehorizon.ilqr.boxqp import BoxQP, box_qp
 from freehorizon.ilqr.options import Options
 from freehorizon.ilqr.padding import BLOCK
@@ -51,6 +51,7 @@ __all__ = [
     "Derivatives",
     "IterationRecord",
     "JaxBackend",
+    "JaxProblem",
     "Options",
     "Rollout",
     "Solution",

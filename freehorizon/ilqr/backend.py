@@ -1,5 +1,8 @@
 """The backend protocol: what the iteration needs of a system, and the JAX implementation.
 
+:class:`JaxProblem` is what :func:`freehorizon.ilqr.solve` needs of a JAX problem (f, c, phi,
+x0, sizes, beta, limits); :class:`JaxBackend` runs the iteration on its functions.
+
 A backend rolls out plans and linearizes along them, in the tangent space used by the gains
 ``K``. :class:`JaxBackend` does it by autodiff inside the compiled solver (``traceable``);
 MuJoCo's backend does it in C, driven from Python. Shapes: Tp = ``capacity`` (the padded
@@ -81,9 +84,44 @@ class Backend(Protocol):
         ...
 
 
+class JaxProblem(Protocol):
+    """What :func:`freehorizon.ilqr.solve` reads of a problem; :class:`freehorizon.Problem` is one.
+
+      dynamics(x [n], u [m])      f -> [n]     JAX-traceable, float64
+      running_cost(x [n], u [m])  c -> scalar  JAX-traceable, twice differentiable
+      terminal_cost(x [n])        phi -> scalar
+      x0 [n]                      the start state, float64
+      state_dim, control_dim      n, m
+      beta                        the discount of the stages, in (0, 1]
+      u_min, u_max [m]            control limits, float64, -inf / inf where a side is open
+      bounded                     whether any limit is finite (the control-limited program runs)
+
+    The solver does not validate these (the problem's constructor does). It splits (f, c, phi)
+    into a program's structure and data once per object and remembers the split weakly, so a
+    problem must be immutable, hashable by identity and weak-referenceable (a frozen dataclass
+    with ``eq=False``).
+    """
+
+    dynamics: Callable
+    running_cost: Callable
+    terminal_cost: Callable
+    x0: Any
+    beta: float
+    u_min: Any
+    u_max: Any
+
+    @property
+    def state_dim(self) -> int: ...
+    @property
+    def control_dim(self) -> int: ...
+    @property
+    def bounded(self) -> bool: ...
+
+
 class JaxBackend:
-    """Rollouts and exact derivatives of a JAX :class:`Problem` (autodiff); with ``u_min`` and
-    ``u_max`` ([m] arrays, traced data inside a program) every applied control is clamped."""
+    """Rollouts and exact derivatives of a :class:`JaxProblem`'s f, c, phi (autodiff); with
+    ``u_min`` and ``u_max`` ([m] arrays, traced data inside a program) every applied control is
+    clamped."""
 
     traceable = True
     batch = 1  # line-search step sizes per trial: sequential backtracking is cheapest on a CPU

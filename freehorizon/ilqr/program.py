@@ -31,10 +31,9 @@ import jax.numpy as jnp
 import numpy as np
 
 from freehorizon.fingerprint import Unfingerprintable, fingerprint
-from freehorizon.ilqr.backend import Derivatives, JaxBackend
+from freehorizon.ilqr.backend import Derivatives, JaxBackend, JaxProblem
 from freehorizon.ilqr.iterate import Trace, _Carry, _iterate
 from freehorizon.ilqr.options import Options
-from freehorizon.problem import Problem
 
 PROGRAM_CACHE_SIZE = 128  # compiled programs kept (least recently used dropped first)
 MAP_BUDGET = 0.5  # share of vm.max_map_count at which every cached program is dropped
@@ -143,19 +142,19 @@ def _split(functions):
     return (treedef, static, is_array, captured), dynamic
 
 
-# A Problem is frozen: split it (and upload its arrays) once per Problem, forgotten with it.
-_SPLITS: "weakref.WeakKeyDictionary[Problem, tuple]" = weakref.WeakKeyDictionary()
+# A problem is frozen: split it (and upload its arrays) once per problem, forgotten with it.
+_SPLITS: "weakref.WeakKeyDictionary[JaxProblem, tuple]" = weakref.WeakKeyDictionary()
 
 
-def _program(problem: Problem, capacity: int, options: Options, blocked: bool = False):
+def _program(problem: JaxProblem, capacity: int, options: Options, blocked: bool = False):
     """The compiled solver for these functions' structure, capacity, options, ``blocked``
     (skip blocks of padded stages: a program for many horizons) and ``problem.bounded`` (the
     control-limited iteration, its limits passed to the program as ``box``); its data; and its
     cache key, which names the program also after :func:`make_room` dropped the compiled one.
 
-    The split (and the fingerprint of the captured data) is taken once per Problem, at its
+    The split (and the fingerprint of the captured data) is taken once per problem, at its
     first solve: data captured by its functions and changed in place after that is not seen by
-    this Problem (it is frozen); a new Problem over the same functions sees the change.
+    this problem (it is frozen); a new problem over the same functions sees the change.
     """
     split = _SPLITS.get(problem)
     if split is None:

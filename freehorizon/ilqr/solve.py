@@ -1,4 +1,4 @@
-"""The entry points: :func:`solve` for a JAX Problem, :func:`solve_backend` for any Backend."""
+"""The entry points: :func:`solve` for a :class:`JaxProblem`, :func:`solve_backend` for any Backend."""
 
 from __future__ import annotations
 
@@ -7,16 +7,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from freehorizon._checks import as_vector, check_controls, check_fits, check_horizon, check_int
-from freehorizon.ilqr.backend import Backend, Derivatives
+from freehorizon.ilqr.backend import Backend, Derivatives, JaxProblem
 from freehorizon.ilqr.iterate import _iterate
 from freehorizon.ilqr.options import Options
 from freehorizon.ilqr.program import _Output, _pack_meta, _program, _unpack_meta, _zero_linearization
 from freehorizon.ilqr.result import IterationRecord, Solution, Status
-from freehorizon.problem import Problem
 
 
 def solve(
-    problem: Problem,
+    problem: JaxProblem,
     T: int,
     us_init=None,
     *,
@@ -35,7 +34,8 @@ def solve(
     one compiled program; without limits the unbounded program runs, unchanged.
 
     Args:
-      problem: the :class:`Problem` (its ``beta`` weights the stages).
+      problem: a :class:`JaxProblem`, e.g. a :class:`freehorizon.Problem` (its ``beta`` weights
+        the stages).
       T: the horizon, an integer >= 1.
       us_init: initial controls [T, m]; zeros when omitted (both projected onto the box).
       options: :class:`Options`.
