@@ -14,13 +14,13 @@ The default rule (``warm="previous"``, ``restart_every=R``, exact scan from ``T_
           (:mod:`freehorizon.horizon.starts`: the cold start, the reference plan cut to T, ...).
 
 The cold restarts matter: a pure warm chain from T = 1 follows the optimum of horizons too
-short to reach the goal (on car case 1 it lands on a branch that enters Omega_M at T = 36
-with J^M = 576, against 287 on the branch every cold solve finds). ``warm="cold"`` solves
-every T from the cold start (path-independent, slower).
+short to reach the goal, and can stay on a branch whose J^M is far above the one every cold
+solve finds (car case 1: docs/decisions.md). ``warm="cold"`` solves every T from the cold start
+(path-independent, slower).
 
 More starts make each restart horizon's optimum less dependent on one guess (iLQR is local:
-on random car starts the cold start alone can land on a branch whose J^M is tens of percent
-above the one another start finds), at the price of one solve per start and restart horizon.
+from one guess it can land on a branch whose J^M is well above the one another start finds),
+at the price of one solve per start and restart horizon.
 Whatever the starts, every x^T is still a *local* optimum: the rule fixes which one, so T* is
 deterministic; :mod:`freehorizon.horizon.check` compares the answer with the other plans the
 search has at hand and says when one of them is cheaper.
@@ -42,7 +42,7 @@ from freehorizon.ilqr import Status
 WARM_STARTS = ("previous", "cold")
 ZERO_ONLY = (ZeroStart(),)  # the authors' restarts: the cold start alone
 DEFAULT_STARTS = (ZeroStart(), ReferenceStart())  # chosen by benchmarks/local_optima.py
-SCREEN_ITERATIONS = 20  # iterations each restart start gets before only the best is converged (README)
+SCREEN_ITERATIONS = 20  # iterations each restart start gets before only the best is converged
 CHECK_RTOL = 0.01  # the check counts a plan 1 % cheaper than the answer: below that, the same branch
 OFF_BY_DEFAULT = ("loose_rtol",)  # fields left out of Rule.key() at their defaults
 LOOSE_MARGIN = 2.0  # a warm horizon is solved loosely only while phi(x_T) > LOOSE_MARGIN * M (``loose_rtol``)
@@ -53,51 +53,58 @@ class Rule:
     """How every horizon of a search is initialized: what defines x^T, and so T*.
 
     Attributes:
-      warm: ``"previous"``: each horizon starts from the last finite solution of the search
-        (us^(T-1) for an exact scan, the previous grid solution for a grid), padded with zero
-        controls to T (:func:`extend_controls`); the first horizon starts from the search's
-        ``us_init`` (padded or cut to T) or, without one, from the cold start.
+      warm: which plan starts each horizon, ``"previous"`` or ``"cold"``. ``"previous"``:
+        each horizon starts from the last finite solution of the search (us^(T-1) for an exact
+        scan, the previous grid solution for a grid), padded with zero controls to T
+        (:func:`extend_controls`); the first horizon starts from the search's ``us_init``
+        (padded or cut to T) or, without one, from the cold start.
         ``"cold"``: every horizon starts from the system's cold start (``us_init=None``: zero
         controls for a JAX Problem, the system's own seed for one that cannot leave u = 0);
         the search's ``us_init`` is ignored.
-      restart_every: R >= 0. With ``warm="previous"`` on an exact scan, a horizon T with
+      restart_every: spacing R of the restart horizons, in control steps (an integer >= 0;
+        0 turns restarts off). With ``warm="previous"`` on an exact scan, a horizon T with
         T = T_min or T % R == 0 is also solved from each of ``starts``, in order; a solve
         replaces the best so far unless it is NON_FINITE or its J_T is not lower (a tie keeps
         the earlier one, the warm solve first). A start that gives the same controls as an
         earlier one (the cold start at a first horizon that has no warm start) is not solved
-        again. 0 turns restarts off. Unused on a grid.
-      T_min: the first horizon of an exact scan (>= 1). Unused on a grid.
-      grid_step: None: the exact scan T = T_min, T_min + 1, ..., T_max. k >= 1: the grid
-        T = k, 2k, ..., <= T_max.
-      starts: the initial guesses of each restart horizon (:mod:`freehorizon.horizon.starts`);
-        with ``warm="cold"`` every horizon is solved from each of them. Default: the cold start
-        and the reference plan cut to T (``DEFAULT_STARTS``); ``ZERO_ONLY`` is the authors' rule.
-      system_starts: also try the system's own starts (``system.starts``, e.g. the car's
-        hard steers), after ``starts``.
-      screen: k >= 1 (default 20) gives each start k iterations and converges only the
-        lowest-J_T one of them, from where it got to (the warm solve is always converged); 0
-        converges the solve from every start. Screening keeps the default within 2x the time of
-        the authors' rule; a start that is behind after k iterations is dropped.
-      adopt_cheaper: when the check after the search (:mod:`freehorizon.horizon.check`) finds
-        a plan ending in Omega_M that is cheaper than the first hit, return that plan (its T,
-        re-solved from its controls; ``result.check.adopted`` says which) - the default, since
-        on random car starts it is what brings J^M within 1 % of the best known branch (README).
-        False keeps the first hit and reports the plan with ``HorizonStatus.CHEAPER_FOUND``.
-      check_rtol: how much cheaper (relative) a plan at hand must be for the check to count it.
-      loose_rtol: None (the default) solves every horizon with the search's ``options``. A
-        number r in (0, 1) is a tolerance schedule for the warm solves: while the previous
+        again. Unused on a grid.
+      T_min: the first horizon of an exact scan, in control steps (an integer >= 1). Unused on
+        a grid.
+      grid_step: spacing k of the grid of horizons, in control steps (an integer >= 1), or
+        None. None: the exact scan T = T_min, T_min + 1, ..., T_max. k: the grid T = k, 2k,
+        ..., <= T_max.
+      starts: the initial guesses of each restart horizon, a non-empty tuple of starts
+        (:mod:`freehorizon.horizon.starts`); with ``warm="cold"`` every horizon is solved from
+        each of them. Default: the cold start and the reference plan cut to T
+        (``DEFAULT_STARTS``); ``ZERO_ONLY`` is the authors' rule.
+      system_starts: whether to also try the system's own starts (a bool), ``system.starts``
+        (e.g. the car's hard steers), after ``starts``.
+      screen: iterations (a count >= 0, default ``SCREEN_ITERATIONS``) each start gets before
+        only the lowest-J_T one of them is converged, from where it got to (the warm solve is
+        always converged); 0 converges the solve from every start. A start that is behind after
+        k iterations is dropped: a restart horizon then costs about one converged solve, not
+        one per start.
+      adopt_cheaper: whether to return a cheaper plan the check finds (a bool). True (the
+        default): when the check after the search (:mod:`freehorizon.horizon.check`) finds a
+        plan ending in Omega_M that is cheaper than the first hit, return that plan (its T,
+        re-solved from its controls; ``result.check.adopted`` says which): it is a feasible
+        AC-OCP plan with a lower J^M. False keeps the first hit and reports the plan with
+        ``HorizonStatus.CHEAPER_FOUND``.
+      check_rtol: how much cheaper a plan at hand must be for the check to count it, relative
+        to J^M (dimensionless, in [0, 1); default ``CHECK_RTOL``).
+      loose_rtol: relative tolerance r of the loose warm solves (dimensionless, in (0, 1)), or
+        None, the default, which solves every horizon with the search's ``options``. A number
+        r is a tolerance schedule for the warm solves: while the previous
         plan ends far from Omega_M (phi(x_T) > ``LOOSE_MARGIN`` M), the warm solve runs with
         ``rtol = r`` and Gauss-Newton steps (``ddp_switch = 0``: the DDP phase only after a
         damped step), and when its plan ends at phi(x_T) <= ``LOOSE_MARGIN`` M it is continued
         with ``options`` from where it stopped; every other solve (near Omega_M, the restarts)
         runs with ``options``. T* and J^M are decided by tight solves only: a hit would be
         missed only if a plan stopped loosely at phi > ``LOOSE_MARGIN`` M (at least M above M)
-        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` gives the largest
-        such move measured).
-        That argument needs warm solves that converge: where horizons stop at their iteration
-        budget (the MuJoCo sweeps), a loose plan's worse warm start propagates and T* moves
-        (fish case 1 with box limits, r = 1e-3: T* 131 against 124, J^M +0.09 %), so the
-        MuJoCo sweeps do not use it.
+        ended at phi <= M once converged (:mod:`freehorizon.horizon.search` says how the tests
+        bound that move). That argument needs warm solves that converge: where horizons stop at
+        their iteration budget (the MuJoCo sweeps), a loose plan's worse warm start propagates
+        and T* can move, so the MuJoCo sweeps do not use it.
 
     A horizon whose solve is NON_FINITE is recorded but does not move the warm chain: the next
     horizon starts from the last finite solution. T* is the first searched T whose solve is

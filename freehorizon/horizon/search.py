@@ -18,13 +18,12 @@ stopping at T*, not from skipping horizons.
 rtol while the previous plan ends at phi > ``LOOSE_MARGIN`` M, and continues it with the tight
 options once its own plan ends at phi <= ``LOOSE_MARGIN`` M; so T* is decided and J^M computed
 by tight solves only. A hit is missed only if a plan kept loose (phi_loose > 2M) ends at
-phi_tight <= M once converged: a move |phi_loose - phi_tight| > phi_loose - M >= M. The move is
-measured in tests/test_search_speed.py (every kept loose plan solved on tightly): on car cases
-1, 2 and 20 random starts, 1117 kept plans, the largest move is 0.56 % of its margin phi - M
-(car case 1, T = 31: 0.3407 loose, 0.3394 tight), and T* and J^M (to 1e-14) are those of the tight
-search; the slow test fails if a move reaches a tenth of its margin. The loose plans also start
-the next horizon: that the converged plans are the tight chain's local optima (not another
-branch) is what the same comparison of T* and J^M checks.
+phi_tight <= M once converged: a move |phi_loose - phi_tight| > phi_loose - M >= M. The slow
+test of tests/test_search_speed.py solves every kept loose plan on tightly and fails if a move
+reaches a tenth of its margin phi - M, or if T* and J^M differ from the tight search's. The
+loose plans also start the next horizon: that the converged plans are the tight chain's local
+optima (not another branch) is what the same comparison of T* and J^M checks; that the margin
+holds is a property of the systems tested, not a proof (docs/decisions.md).
 
 **Systems.** The search uses only the :class:`~freehorizon.problem.System` protocol:
 ``system.capacities(T_max)`` gives the padded horizons a sweep runs in (each T on the smallest

@@ -111,7 +111,7 @@ class _Step(NamedTuple):
 def _array_module(traceable: bool):
     """The array module of the iteration's bookkeeping: jax.numpy inside a compiled loop, NumPy
     for a backend driven from Python (MuJoCo), where every eager jax.numpy call is a dispatch
-    and a copy (about 1 ms each on the fish's arrays)."""
+    and a copy, which costs more than the arithmetic it does."""
     return jnp if traceable else np
 
 

@@ -24,43 +24,61 @@ MAX_ANDERSON = 10  # largest Options.anderson (history depth)
 class Options:
     """Solver settings; every field is keyword-only and validated at construction.
 
-    Ranges (a value outside is a ``ValueError`` naming the field): max_iter an integer in
-    [1, ``MAX_ITER``]; rtol, gtol, utol, ddp_switch, curvature_refresh finite and >= 0; alphas
-    a non-empty sequence in (0, 1]; armijo in (0, 1); 0 < mu_min < mu_max, both finite;
-    mu_factor > 1; ddp_alpha in (0, 1]; second_order a bool; rtol_window an integer >= 1;
-    anderson an integer in [0, ``MAX_ANDERSON``]. Numbers are floats or ints, never bools or
-    strings (``second_order="no"`` would be truthy).
+    A value outside a field's range is a ``ValueError`` naming the field. Numbers are floats or
+    ints, never bools or strings (``second_order="no"`` would be truthy). The stopping rules
+    (any one stops the solve CONVERGED) and the regularization schedule are those of
+    :mod:`freehorizon.ilqr.iterate`; "relative" means relative to the cost J before the step.
 
-    max_iter: iteration limit (>= 1). rtol: stop when the relative cost decrease of an accepted
-    step falls below it (``rtol_window`` = 1). rtol_window: with > 1, stop when that many
-    consecutive accepted steps had both their relative decrease and their predicted one
-    (relative to J) below rtol: the rule for derivatives by finite differences, whose crawling
-    steps alternate between small and smaller decreases and whose model can predict gains that
-    the true cost does not show (MuJoCo's sweeps: rtol = 1e-6 over 3 steps). gtol: stop when the model's predicted first-order decrease
-    ``-sum beta^k k'Qu`` falls below ``gtol * (1 + |J|)`` (the plan is stationary). utol: stop
-    when the largest control change of an accepted step is below ``utol * (1 + max|u|)``.
-    alphas: line-search step sizes, tried largest first; the first accepted wins. armijo: the
-    sufficient-decrease fraction in (0, 1). mu_min, mu_max, mu_factor: the regularization
-    schedule (mu = 0 until the first failure; a failure sets mu = max(mu_min, mu * mu_factor);
-    a success divides by mu_factor and drops below mu_min to 0). second_order: once a full
-    Gauss-Newton step lowers J by less than ``ddp_switch`` (relative), or once a step is accepted
-    only at alpha < ``ddp_alpha``, add the dynamics' second derivatives to Qxx, Quu, Qux (DDP:
-    quadratic convergence near the optimum, and far better steps where the Gauss-Newton model
-    crawls, e.g. the car at horizons too short to reach the goal); a failed DDP step falls back
-    to Gauss-Newton. A backend without second derivatives (MuJoCo) stays Gauss-Newton.
-    curvature_refresh: in the DDP phase the second derivatives (most of an iteration's cost on
-    the car: 4x the first ones) are recomputed after a step only when it lowered J by more
-    than this (relative), was accepted at alpha < 1, or lowered J by more than
-    ``CURVATURE_STALE_RATIO`` of what the step before did (convergence has slowed: the kept
-    curvature has gone stale); after a smaller full step that keeps converging fast the
-    previous ones are kept. 0 recomputes them after every step.
-    anderson: m > 0 adds Anderson acceleration (type II, depth m) to the accepted steps: after
-    each one, the controls extrapolated from the last m + 1 accepted steps (a multisecant
-    quasi-Newton step on the fixed point of the iteration, :func:`freehorizon.ilqr.iterate._anderson`)
-    are rolled out and replace the step's plan when their cost is lower (one more rollout per
-    accepted step; J still never rises). It pays where the Gauss-Newton steps crawl at a nearly
-    constant small alpha, as with derivatives by finite differences (MuJoCo's sweeps: m = 3); 0,
-    the default, turns it off.
+    Attributes:
+      max_iter: iteration limit, a count in [1, ``MAX_ITER``]; reaching it stops the solve
+        with ``Status.MAX_ITERATIONS``.
+      rtol: relative cost decrease (dimensionless, >= 0) below which an accepted step stops
+        the solve (with ``rtol_window`` = 1: that one step).
+      gtol: stationarity tolerance (dimensionless, >= 0): stop when the model's predicted
+        first-order decrease ``-sum beta^k k'Qu`` is at most ``gtol * (1 + |J|)``.
+      utol: control-change tolerance (dimensionless, >= 0): stop when the largest control
+        change of an accepted step is below ``utol * (1 + max|u|)``.
+      alphas: line-search step sizes (fractions of the full step, each in (0, 1]), tried
+        largest first; the first accepted wins.
+      armijo: sufficient-decrease fraction in (0, 1): a step is accepted when J falls by at
+        least ``armijo`` times the decrease the quadratic model predicts.
+      mu_min: smallest nonzero Levenberg-Marquardt regularization added to Quu (units of Quu:
+        cost per control squared), finite and > 0. mu is 0 until the first failure; a
+        failure sets mu = max(mu_min, mu * mu_factor); a success divides it by ``mu_factor``
+        and drops it to 0 below mu_min.
+      mu_max: largest regularization (units of Quu), finite and > mu_min: a failure past it
+        stops the solve with ``Status.NO_DESCENT``.
+      mu_factor: factor (dimensionless, > 1) by which mu grows after a failure and shrinks
+        after a success.
+      second_order: whether the solver may switch to DDP (a bool): once a full Gauss-Newton
+        step lowers J by less than ``ddp_switch``, or once a step is accepted only at alpha <
+        ``ddp_alpha``, the dynamics' second derivatives are added to Qxx, Quu, Qux. DDP
+        converges quadratically near the optimum and takes far better steps where the
+        Gauss-Newton model crawls (e.g. the car at horizons too short to reach the goal); a
+        failed DDP step falls back to Gauss-Newton. A backend without second derivatives
+        (MuJoCo) stays Gauss-Newton.
+      ddp_switch: relative decrease (dimensionless, >= 0) of a full Gauss-Newton step below
+        which the DDP phase starts (``second_order``).
+      ddp_alpha: step size in (0, 1] below which an accepted step starts the DDP phase
+        (``second_order``: the Gauss-Newton model is poor there).
+      curvature_refresh: relative decrease (dimensionless, >= 0) above which a DDP step
+        recomputes the dynamics' second derivatives. They are also recomputed after a step
+        accepted at alpha < 1, or one that lowered J by more than ``CURVATURE_STALE_RATIO``
+        of what the step before did (convergence has slowed: the kept curvature has gone
+        stale); after a smaller full step that keeps converging fast the previous ones are
+        kept, since they are most of an iteration's cost. 0 recomputes them after every step.
+      rtol_window: number of consecutive accepted steps (an integer >= 1) that must each be
+        below ``rtol``, in their relative decrease and (with > 1) in their predicted one
+        relative to J, before the solve stops. Windows > 1 are the rule for derivatives by
+        finite differences, whose crawling steps alternate between small and smaller decreases
+        and whose model can predict gains that the true cost does not show.
+      anderson: depth m of Anderson acceleration (type II) of the accepted steps, an integer
+        in [0, ``MAX_ANDERSON``]; 0, the default, turns it off. After each accepted step the
+        controls extrapolated from the last m + 1 accepted steps (a multisecant quasi-Newton
+        step on the fixed point of the iteration, :func:`freehorizon.ilqr.iterate._anderson`)
+        are rolled out and replace the step's plan when their cost is lower (one more rollout
+        per accepted step; J still never rises). It pays where the Gauss-Newton steps crawl at
+        a nearly constant small alpha, as with derivatives by finite differences.
     """
 
     max_iter: int = 200

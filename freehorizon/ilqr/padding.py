@@ -27,8 +27,8 @@ def active_stages(fn: Callable, xs, us, T, *, blocked: bool = True, start=0, pre
     vmapped, and skips a block with no stage below T: less than one block of wasted work
     instead of Tp - T stages. On a CPU the cost of these derivatives is linear in the number
     of stages from about 16 stages per block up, so the blocks lose no vectorization. A
-    program for one horizon (T = Tp) does one plain vmap: it compiles faster and runs ~15%
-    faster than the blocks.
+    program for one horizon (T = Tp) does one plain vmap: it compiles and runs faster than
+    the blocks.
     """
     Tp = us.shape[0]
     full = jax.vmap(fn)

@@ -42,7 +42,7 @@ def solve(
       capacity: the padded horizon the program is compiled for (>= T). Solving many horizons
         with one capacity compiles once, and such a program skips the padded stages in blocks
         of ``BLOCK`` (a short T in a long program costs about what T costs). Without it the
-        program is for T alone (compiles faster, ~15% faster at T).
+        program is for T alone (it compiles and runs faster at T).
       x0: start state overriding ``problem.x0`` (checked for shape and finiteness only).
       extends: a Solution of this problem, with the same options, capacity and x0, at a
         horizon <= T (a continuation in T): the solve starts from its controls padded with
@@ -148,7 +148,7 @@ def solve_backend(
 def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Linearization | None = None) -> Solution:
     """The Solution of a program's (or a backend's) output; ``limits`` = (u_min, u_max), None: open."""
     # not D: it stays on the device. np.asarray per array, not jax.device_get: on a CPU that
-    # copies each buffer at once, where device_get's asynchronous copies cost ~20 us an array.
+    # copies each buffer at once, where device_get's asynchronous copies cost more per array.
     c = _Output(*(None if a is None else np.asarray(a) for a in out[:6]))
     running, phi, iterations, status, rows = _unpack_meta(c.meta)
     trace = tuple(
