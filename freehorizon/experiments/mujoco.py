@@ -36,20 +36,27 @@ from freehorizon.progress import Progress
 
 @dataclasses.dataclass(frozen=True)
 class SweepConfig:
-    """Settings of the MuJoCo sweeps; ranges in comments.
+    """Settings of the MuJoCo sweeps.
 
-    grid_step: coarse-pass spacing in control steps (1..100). T_max: largest horizon (>= grid_step).
-    exact: run the 1-step pass below the grid hit. max_iter: iLQR iterations per horizon, the
-    budget (10..1000). rtol, rtol_window, gtol: the stopping rule for finite-difference
-    derivatives (:class:`freehorizon.ilqr.Options`): CONVERGED once ``rtol_window`` (1..10)
-    consecutive accepted steps each lowered J by less than ``rtol`` (1e-8..1e-4) relative *and*
-    were predicted by the model to lower it by less than that, or once the plan is stationary
-    (the model's first-order decrease -sum k'Qu <= gtol (1 + |J|), 1e-8..1e-4). Forward
-    differences give A to ~3e-5 relative, so the model's slope is exact to ~1e-5 relative and
-    the default rtol = gtol = 1e-12 of :class:`Options` can never be met; 1e-6 asks for a
-    plan whose steps no longer change J in its sixth digit. anderson: the depth of Anderson
-    acceleration of the accepted steps (0..10, :class:`freehorizon.ilqr.Options`; 0, the
-    default, turns it off; docs/mujoco.md measures 3). Rows record the status.
+    The stopping rule is the one for finite-difference derivatives
+    (:class:`freehorizon.ilqr.Options`): a horizon is CONVERGED once ``rtol_window``
+    consecutive accepted steps each lowered J by less than ``rtol`` relative *and* were
+    predicted by the model to lower it by less than that, or once the plan is stationary.
+    Forward differences give A to ~3e-5 relative, so the model's slope is exact to ~1e-5
+    relative and the default rtol = gtol = 1e-12 of :class:`Options` can never be met; 1e-6
+    asks for a plan whose steps no longer change J in its sixth digit. Rows record the status.
+
+    Attributes:
+      grid_step: spacing of the coarse pass's horizons, in control steps (1..100).
+      T_max: largest horizon searched, in control steps (>= grid_step).
+      exact: whether to run the 1-step pass below the grid hit (a bool).
+      max_iter: iLQR iterations per horizon, the budget (10..1000).
+      rtol: relative cost decrease below which a step counts as small (1e-8..1e-4).
+      rtol_window: consecutive small accepted steps that stop a horizon (1..10).
+      gtol: stationarity tolerance, dimensionless (1e-8..1e-4): stop when the model's
+        first-order decrease -sum k'Qu is at most gtol (1 + |J|).
+      anderson: depth of Anderson acceleration of the accepted steps (0..10; 0, the default,
+        turns it off; :class:`freehorizon.ilqr.Options`).
     """
 
     grid_step: int = 25
