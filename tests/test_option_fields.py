@@ -1,5 +1,6 @@
-"""Every field of the settings classes has its own entry in the class's ``Attributes:`` section,
-the form the API reference (mkdocstrings) renders as a table: a field added without one fails.
+"""Every field of the settings classes (the solver's, the search rule's and its starts', the
+MuJoCo sweeps') has its own entry in the class's ``Attributes:`` section, the form the API
+reference (mkdocstrings) renders as a table: a field added without one fails.
 
 Griffe, the parser mkdocstrings uses, reads the docstring, so what is checked is what the site
 shows; the entry's first sentence says what the field does and its unit or range.
@@ -12,12 +13,12 @@ import dataclasses
 import pytest
 
 from freehorizon.experiments.mujoco import SweepConfig
-from freehorizon.horizon import Rule
+from freehorizon.horizon import ConstantStart, RandomStart, ReferenceStart, Rule, ZeroStart
 from freehorizon.ilqr import Options
 
 griffe = pytest.importorskip("griffe")
 
-SETTINGS = (Options, Rule, SweepConfig)
+SETTINGS = (Options, Rule, SweepConfig, ZeroStart, ReferenceStart, ConstantStart, RandomStart)
 
 
 def documented(cls) -> dict[str, str]:

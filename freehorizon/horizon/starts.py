@@ -72,7 +72,11 @@ class Start(Protocol):
 
 @dataclasses.dataclass(frozen=True)
 class ZeroStart:
-    """The system's cold start: ``us_init=None`` (zero controls; a MuJoCo system's seed)."""
+    """The system's cold start: ``us_init=None`` (zero controls; a MuJoCo system's seed).
+
+    Attributes:
+      label: the name of the start in a search's rows (``HorizonRow.start``).
+    """
 
     label: str = "cold"
 
@@ -88,6 +92,10 @@ class ReferenceStart:
     system whose reference can be solved (:func:`freehorizon.horizon.reference_problem`: a JAX
     Problem) or a reference passed to the search (``first_hitting_time(..., reference=...)``);
     without either (a MuJoCo system) it gives the cold start, which the search does not solve twice.
+
+    Attributes:
+      T_ref: the reference's horizon, in control steps (an integer >= 1).
+      label: the name of the start in a search's rows (``HorizonRow.start``).
     """
 
     T_ref: int = 500
@@ -112,6 +120,11 @@ class ConstantStart:
     """``u`` [m] held for the first ``steps`` stages, zero controls after.
 
     A hard steer in one direction, forward or reverse, for the car: ``ConstantStart((1.0, 0.5), 10)``.
+
+    Attributes:
+      u: the control held, [m] in the system's control units.
+      steps: how many stages hold it, in control steps (an integer >= 1).
+      label: the name of the start in a search's rows; empty: ``constant(u)xsteps``.
     """
 
     u: tuple[float, ...]
@@ -139,6 +152,12 @@ class RandomStart:
 
     Drawn from ``numpy.random.default_rng(seed)`` as one sequence of stages, so horizon T gets the
     first T rows of the same draw: deterministic, and consistent across horizons.
+
+    Attributes:
+      scale: the standard deviation of each control, [m] in the system's control units (or one
+        number for every input).
+      seed: the seed of the draw (an integer >= 0).
+      label: the name of the start in a search's rows; empty: ``random(seed=...)``.
     """
 
     scale: tuple[float, ...] | float = 0.1
