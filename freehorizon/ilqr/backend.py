@@ -96,10 +96,10 @@ class JaxProblem(Protocol):
       u_min, u_max [m]            control limits, float64, -inf / inf where a side is open
       bounded                     whether any limit is finite (the control-limited program runs)
 
-    The solver does not validate these (the problem's constructor does). It splits (f, c, phi)
-    into a program's structure and data once per object and remembers the split weakly, so a
-    problem must be immutable, hashable by identity and weak-referenceable (a frozen dataclass
-    with ``eq=False``).
+    The solver takes these fields as given (``Problem``'s constructor validates them). It splits
+    (f, c, phi) into a program's structure and data once per problem object and remembers the
+    split weakly, so a problem must be immutable, hashable and weak-referenceable (``Problem``
+    is a frozen dataclass with ``eq=False``: hashed by identity).
     """
 
     dynamics: Callable
