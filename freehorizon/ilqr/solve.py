@@ -1,4 +1,4 @@
-"""The entry points: :func:`solve` for a JAX Problem, :func:`solve_backend` for any Backend."""
+"""The entry points: :func:`solve` for a :class:`JaxProblem`, :func:`solve_backend` for any Backend."""
 
 from __future__ import annotations
 
@@ -7,16 +7,15 @@ from typing import Any, NamedTuple
 import numpy as np
 
 from freehorizon._checks import as_vector, check_controls, check_fits, check_horizon, check_int
-from freehorizon.ilqr.backend import Backend, Derivatives
+from freehorizon.ilqr.backend import Backend, Derivatives, JaxProblem
 from freehorizon.ilqr.iterate import _iterate
 from freehorizon.ilqr.options import Options
 from freehorizon.ilqr.program import _Output, _pack_meta, _program, _unpack_meta, _zero_linearization
 from freehorizon.ilqr.result import IterationRecord, Solution, Status
-from freehorizon.problem import Problem
 
 
 def solve(
-    problem: Problem,
+    problem: JaxProblem,
     T: int,
     us_init=None,
     *,
@@ -35,14 +34,15 @@ def solve(
     one compiled program; without limits the unbounded program runs, unchanged.
 
     Args:
-      problem: the :class:`Problem` (its ``beta`` weights the stages).
+      problem: a :class:`JaxProblem`, e.g. a :class:`freehorizon.Problem` (its ``beta`` weights
+        the stages).
       T: the horizon, an integer >= 1.
       us_init: initial controls [T, m]; zeros when omitted (both projected onto the box).
       options: :class:`Options`.
       capacity: the padded horizon the program is compiled for (>= T). Solving many horizons
         with one capacity compiles once, and such a program skips the padded stages in blocks
         of ``BLOCK`` (a short T in a long program costs about what T costs). Without it the
-        program is for T alone (compiles faster, ~15% faster at T).
+        program is for T alone (it compiles and runs faster at T).
       x0: start state overriding ``problem.x0`` (checked for shape and finiteness only).
       extends: a Solution of this problem, with the same options, capacity and x0, at a
         horizon <= T (a continuation in T): the solve starts from its controls padded with
@@ -148,7 +148,7 @@ def solve_backend(
 def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Linearization | None = None) -> Solution:
     """The Solution of a program's (or a backend's) output; ``limits`` = (u_min, u_max), None: open."""
     # not D: it stays on the device. np.asarray per array, not jax.device_get: on a CPU that
-    # copies each buffer at once, where device_get's asynchronous copies cost ~20 us an array.
+    # copies each buffer at once, where device_get's asynchronous copies cost more per array.
     c = _Output(*(None if a is None else np.asarray(a) for a in out[:6]))
     running, phi, iterations, status, rows = _unpack_meta(c.meta)
     trace = tuple(
