@@ -15,17 +15,26 @@ length-prefixed tokens into one sha256, walking the object recursively:
                                                   nested code objects, names, argument counts),
                                                   defaults, closure cells' contents, and the
                                                   module globals the code loads by name
+    modules (a global or a cell)                  the name, and each module attribute whose name
+                                                  the code reads (``params.L``, ``params.helper``)
     functools.partial, bound methods              the function, its arguments / its ``__self__``
     mujoco.MjModel                                the bytes of the model saved as MJB
     JAX pytree nodes                              the node's type, auxiliary data and children
-    classes, modules, library functions           their qualified name (and the library's version)
+    the user's classes                            the qualified name and, along the MRO, every class
+                                                  attribute, method, static/class method, property
+    freehorizon's and libraries' classes          their qualified name (and the library's version)
+    library functions                             their qualified name and the library's version
     other objects                                 the type's qualified name and ``vars()`` / slots
 
-A callable instance of a class defined outside a library (a cost with ``__call__``) also hashes
-the code of its ``__call__``. Line numbers, file names and function names are left out: moving
-a function or renaming it does not change what it computes. Code that lives in an installed
-library (site-packages or the standard library: jax, numpy, mujoco) is named, not walked; its
-behaviour is pinned by the library's version. A cycle is hashed as a reference to the object on
+An instance of a class hashes its class too: the user's class by its whole body (a ``self.L``
+class attribute, a helper method its ``__call__`` calls), a freehorizon class by the code of its
+``__call__`` (a cost with ``__call__``). Line numbers, file names and function names are left
+out: moving a function or renaming it does not change what it computes. Code that lives in an
+installed library (site-packages or the standard library: jax, numpy, mujoco) is named, not
+walked; its behaviour is pinned by the library's version. freehorizon's own functions are walked
+whatever the install mode (``euler(ode, dt, substeps)`` is a closure over the ODE, the step and
+the substep count). An attribute reached by a computed name (``getattr(params, name)``) or a
+module imported inside a function body is not seen. A cycle is hashed as a reference to the object on
 the walk's stack (its depth), never by ``id()``; strings are hashed by value, never by
 ``hash()`` (``PYTHONHASHSEED`` differs between processes).
 
@@ -43,28 +52,23 @@ from __future__ import annotations
 
 import ast
 import dataclasses
-import dis
 import enum
 import functools
 import hashlib
-import importlib.metadata
 import importlib.util
 import inspect
-import os
 import struct
 import sys
-import sysconfig
 import textwrap
 import types
 from pathlib import Path
 
 import numpy as np
 
-_LIBRARY_ROOTS = tuple(
-    os.path.realpath(p) + os.sep
-    for p in {sysconfig.get_paths()[k] for k in ("stdlib", "platstdlib", "purelib", "platlib")}
+from freehorizon._fingerprint_names import (
+    _CLASS_METADATA, _DATACLASS_GENERATED, _global_names, _is_jax_array, _is_library, _is_mj_model,
+    _library_version, _qualname, _read_names, _walks_class,
 )
-_GLOBAL_OPS = frozenset({"LOAD_GLOBAL", "STORE_GLOBAL", "DELETE_GLOBAL", "LOAD_NAME"})
 
 
 class Unfingerprintable(ValueError):
@@ -83,52 +87,13 @@ def fingerprint(obj, *, name: str = "obj") -> str:
     return h.hexdigest()
 
 
-@functools.lru_cache(maxsize=None)
-def _is_library(module_name: str | None) -> bool:
-    """Whether a module is installed library code (the standard library, site-packages)."""
-    if not module_name:
-        return False
-    top = module_name.split(".")[0]
-    if top in sys.builtin_module_names or top in getattr(sys, "stdlib_module_names", ()):
-        return True
-    module = sys.modules.get(top)
-    path = getattr(module, "__file__", None)
-    if path is None:
-        return False
-    return os.path.realpath(path).startswith(_LIBRARY_ROOTS)
-
-
-@functools.lru_cache(maxsize=None)
-def _library_version(module_name: str) -> str:
-    top = module_name.split(".")[0]
-    version = getattr(sys.modules.get(top), "__version__", None)
-    if version is None:
-        try:
-            version = importlib.metadata.version(top)
-        except importlib.metadata.PackageNotFoundError:
-            version = sys.version if top in getattr(sys, "stdlib_module_names", ()) else ""
-    return str(version)
-
-
-def _qualname(obj) -> str:
-    return f"{getattr(obj, '__module__', None)}.{getattr(obj, '__qualname__', getattr(obj, '__name__', '?'))}"
-
-
-def _global_names(code: types.CodeType) -> set[str]:
-    """The names ``code`` (and the code nested in it) loads, stores or deletes as globals."""
-    names = {ins.argval for ins in dis.get_instructions(code) if ins.opname in _GLOBAL_OPS}
-    for const in code.co_consts:
-        if isinstance(const, types.CodeType):
-            names |= _global_names(const)
-    return names
-
-
 class _Walk:
     """One fingerprint's walk: the stack of objects being hashed (for cycles) and array digests."""
 
     def __init__(self):
         self._stack: list[int] = []  # id() of the objects on the walk's path (never hashed)
         self._digests: dict[int, tuple[object, bytes]] = {}  # id -> (the object, kept alive; its digest)
+        self._reads: list[frozenset[str]] = []  # the names the code reading a module reads off it
 
     # -- tokens
     @staticmethod
@@ -167,10 +132,10 @@ class _Walk:
         if isinstance(obj, (bytes, bytearray, memoryview)):
             self._put(h, "bytes", bytes(obj))
             return
-        if isinstance(obj, types.ModuleType):
+        if isinstance(obj, types.ModuleType) and (not self._reads or _is_library(obj.__name__)):
             self._text(h, "module", obj.__name__)
             return
-        if isinstance(obj, type):
+        if isinstance(obj, type) and not _walks_class(obj):
             self._named(h, "type", obj)
             return
         if isinstance(obj, types.CodeType):
@@ -187,6 +152,12 @@ class _Walk:
             self._stack.pop()
 
     def _compound(self, h, obj, path: str) -> None:
+        if isinstance(obj, types.ModuleType):  # reached from code that reads attributes off it
+            self._module(h, obj, path)
+            return
+        if isinstance(obj, type):
+            self._class(h, obj, path)
+            return
         if isinstance(obj, functools.partial):
             self._text(h, "partial", _qualname(type(obj)))
             self.feed(h, obj.func, f"{path} -> partial.func")
@@ -227,7 +198,7 @@ class _Walk:
             for field in dataclasses.fields(obj):
                 self._text(h, "field", field.name)
                 self.feed(h, getattr(obj, field.name), f"{path}.{field.name}")
-            self._call_code(h, obj, path)
+            self._class_code(h, obj, path)
             return
         if isinstance(obj, (types.BuiltinFunctionType, np.ufunc)) or (
                 callable(obj) and not hasattr(obj, "__dict__") and _is_library(getattr(obj, "__module__", None))
@@ -306,6 +277,7 @@ class _Walk:
         self.feed(h, fn.__defaults__, f"{path} -> defaults")
         self.feed(h, None if fn.__kwdefaults__ is None else dict(sorted(fn.__kwdefaults__.items())),
                   f"{path} -> keyword defaults")
+        reads = _read_names(fn.__code__)
         for name, cell in zip(fn.__code__.co_freevars, fn.__closure__ or ()):
             self._text(h, "cell", name)
             try:
@@ -313,16 +285,61 @@ class _Walk:
             except ValueError:  # an empty cell (a variable not yet assigned)
                 self._text(h, "empty", "")
                 continue
-            self.feed(h, value, f"{path} -> closure {name!r}")
+            self._read(h, value, reads, f"{path} -> closure {name!r}")
         g = fn.__globals__
         for name in sorted(_global_names(fn.__code__)):
             if name in g:
                 self._text(h, "global", name)
-                self.feed(h, g[name], f"{path} -> global {name!r}")
+                self._read(h, g[name], reads, f"{path} -> global {name!r}")
 
-    def _call_code(self, h, obj, path: str) -> None:
-        """The code of ``type(obj).__call__`` when the class is not library code (a callable cost)."""
-        call = getattr(type(obj), "__call__", None)
+    def _read(self, h, value, reads: frozenset[str], path: str) -> None:
+        """A value code reads; of a module that is not a library, the attributes the code names."""
+        if not isinstance(value, types.ModuleType) or _is_library(value.__name__):
+            self.feed(h, value, path)
+            return
+        self._reads.append(reads)
+        try:
+            self.feed(h, value, path)
+        finally:
+            self._reads.pop()
+
+    def _module(self, h, module: types.ModuleType, path: str) -> None:
+        self._text(h, "module", module.__name__)
+        reads, state = self._reads[-1], vars(module)
+        for name in sorted(reads & state.keys()):
+            self._text(h, "attr", name)
+            self.feed(h, state[name], f"{path}.{name}")
+
+    def _class(self, h, klass: type, path: str) -> None:
+        """The user's class: its name and, along the MRO, every attribute that defines what it computes."""
+        cached = self._digests.get(id(klass))
+        if cached is None:
+            sub = hashlib.sha256()
+            self._named(sub, "class", klass)
+            for base in klass.__mro__:
+                if not _walks_class(base):
+                    continue
+                skip = _CLASS_METADATA | (_DATACLASS_GENERATED if dataclasses.is_dataclass(base) else frozenset())
+                self._text(sub, "base", "")
+                for name, value in sorted(vars(base).items()):
+                    if name in skip:
+                        continue
+                    if isinstance(value, (staticmethod, classmethod)):
+                        value = value.__func__
+                    elif isinstance(value, property):
+                        value = (value.fget, value.fset, value.fdel)
+                    self._text(sub, "attr", name)
+                    self.feed(sub, value, f"{path}.{name}")
+            cached = self._digests[id(klass)] = (klass, sub.digest())
+        self._put(h, "class", cached[1])
+
+    def _class_code(self, h, obj, path: str) -> None:
+        """What ``type(obj)`` computes: the user's class whole, else the code of a non-library ``__call__``."""
+        klass = type(obj)
+        if _walks_class(klass):
+            self.feed(h, klass, f"{path} -> class")
+            return
+        call = getattr(klass, "__call__", None)
         if isinstance(call, types.FunctionType) and not _is_library(call.__module__):
             self._text(h, "__call__", "")
             self._function(h, call, f"{path} -> __call__")
@@ -351,7 +368,7 @@ class _Walk:
         self._named(h, "pytree", node_type)
         self.feed(h, aux, f"{path} -> pytree aux")
         self._items(h, children, path)
-        self._call_code(h, obj, path)
+        self._class_code(h, obj, path)
         return True
 
     def _object(self, h, obj, path: str) -> None:
@@ -371,17 +388,7 @@ class _Walk:
             if hasattr(obj, s):
                 self._text(h, "slot", s)
                 self.feed(h, getattr(obj, s), f"{path}.{s}")
-        self._call_code(h, obj, path)
-
-
-def _is_jax_array(obj) -> bool:
-    jax = sys.modules.get("jax")
-    return jax is not None and isinstance(obj, jax.Array)
-
-
-def _is_mj_model(obj) -> bool:
-    mujoco = sys.modules.get("mujoco")
-    return mujoco is not None and isinstance(obj, mujoco.MjModel)
+        self._class_code(h, obj, path)
 
 
 # ----------------------------------------------------------------------------- the code a computation runs

@@ -33,6 +33,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "freehorizon"
 
 LAYERS = {
     "_checks": 0, "_xla": 0, "progress": 0, "cache": 0, "fingerprint": 0,
+    "_fingerprint_names": 0,
     "problem": 1,
     "costs": 2, "integrators": 2,
     "ilqr": 3,
