@@ -146,11 +146,20 @@ def _solve_horizon(system: System, rule: Rule, T: int, chain: _Chain, context: S
         elif improves(sol, best):
             best, best_label = sol, start.label
     if screened is not None:
-        sol = system.solve(T, screened.us, options=options, capacity=capacity)
-        seen.append(_candidate(sol, screened_label, system.M))
+        sol = _converge_screened(system, T, screened, options=options, capacity=capacity)
+        if sol is not screened:
+            seen.append(_candidate(sol, screened_label, system.M))
         if improves(sol, best):
             best, best_label = sol, screened_label
     return best, best_label, loose and best_label == "warm"
+
+
+def _converge_screened(system: System, T: int, screened: Solution, *, options: Options, capacity: int) -> Solution:
+    """The full solve from a screened start's plan; a screen that failed (NON_FINITE: its controls
+    may be NaN) is the answer itself, there is nothing to continue."""
+    if screened.status is Status.NON_FINITE:
+        return screened
+    return system.solve(T, screened.us, options=options, capacity=capacity)
 
 
 def _warm_solve(system: System, rule: Rule, T: int, chain: _Chain, warm: np.ndarray, *, options: Options,
@@ -215,9 +224,11 @@ def _resolve_row(system: System, rule: Rule, row: HorizonRow, chain: _Chain, con
             raise BadRow(-1, f"names a start {row.start!r} the rule does not have")
         us0 = start.controls(system, row.T, context)
         if rule.screen:  # the same two solves as the search: screened, then converged from there
-            us0 = system.solve(row.T, us0, options=dataclasses.replace(options, max_iter=rule.screen),
-                               capacity=capacity).us
-        sol = system.solve(row.T, us0, options=options, capacity=capacity)
+            screened = system.solve(row.T, us0, options=dataclasses.replace(options, max_iter=rule.screen),
+                                    capacity=capacity)
+            sol = _converge_screened(system, row.T, screened, options=options, capacity=capacity)
+        else:
+            sol = system.solve(row.T, us0, options=options, capacity=capacity)
     _check_terminal_cost(sol)
     return sol
 

@@ -98,7 +98,7 @@ class ReferenceStart:
 
     def controls(self, system, T: int, context: StartContext) -> np.ndarray | None:
         ref = context.reference(self.T_ref)
-        if ref is None:
+        if ref is None or not np.isfinite(ref.us).all():  # no reference, or one that failed (NaN): the cold start
             return None
         us = ref.us
         out = np.zeros((T, us.shape[1]))
