@@ -13,10 +13,14 @@ miss: JAX compiles the program again and writes a fresh entry. The ``.fh`` files
 with plain JAX's ``<key>-cache`` files, so a folder shared with other JAX code stays usable by
 both.
 
-A folder that cannot be used (a path under ``/proc``, an existing file, no permission) turns
-the cache off with one :class:`CacheWarning` naming the folder and the fix; nothing else
-depends on the cache, so every command still runs, only slower. The same happens when the
-installed JAX lacks the internals this module replaces (``jax._src.compilation_cache._cache``).
+An entry is native code that is loaded and run, and its digest detects damage, not tampering:
+whoever can write the folder can run code as the user. So the folder is trusted only when the
+user owns it and neither group nor others may write it (created ``0o700``), and an entry is read
+only from a file the user owns. A folder that fails this, or cannot be used (a path under
+``/proc``, an existing file, no permission), turns the cache off with one :class:`CacheWarning`
+naming the folder and the fix; nothing else depends on the cache, so every command still runs,
+only slower. The same happens when the installed JAX lacks the internals this module replaces
+(``jax._src.compilation_cache._cache``).
 """
 
 from __future__ import annotations
@@ -54,8 +58,8 @@ def _digest(key: str, value: bytes) -> bytes:
 class VerifiedCache:
     """JAX's cache interface (``get``, ``put``) over ``folder``, each entry checked by its SHA-256.
 
-    ``get(key)`` returns the stored bytes only when the file starts with :data:`MAGIC` and the
-    digest of ``key`` and the bytes matches; otherwise it deletes the file and returns None (a
+    ``get(key)`` returns the stored bytes only when the file is the user's, starts with
+    :data:`MAGIC` and the digest of ``key`` and the bytes matches; otherwise it deletes the file and returns None (a
     miss, so JAX recompiles and calls ``put``). ``put`` writes a temporary file in the folder
     and renames it over ``<key>.fh``.
     """
@@ -75,11 +79,12 @@ class VerifiedCache:
         try:
             with open(path, "rb") as fh:
                 data = fh.read()
+                ours = os.fstat(fh.fileno()).st_uid == os.geteuid()  # another user's file is never run
         except FileNotFoundError:
             return None
         head = len(MAGIC) + DIGEST_BYTES
         value = data[head:]
-        if data[:len(MAGIC)] == MAGIC and len(data) > head and data[len(MAGIC):head] == _digest(key, value):
+        if ours and data[:len(MAGIC)] == MAGIC and len(data) > head and data[len(MAGIC):head] == _digest(key, value):
             return value
         self.dropped.append(key)
         try:
@@ -116,15 +121,24 @@ def _jax_cache_module():
     return cc if all(hasattr(cc, name) for name in needed) else None
 
 
-def _unusable(path: str) -> str | None:
-    """Why ``path`` cannot hold the cache (a short reason), or None when a file can be written in it."""
+def _unusable(path: str, source: str) -> str | None:
+    """Why ``path`` cannot hold the cache and what to do (``source`` names the setting), or None
+    when the user owns it, only the user can write it, and a file can be written in it."""
+    fix = f"set `{source}` to a writable folder, or to '' to turn the cache off"
     try:
-        os.makedirs(path, exist_ok=True)
+        os.makedirs(path, mode=0o700, exist_ok=True)
+        st = os.stat(path)
+        if st.st_uid != os.geteuid():
+            return (f"it is owned by uid {st.st_uid}, not by this user (uid {os.geteuid()}), and its entries are "
+                    f"native code that would be run; set `{source}` to a folder you own")
+        if st.st_mode & 0o022:
+            return (f"its mode {st.st_mode & 0o777:#o} lets group or others write entries, native code that would be "
+                    f"run; run `chmod go-w {path}`, or set `{source}` to a folder only you can write")
         fd, probe = tempfile.mkstemp(dir=path, prefix=".probe-", suffix=".tmp")
         os.close(fd)
         os.unlink(probe)
     except OSError as exc:
-        return exc.strerror or type(exc).__name__
+        return f"{exc.strerror or type(exc).__name__}; {fix}"
     return None
 
 
@@ -139,13 +153,13 @@ def enable(path=None, *, source: str = "path") -> str | None:
     if not path:
         return None
     path = os.path.abspath(os.fspath(path))
-    reason = _unusable(path)
+    reason = _unusable(path, source)
     cc = _jax_cache_module()
     if reason is None and cc is None:
-        reason = f"JAX {jax.__version__} lacks the cache internals freehorizon verifies"
+        reason = (f"JAX {jax.__version__} lacks the cache internals freehorizon verifies; "
+                  f"set `{source}` to '' to turn the cache off")
     if reason is not None:
-        warnings.warn(f"compilation cache off: `{source}` {path!r} cannot be used ({reason}); "
-                      f"set `{source}` to a writable folder, or to '' to turn the cache off",
+        warnings.warn(f"compilation cache off: `{source}` {path!r} cannot be used: {reason}",
                       CacheWarning, stacklevel=2)
         return None
     jax.config.update("jax_compilation_cache_dir", path)

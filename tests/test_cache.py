@@ -120,6 +120,44 @@ def test_an_unusable_folder_turns_the_cache_off_with_one_warning(tmp_path, monke
     assert jax.config.jax_compilation_cache_dir == before
 
 
+@pytest.mark.parametrize("kind", ["mode 0o777", "mode 0o770", "another owner"])
+def test_a_folder_others_can_write_is_not_trusted(tmp_path, monkeypatch, kind):
+    """Entries are native code that is run: a folder another user owns or may write turns the
+    cache off, with the folder and the fix in one line."""
+    path = tmp_path / "jax"
+    path.mkdir()
+    if kind == "another owner":  # this process seen as another user: the folder is not its own
+        euid = os.geteuid()
+        monkeypatch.setattr(os, "geteuid", lambda: euid + 1)
+        fix = "a folder you own"
+    else:
+        path.chmod(int(kind.split()[1], 8))
+        fix = f"chmod go-w {path}"
+    before = jax.config.jax_compilation_cache_dir
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always")
+        assert cache.enable(path, source="--cache-dir") is None
+    assert [w.category for w in caught] == [cache.CacheWarning]
+    message = str(caught[0].message)
+    assert str(path) in message and fix in message and "`--cache-dir`" in message and "\n" not in message
+    assert jax.config.jax_compilation_cache_dir == before and cache.active() is None
+
+
+def test_a_new_folder_is_private_and_an_entry_of_another_user_is_never_read(tmp_path, monkeypatch):
+    path = tmp_path / "new" / "jax"
+    try:
+        assert cache.enable(path) == str(path)
+    finally:
+        cache.disable()
+    assert path.stat().st_mode & 0o077 == 0  # created 0o700, whatever the umask
+    c = cache.VerifiedCache(str(path))
+    c.put("k", b"program")
+    assert c.get("k") == b"program"
+    euid = os.geteuid()
+    monkeypatch.setattr(os, "geteuid", lambda: euid + 1)  # the entry now belongs to another user
+    assert c.get("k") is None and c.dropped == ["k"]
+
+
 def test_cache_writes_compiled_programs(tmp_path):
     try:
         path = fh.enable_compilation_cache(tmp_path / "jax")
