@@ -7,6 +7,7 @@ class is *the user's* when it is neither a library's nor freehorizon's: its whol
 
 from __future__ import annotations
 
+import collections
 import dis
 import functools
 import importlib.metadata
@@ -28,6 +29,9 @@ _CLASS_METADATA = frozenset({
     "__dataclass_fields__", "__dataclass_params__", "__match_args__", "__orig_bases__", "__parameters__",
     "__abstractmethods__", "_abc_impl", "__firstlineno__", "__static_attributes__"})
 _DATACLASS_GENERATED = frozenset({"__init__", "__repr__", "__eq__", "__hash__", "__setattr__", "__delattr__"})
+# Class attributes that give access to an instance's data (slots, named-tuple fields), hashed with the instance.
+_ACCESSORS = (types.MemberDescriptorType, types.GetSetDescriptorType,
+              type(collections.namedtuple("_Pair", "a").a))
 
 
 @functools.lru_cache(maxsize=None)

@@ -66,7 +66,7 @@ from pathlib import Path
 import numpy as np
 
 from freehorizon._fingerprint_names import (
-    _CLASS_METADATA, _DATACLASS_GENERATED, _global_names, _is_jax_array, _is_library, _is_mj_model,
+    _ACCESSORS, _CLASS_METADATA, _DATACLASS_GENERATED, _global_names, _is_jax_array, _is_library, _is_mj_model,
     _library_version, _qualname, _read_names, _walks_class,
 )
 
@@ -172,13 +172,15 @@ class _Walk:
         if isinstance(obj, types.FunctionType):
             self._function(h, obj, path)
             return
-        if isinstance(obj, (tuple, list)):
-            self._text(h, "sequence", _qualname(type(obj)))
-            self._items(h, obj, path)
-            return
-        if isinstance(obj, dict):
-            self._text(h, "dict", _qualname(type(obj)))
-            self._mapping(h, obj, path)
+        if isinstance(obj, (tuple, list, dict)):
+            if isinstance(obj, dict):
+                self._text(h, "dict", _qualname(type(obj)))
+                self._mapping(h, obj, path)
+            else:
+                self._text(h, "sequence", _qualname(type(obj)))
+                self._items(h, obj, path)
+            if _walks_class(type(obj)):  # the user's NamedTuple or dict subclass: its methods too
+                self.feed(h, type(obj), f"{path} -> class")
             return
         if isinstance(obj, (set, frozenset)):
             self._text(h, "set", _qualname(type(obj)))
@@ -322,12 +324,14 @@ class _Walk:
                 skip = _CLASS_METADATA | (_DATACLASS_GENERATED if dataclasses.is_dataclass(base) else frozenset())
                 self._text(sub, "base", "")
                 for name, value in sorted(vars(base).items()):
-                    if name in skip:
+                    if name in skip or isinstance(value, _ACCESSORS):
                         continue
                     if isinstance(value, (staticmethod, classmethod)):
                         value = value.__func__
                     elif isinstance(value, property):
                         value = (value.fget, value.fset, value.fdel)
+                    elif isinstance(value, functools.cached_property):  # not its lock
+                        value = value.func
                     self._text(sub, "attr", name)
                     self.feed(sub, value, f"{path}.{name}")
             cached = self._digests[id(klass)] = (klass, sub.digest())

@@ -6,12 +6,14 @@ apart share stored results, so each test edits one thing the model reads and req
 fingerprint, and requires the same one again for the same model (no false refusal).
 """
 
+import functools
 import os
 import shutil
 import subprocess
 import sys
 import textwrap
 from pathlib import Path
+from typing import NamedTuple
 
 import jax.numpy as jnp
 import pytest
@@ -157,3 +159,38 @@ def test_the_same_user_model_has_one_fingerprint_in_every_process(user_model, tm
     out = subprocess.run([sys.executable, "-c", script], check=True, capture_output=True, text=True, env=env,
                          timeout=120).stdout.split()
     assert out == here
+
+
+class _Slotted:
+    __slots__ = ("a",)
+    K = 2.0
+
+    def __init__(self):
+        self.a = 1.0
+
+    def __call__(self, x):
+        return self.a * self.K * x
+
+
+class _Pair(NamedTuple):
+    a: float
+    b: float = 2.0
+
+
+class _Cached:
+    K = 2.0
+
+    @functools.cached_property
+    def gain(self):  # cached_property holds a lock: its function is what is hashed
+        return 3.0 * self.K
+
+
+@pytest.mark.parametrize("make", [_Slotted, lambda: _Pair(1.0), _Cached], ids=["slots", "NamedTuple", "cached_property"])
+def test_the_users_classes_of_every_kind_are_hashed_with_their_class_attributes(make, monkeypatch):
+    def model(x):  # reads the class as a global, as dynamics that build it would
+        return make()
+
+    before, instance = fingerprint(model), fingerprint(make())
+    assert (fingerprint(model), fingerprint(make())) == (before, instance)
+    monkeypatch.setattr(type(make()), "K", 5.0, raising=False)  # a changed (or a new) class attribute
+    assert fingerprint(model) != before and fingerprint(make()) != instance
