@@ -34,9 +34,9 @@ installed library (site-packages or the standard library: jax, numpy, mujoco) is
 walked; its behaviour is pinned by the library's version. freehorizon's own functions are walked
 whatever the install mode (``euler(ode, dt, substeps)`` is a closure over the ODE, the step and
 the substep count). An attribute reached by a computed name (``getattr(params, name)``) or a
-module imported inside a function body is not seen. A cycle is hashed as a reference to the object on
-the walk's stack (its depth), never by ``id()``; strings are hashed by value, never by
-``hash()`` (``PYTHONHASHSEED`` differs between processes).
+module imported inside a function body is not seen. A cycle is hashed as a reference to the
+object on the walk's stack (its depth), never by ``id()``; strings are hashed by value, never
+by ``hash()`` (``PYTHONHASHSEED`` differs between processes).
 
 What the walk cannot hash (a SWIG or C object without data it can read, a generator, a lock)
 raises :class:`Unfingerprintable`, naming the path to it, e.g.
