@@ -185,9 +185,10 @@ class _Cached:
         return 3.0 * self.K
 
 
-@pytest.mark.parametrize("make", [_Slotted, lambda: _Pair(1.0), _Cached], ids=["slots", "NamedTuple", "cached_property"])
+@pytest.mark.parametrize("make", [_Slotted, lambda: _Pair(1.0), _Cached],
+                         ids=["slots", "NamedTuple", "cached_property"])
 def test_the_users_classes_of_every_kind_are_hashed_with_their_class_attributes(make, monkeypatch):
-    def model(x):  # reads the class as a global, as dynamics that build it would
+    def model(x):  # reads the class, as dynamics that build it would (a cell, or the global _Pair)
         return make()
 
     before, instance = fingerprint(model), fingerprint(make())
