@@ -36,6 +36,7 @@ PACKAGE = Path(__file__).resolve().parents[1] / "freehorizon"
 
 LAYERS = {
     "_checks": 0, "_xla": 0, "progress": 0, "cache": 0, "fingerprint": 0,
+    "_fingerprint_names": 0,
     "costs": 1, "integrators": 1,
     "ilqr": 2,
     "problem": 3,
