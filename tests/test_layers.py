@@ -32,7 +32,7 @@ import pytest
 PACKAGE = Path(__file__).resolve().parents[1] / "freehorizon"
 
 LAYERS = {
-    "_checks": 0, "_xla": 0, "progress": 0, "cache": 0, "fingerprint": 0,
+    "_checks": 0, "_files": 0, "_xla": 0, "progress": 0, "cache": 0, "fingerprint": 0,
     "problem": 1,
     "costs": 2, "integrators": 2,
     "ilqr": 3,

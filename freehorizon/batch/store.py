@@ -42,13 +42,15 @@ from pathlib import Path
 
 import numpy as np
 
+from freehorizon import _files as files
 from freehorizon.batch.result import BatchResult
 from freehorizon.fingerprint import Unfingerprintable, fingerprint
-from freehorizon.horizon.checkpoint import _atomic_write, _read, _refuse_link, _versions, lock_folder, unlock_folder
+from freehorizon.horizon.checkpoint import versions
 
 FORMAT = 1  # the layout of index.json this module reads and writes
 INDEX = "index.json"
 LOCK = "batch.lock"
+ARGUMENT = "out"  # the argument every error of the store names
 ARRAYS = ("T_star", "J_M", "phi_T_star", "status", "iterations")
 DTYPES = {"T_star": np.int64, "J_M": np.float64, "phi_T_star": np.float64, "status": np.int64,
           "iterations": np.int64}
@@ -84,7 +86,7 @@ def batch_settings(system, x0s: np.ndarray, T_max: int, *, rule, options, chunk_
         name=getattr(system, "name", type(system).__name__), system=system_key, rule=rule_key, options=options_key,
         options_repr=repr(options), T_max=int(T_max), M=float(system.M), beta=float(system.beta),
         chunk_size=int(chunk_size), starts_count=int(x0s.shape[0]), state_dim=int(x0s.shape[1]),
-        starts=hashlib.sha256(x0s.tobytes()).hexdigest(), keep_plans=bool(keep_plans), versions=_versions(),
+        starts=hashlib.sha256(x0s.tobytes()).hexdigest(), keep_plans=bool(keep_plans), versions=versions(),
     )
     settings = json.loads(json.dumps(settings))
     return dict(settings, key=fingerprint(settings, name="settings"))
@@ -113,47 +115,27 @@ class ChunkStore:
     """
 
     def __init__(self, folder, settings: dict, x0s: np.ndarray, bounds: list[tuple[int, int]]):
-        self.folder = Path(folder)
-        if self.folder.exists() and not self.folder.is_dir():
-            raise ValueError(f"`out` {self.folder} is a file, not a folder; pass a folder (it is created when "
-                             "missing).")
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ValueError(f"`out` {self.folder} cannot be created ({exc.strerror}); pass a writable folder.") \
-                from None
+        self.folder = files.make_folder(folder, ARGUMENT)
         self.settings, self.key, self.x0s, self.bounds = settings, settings["key"], x0s, bounds
         self.keep_plans = bool(settings["keep_plans"])
-        self._lock_fd = self._lock()
+        self._lock = files.Lock(self.folder / LOCK, ARGUMENT, self.folder, writer="batch", kind="map", unit="chunks")
         try:
-            self._remove_temporaries()
+            files.remove_temporaries(self.folder, (f"{INDEX}.", "chunk_"))
             self._entries = self._load_index()
             self._write_index()  # a new folder records its settings before any chunk
         except BaseException:
             self.close()
             raise
 
-    # -- the lock
-    def _lock(self) -> int:
-        return lock_folder(self.folder / LOCK, "out", self.folder, "batch", "map", "chunks")
-
     def close(self) -> None:
         """Release the lock (the lock file stays: it holds no data)."""
-        if self._lock_fd is not None:
-            unlock_folder(self._lock_fd)
-            self._lock_fd = None
+        self._lock.release()
 
     def __enter__(self) -> "ChunkStore":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-    def _remove_temporaries(self) -> None:
-        """Temporary files of a killed writer (never renamed): safe to remove under the lock."""
-        for p in self.folder.glob(".*.tmp"):
-            if p.name.startswith((f".{INDEX}.", ".chunk_")):
-                p.unlink(missing_ok=True)
 
     # -- the index
     def _corrupt(self, why: str) -> ValueError:
@@ -163,13 +145,13 @@ class ChunkStore:
 
     def _load_index(self) -> dict[int, dict]:
         path = self.folder / INDEX
-        _refuse_link(path, "out")
+        files.refuse_link(path, ARGUMENT)
         if not path.exists():
             if any(self.folder.glob("chunk_*.npz")):
                 raise self._corrupt("it is missing while chunk files are present")
             return {}
         try:
-            saved = json.loads(_read(path, "out").decode("utf-8"))
+            saved = json.loads(files.read(path, ARGUMENT).decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise self._corrupt(f"not JSON: {exc}") from exc
         if not isinstance(saved, dict) or not isinstance(saved.get("settings"), dict) or not isinstance(
@@ -198,7 +180,7 @@ class ChunkStore:
     def _write_index(self) -> None:
         blob = json.dumps({"format": FORMAT, "key": self.key, "settings": self.settings,
                            "chunks": {str(i): self._entries[i] for i in sorted(self._entries)}}, indent=1).encode()
-        _atomic_write(self.folder / INDEX, blob, "out")
+        files.write(self.folder / INDEX, blob, ARGUMENT)
 
     # -- chunks
     def stored(self, i: int) -> BatchResult | None:
@@ -208,12 +190,12 @@ class ChunkStore:
         if entry is None and not path.exists():
             return None
         try:
-            data = _read(path, "out")
+            data = files.read(path, ARGUMENT)
         except FileNotFoundError:
             return self._bad(i, "is listed in the index but missing")
         except (OSError, ValueError) as exc:
             return self._bad(i, f"cannot be read ({exc})")
-        digest = hashlib.sha256(data).hexdigest()
+        digest = files.sha256(data)
         if entry is not None and entry.get("sha256") != digest:
             return self._bad(i, "has bytes that do not match the index's hash (edited, truncated or replaced)")
         try:
@@ -260,8 +242,8 @@ class ChunkStore:
         """Store chunk i: its file first (atomically), then the index entry that lists it."""
         start, stop = self.bounds[i]
         data = _encode(result, self.x0s[start:stop], self.key, self.keep_plans)
-        _atomic_write(self.folder / chunk_name(i), data, "out")
-        self._record(i, hashlib.sha256(data).hexdigest())
+        files.write(self.folder / chunk_name(i), data, ARGUMENT)
+        self._record(i, files.sha256(data))
 
     def _record(self, i: int, digest: str) -> None:
         start, stop = self.bounds[i]

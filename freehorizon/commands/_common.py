@@ -35,6 +35,7 @@ from typing import Annotated, Callable, Iterator, Sequence, TypeVar
 
 import typer
 
+from freehorizon import _files as files
 from freehorizon.progress import Progress, ProgressEvent
 from freehorizon.report.serialize import to_jsonable
 
@@ -43,11 +44,17 @@ T = TypeVar("T")
 RESULT = "result.json"  # written last: the folder is complete
 STARTED = ".started.json"  # written first: a run of these settings works here
 STAGING_PREFIX = ".staging-"
+OUT = "--out"  # the flag every error about a results folder names
 PROBE_NAME_CHARS = 96  # the probe file's name is longer than any file a command writes
 
 # The options of every command that writes a results folder (default False in each signature).
 Force = Annotated[bool, typer.Option("--force", help="Replace a results folder of other settings.")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print the summary as one JSON object on stdout.")]
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically with the mode open() would give (errors name ``--out``)."""
+    files.write(path, data, OUT, mode=FILE_MODE)
 
 
 def _file_mode() -> int:
@@ -105,8 +112,12 @@ class ResultsFolder:
 
     def write_text(self, name: str, text: str) -> Path:
         """Write ``text`` to ``<folder>/<name>`` atomically; returns the path (for the ``files`` list)."""
+        return self.write_bytes(name, text.encode())
+
+    def write_bytes(self, name: str, data: bytes) -> Path:
+        """Write ``data`` to ``<folder>/<name>`` atomically; returns the path (for the ``files`` list)."""
         path = self.path / name
-        _atomic_write(path, text.encode())
+        _atomic_write(path, data)
         return path
 
     @contextlib.contextmanager
@@ -207,21 +218,6 @@ def _stored_settings(marker: Path) -> dict | None:
         return settings if isinstance(settings, dict) else {"unreadable": str(marker)}
     except (OSError, ValueError, KeyError, TypeError):
         return {"unreadable": str(marker)}
-
-
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` through a unique temporary file beside ``path`` and rename it over ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(fd, FILE_MODE)  # mkstemp's 0600 would make results private
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        _remove(Path(tmp))
-        raise
 
 
 def _remove(path: Path) -> None:

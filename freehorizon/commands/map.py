@@ -36,7 +36,7 @@ import typer
 from freehorizon.batch import GridSpec, first_hitting_times
 from freehorizon.batch.executors import open_executor, parse_cluster
 from freehorizon.batch.run import CHUNK_SIZE
-from freehorizon.commands._common import AsJson, Force, _atomic_write, check_arg, open_results, rich_progress
+from freehorizon.commands._common import AsJson, Force, check_arg, open_results, rich_progress
 from freehorizon.report.plots import maps as map_plots
 
 CHUNKS = "chunks"
@@ -98,8 +98,7 @@ def _run_map(label: str, factory, goal, ranges: dict[str, tuple[float, float]], 
     buffer = io.BytesIO()
     np.savez(buffer, **{f"axis_{name}": v for name, v in zip(names, spec.values)}, x0s=result.x0s,
              **{name: result.on_grid(name) for name in ("T_star", "J_M", "phi_T_star", "status", "iterations")})
-    files = [folder.path / MAP]
-    _atomic_write(folder.path / MAP, buffer.getvalue())
+    files = [folder.write_bytes(MAP, buffer.getvalue())]
     with folder.staged() as staging:
         figures = map_plots.save_figures(result, staging, label=label, names=spec.names, target=target)
     files += folder.moved(figures)

@@ -25,30 +25,28 @@ hash). At the first row that fails, a :class:`CheckpointWarning` names the file 
 and every row after it are dropped and solved again. A stored hit is re-solved (the result
 needs its Solution) and must reproduce its row; otherwise it is dropped the same way.
 
-**One writer.** ``sweep.lock`` is held (``fcntl.flock``) from the moment the folder is opened
-until the sweep returns; a second process on the folder is refused at once. Files are written
-to a temporary file of an unpredictable name in the folder (``tempfile.mkstemp``, which never
-opens an existing path) and renamed over the target (``os.replace``): a killed write never
-leaves half a file. A symbolic link at a path the checkpoint writes or reads is refused.
+**One writer.** ``sweep.lock`` (a :class:`freehorizon._files.Lock`, naming its holder's pid) is
+held from the moment the folder is opened until the sweep returns; a second process on the
+folder is refused at once, and a killed holder's lock is taken over. Every file is written
+atomically and read without following links (:mod:`freehorizon._files`): a killed write never
+leaves half a file, a write the disk refuses is one error naming the file and the free space,
+and a symbolic link at a path the checkpoint writes or reads is refused.
 """
 
 from __future__ import annotations
 
 import dataclasses
-import errno
-import fcntl
 import hashlib
 import importlib.metadata
 import io
 import json
-import os
 import sys
-import tempfile
 import warnings
 from pathlib import Path
 
 import numpy as np
 
+from freehorizon import _files as files
 from freehorizon.fingerprint import Unfingerprintable, fingerprint
 from freehorizon.horizon.result import HorizonRow
 from freehorizon.horizon.rule import Rule
@@ -57,6 +55,7 @@ from freehorizon.ilqr import Options
 FORMAT = 2  # the layout of sweep.json this module reads and writes
 SWEEP = "sweep.json"
 LOCK = "sweep.lock"
+ARGUMENT = "checkpoint_dir"  # the argument every error of a checkpoint names
 _ROW_FIELDS = frozenset(f.name for f in dataclasses.fields(HorizonRow))
 
 
@@ -76,7 +75,7 @@ def _digest(array) -> str | None:
     return None if array is None else hashlib.sha256(np.ascontiguousarray(array, dtype=np.float64)).hexdigest()
 
 
-def _versions() -> dict:
+def versions() -> dict:
     """The software whose numerics a stored row depends on."""
     out = {"python": sys.version.split()[0]}
     for dist in ("numpy", "jax", "jaxlib", "mujoco"):
@@ -107,7 +106,7 @@ def sweep_settings(system, rule: Rule, T_max: int, *, stop_at_hit: bool, options
     settings = dict(
         rule=rule.key(), starts=starts_key, T_max=T_max, stop_at_hit=stop_at_hit, M=system.M,
         beta=system.beta, options=repr(options), name=system.name, system=system_key, us_init=_digest(us_init),
-        versions=_versions(),
+        versions=versions(),
     )
     if reference is not None:  # a given reference plan changes the reference start and the check
         settings["reference"] = _digest(reference.us)
@@ -128,86 +127,8 @@ def _row_checksum(d: dict) -> str:
     return hashlib.sha256(json.dumps(body, sort_keys=True, separators=(",", ":")).encode()).hexdigest()
 
 
-def _refuse_link(path: Path, argument: str = "checkpoint_dir") -> None:
-    """Refuse a symbolic link at ``path`` with a ValueError naming ``argument`` (the folder's)."""
-    if path.is_symlink():
-        raise ValueError(f"`{argument}`: {path} is a symbolic link; a stored result is never read or written "
-                         "through a link (it could point anywhere). Remove the link, or pass another folder.")
-
-def lock_folder(path: Path, argument: str, folder: Path, writer: str, kind: str, unit: str) -> int:
-    """An exclusive ``flock`` on the lock file ``path`` (pid written into it), held until
-    :func:`unlock_folder`; a second process is refused at once with a ValueError naming
-    ``argument`` (``checkpoint_dir``, ``out``), the holder's pid and what to do."""
-    _refuse_link(path, argument)
-    try:
-        fd = os.open(path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            _refuse_link(path, argument)
-        raise ValueError(f"`{argument}` {folder}: cannot open the lock file {path} ({exc}); pass a "
-                         "folder this process can write.") from exc
-    try:
-        fcntl.flock(fd, fcntl.LOCK_EX | fcntl.LOCK_NB)
-    except OSError as exc:
-        holder = os.pread(fd, 64, 0).decode(errors="replace").strip() or "another process"
-        os.close(fd)
-        if exc.errno in (errno.EWOULDBLOCK, errno.EAGAIN, errno.EACCES):
-            raise ValueError(
-                f"`{argument}` {folder} is in use by another {writer} (process {holder} holds {path}). "
-                f"Two processes must not write one {kind}: wait for that {writer} to finish (then rerun to "
-                f"resume from its {unit}), or pass another `{argument}`."
-            ) from exc
-        raise
-    os.ftruncate(fd, 0)
-    os.pwrite(fd, str(os.getpid()).encode(), 0)
-    return fd
-
-
-def unlock_folder(fd: int) -> None:
-    """Release a :func:`lock_folder` lock (the lock file stays: it holds no data)."""
-    fcntl.flock(fd, fcntl.LOCK_UN)
-    os.close(fd)
-
-
-
-def _read(path: Path, argument: str = "checkpoint_dir") -> bytes:
-    """The bytes of ``path``, refusing a symbolic link (O_NOFOLLOW) with an error naming ``argument``."""
-    _refuse_link(path, argument)
-    try:
-        fd = os.open(path, os.O_RDONLY | os.O_NOFOLLOW | os.O_CLOEXEC)
-    except OSError as exc:
-        if exc.errno == errno.ELOOP:
-            _refuse_link(path, argument)
-        raise
-    with os.fdopen(fd, "rb") as fh:
-        return fh.read()
-
-
-def _fsync_folder(folder: Path) -> None:
-    fd = os.open(folder, os.O_RDONLY | os.O_DIRECTORY)
-    try:
-        os.fsync(fd)
-    finally:
-        os.close(fd)
-
-
-def _atomic_write(path: Path, data: bytes, argument: str = "checkpoint_dir") -> None:
-    """Write ``data`` to a new temporary file in the folder and rename it over ``path``: a killed
-    write never leaves half a file, and a link planted at ``path`` is refused (naming
-    ``argument``), never followed."""
-    _refuse_link(path, argument)
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        if os.path.lexists(tmp):
-            os.unlink(tmp)
-        raise
-    _fsync_folder(path.parent)
+def _read(path: Path) -> bytes:
+    return files.read(path, ARGUMENT)
 
 
 class _Checkpoint:
@@ -219,41 +140,27 @@ class _Checkpoint:
     """
 
     def __init__(self, folder, settings: dict, *, rule: Rule, m: int):
-        self.folder = Path(folder)
-        if self.folder.exists() and not self.folder.is_dir():
-            raise ValueError(f"`checkpoint_dir` {self.folder} is a file, not a folder; pass a folder (it is created "
-                             "when missing).")
-        self.folder.mkdir(parents=True, exist_ok=True)
+        self.folder = files.make_folder(folder, ARGUMENT)
         self.settings, self.rule, self.m = settings, rule, m
-        self._lock_fd = self._lock()
+        self._lock = files.Lock(self.folder / LOCK, ARGUMENT, self.folder, writer="sweep", kind="checkpoint",
+                                unit="rows")
         try:
-            self._remove_temporaries()
+            files.remove_temporaries(self.folder, (f"{SWEEP}.", "us_"))
             self._rows = self._load()
         except BaseException:
             self.close()
             raise
 
-    # -- the lock
-    def _lock(self) -> int:
-        return lock_folder(self.folder / LOCK, "checkpoint_dir", self.folder, "sweep", "checkpoint", "rows")
-
     def close(self) -> None:
         """Release the lock (the lock file stays: it holds no data)."""
-        if self._lock_fd is not None:
-            unlock_folder(self._lock_fd)
-            self._lock_fd = None
+        if self._lock is not None:
+            self._lock.release()
 
     def __enter__(self) -> "_Checkpoint":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-    def _remove_temporaries(self) -> None:
-        """Temporary files of a killed writer (never renamed): safe to remove under the lock."""
-        for p in self.folder.glob(".*.tmp"):
-            if p.name.startswith((f".{SWEEP}.", ".us_")):
-                p.unlink(missing_ok=True)
 
     # -- reading
     def _corrupt(self, why: str) -> ValueError:
@@ -265,7 +172,7 @@ class _Checkpoint:
 
     def _load(self) -> list[dict]:
         path = self.folder / SWEEP
-        _refuse_link(path)
+        files.refuse_link(path, ARGUMENT)
         if not path.exists():
             return []
         try:
@@ -331,13 +238,14 @@ class _Checkpoint:
         T, name = d["T"], f"us_{d['T']}.npy"
         path = self.folder / name
         try:
-            data = _read(path)
+            data = files.read_verified(path, ARGUMENT, d.get("us_sha256"))
         except FileNotFoundError:
             raise BadRow(i, f"needs {name}, which is missing") from None
+        except files.Unverified:
+            raise BadRow(i, f"needs {name}, whose bytes do not match the row's hash (edited, truncated or replaced)") \
+                from None
         except (OSError, ValueError) as exc:
             raise BadRow(i, f"needs {name}, which cannot be read ({exc})") from None
-        if hashlib.sha256(data).hexdigest() != d.get("us_sha256"):
-            raise BadRow(i, f"needs {name}, whose bytes do not match the row's hash (edited, truncated or replaced)")
         try:
             us = np.load(io.BytesIO(data), allow_pickle=False)
         except Exception as exc:  # noqa: BLE001 - any unreadable file is a bad row
@@ -362,15 +270,15 @@ class _Checkpoint:
         buffer = io.BytesIO()
         np.save(buffer, np.ascontiguousarray(us, dtype=np.float64), allow_pickle=False)
         data = buffer.getvalue()
-        _atomic_write(self.folder / f"us_{row.T}.npy", data)
-        d = dict(row.as_dict(), us_sha256=hashlib.sha256(data).hexdigest())
+        files.write(self.folder / f"us_{row.T}.npy", data, ARGUMENT)
+        d = dict(row.as_dict(), us_sha256=files.sha256(data))
         d["checksum"] = _row_checksum(d)
         self._rows.append(d)
         self._write()
 
     def _write(self) -> None:
         blob = json.dumps({"format": FORMAT, "settings": self.settings, "rows": self._rows}, indent=1).encode()
-        _atomic_write(self.folder / SWEEP, blob)
+        files.write(self.folder / SWEEP, blob, ARGUMENT)
 
 
 def stored_controls(folder, T: int, m: int) -> np.ndarray:
@@ -388,7 +296,7 @@ def stored_controls(folder, T: int, m: int) -> np.ndarray:
         raise ValueError(f"`checkpoint_dir` {folder}: no stored horizon {T} can be read ({exc!r}); rerun the sweep "
                          "that writes it.") from exc
     reader = _Checkpoint.__new__(_Checkpoint)
-    reader.folder, reader.m, reader._rows, reader._lock_fd = folder, m, rows, None
+    reader.folder, reader.m, reader._rows, reader._lock = folder, m, rows, None
     d = rows[i]
     if not isinstance(d.get("checksum"), str) or d["checksum"] != _row_checksum(d):
         raise ValueError(f"`checkpoint_dir` {folder}: the row of horizon {T} fails its checksum; rerun the sweep.")
