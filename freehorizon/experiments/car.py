@@ -26,6 +26,7 @@ import numpy as np
 from freehorizon._checks import as_vector, check_int
 from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
 from freehorizon.ilqr import Options, Solution
+from freehorizon.problem import Problem
 from freehorizon.progress import Progress, ProgressEvent, report
 from freehorizon.systems.car import car
 
@@ -49,6 +50,7 @@ class CarExperiment:
     seconds: dict
     x0: np.ndarray | None = None  # the start, when not a case's
     grid_to: int | None = None  # the grid sweep's last horizon asked for
+    limits: dict = dataclasses.field(default_factory=dict)  # the given actuator limits (accel_max, steer_max)
 
     @property
     def label(self) -> str:
@@ -78,11 +80,87 @@ class CarExperiment:
             "grid_to": self.grid_to,
             "per_T_grid": self.grid.table,
             "seconds": self.seconds,
+            **({"limits": {**self.limits, "max_abs_u": self.peak_inputs()}} if self.limits else {}),
         }
+
+    def peak_inputs(self) -> list[float] | None:
+        """The plan's max |a|, max |delta| at T* (None without a plan)."""
+        sol = self.exact.solution
+        return None if sol is None else [float(v) for v in abs(sol.us).max(axis=0)]
+
+    def summary(self) -> str:
+        """The lines ``freehorizon solve car`` prints."""
+        e, lines = self.exact, []
+        if self.limits:
+            peak = self.peak_inputs()
+            lines.append(f"  limits            {', '.join(f'{k} = {v:g}' for k, v in self.limits.items())}"
+                         + ("" if peak is None else f"; the plan's max |a| {peak[0]:.4g}, max |delta| {peak[1]:.4g}"))
+        return "\n".join([
+            f"car {self.label}: {e.status.message}",
+            *lines,
+            f"  T* (1-step)       {e.T_star}",
+            f"  T* (10-step grid) {self.T_star_grid}  (grid sweep to T = {self.grid_to})",
+            f"  J^M               {e.J_M}",
+            f"  phi(x_T*)         {e.phi_T_star}",
+            f"  J reference       {self.reference.total_cost}  (T = {self.reference.T}, no terminal cost)",
+            f"  check             {e.check.message}",
+            f"  seconds           {self.seconds['total_with_compile']:.1f} (compilation included)",
+        ])
+
+
+@dataclasses.dataclass(frozen=True)
+class CarSettings:
+    """The checked arguments of :func:`run` (made by :func:`settings`), the car problem built once."""
+    problem: Problem
+    case: int | None  # None when ``x0`` gave the start
+    x0: np.ndarray | None
+    T_max: int
+    grid_step: int
+    grid_to: int | None
+    reference_T: int
+    limits: dict  # the given actuator limits, {"accel_max": A, "steer_max": D} (each when given)
+
+    @property
+    def name(self) -> str:
+        """``car-case1[-accel<A>][-steer<D>]``, or ``car-x0_6_-6_1.05_10[...]`` for a given start."""
+        if self.x0 is None:
+            return self.problem.name
+        return "car-x0_" + "_".join(f"{v:g}" for v in self.x0) + self.problem.name[len("car"):]
+
+
+def settings(
+    case: int = 1,
+    *,
+    x0=None,
+    T_max: int = 150,
+    grid_step: int = 10,
+    grid_to: int | None = None,
+    reference_T: int = 500,
+    accel_max: float | None = None,
+    steer_max: float | None = None,
+) -> CarSettings:
+    """Check :func:`run`'s arguments (each error names its argument) and build the car problem."""
+    if x0 is not None:
+        x0 = as_vector(x0, "x0", size=4)
+        if not np.all(np.isfinite(x0)):
+            raise ValueError(f"`x0` must be finite (p_x, p_y, theta, v); got {x0.tolist()}")
+    problem = car(case, x0=x0, accel_max=accel_max, steer_max=steer_max)
+    check_int(grid_step, "grid_step", min=1)
+    check_int(T_max, "T_max")
+    if T_max < grid_step:
+        raise ValueError(f"`T_max` must be >= {grid_step} (the grid sweep's step, its first horizon); got {T_max}")
+    if grid_to is not None:
+        check_int(grid_to, "grid_to")
+        if not grid_step <= grid_to <= T_max:
+            raise ValueError(f"`grid_to` must lie in [{grid_step} (the grid step), `T_max` = {T_max}] (the grid "
+                             f"sweep stays within the search); got {grid_to}")
+    check_int(reference_T, "reference_T", min=1)
+    limits = {k: float(v) for k, v in (("accel_max", accel_max), ("steer_max", steer_max)) if v is not None}
+    return CarSettings(problem, None if x0 is not None else case, x0, T_max, grid_step, grid_to, reference_T, limits)
 
 
 def run(
-    case: int = 1,
+    case: int | CarSettings = 1,
     *,
     x0=None,
     T_max: int = 150,
@@ -106,33 +184,25 @@ def run(
     stored horizons and returns the identical result (the reference is solved again,
     deterministically; another ``T_max`` or ``grid_to`` extends or cuts the replayed sweeps).
     ``T_max`` must reach the grid's first horizon, ``grid_step``; the arguments are checked
-    before anything is solved. ``accel_max``, ``steer_max``: the actuator limits of
-    :func:`~freehorizon.systems.car.car` (None: unbounded).
+    before anything is solved (:func:`settings`; ``case`` may be the :class:`CarSettings` it
+    returned, and then the other problem arguments are not given). ``accel_max``, ``steer_max``:
+    the actuator limits of :func:`~freehorizon.systems.car.car` (None: unbounded).
     """
-    if x0 is not None:
-        x0 = as_vector(x0, "x0", size=4)
-        if not np.all(np.isfinite(x0)):
-            raise ValueError(f"`x0` must be finite (p_x, p_y, theta, v); got {x0.tolist()}")
-    problem = car(case, x0=x0, accel_max=accel_max, steer_max=steer_max)
-    check_int(grid_step, "grid_step", min=1)
-    check_int(T_max, "T_max", min=grid_step)
-    if grid_to is not None:
-        check_int(grid_to, "grid_to", min=grid_step)
-        if grid_to > T_max:
-            raise ValueError(f"`grid_to` must be <= `T_max` = {T_max} (the grid sweep stays within the search); "
-                             f"got {grid_to}")
-    check_int(reference_T, "reference_T", min=1)
+    s = case if isinstance(case, CarSettings) else settings(
+        case, x0=x0, T_max=T_max, grid_step=grid_step, grid_to=grid_to, reference_T=reference_T,
+        accel_max=accel_max, steer_max=steer_max)
+    problem, T_max, grid_step = s.problem, s.T_max, s.grid_step
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     t0 = time.perf_counter()
-    report(progress, "reference", 0, 1, f"T = {reference_T}, phi = 0")
-    reference = reference_solve(problem, reference_T, options=options)
+    report(progress, "reference", 0, 1, f"T = {s.reference_T}, phi = 0")
+    reference = reference_solve(problem, s.reference_T, options=options)
     report(progress, "reference", 1, 1, f"J = {reference.total_cost:.6g}")
     t1 = time.perf_counter()
     # The searches share the reference: the rule's reference start and the check use it.
     exact = first_hitting_time(problem, T_max, reference=reference, options=options,
                                checkpoint_dir=None if folder is None else folder / "exact", progress=progress)
     t2 = time.perf_counter()
-    last = default_grid_to(exact.T_star, T_max, grid_step) if grid_to is None else grid_to
+    last = default_grid_to(exact.T_star, T_max, grid_step) if s.grid_to is None else s.grid_to
     report(progress, GRID_STAGE, 0, last // grid_step, f"T = {grid_step}, {2 * grid_step}, ... <= {last}")
     grid = first_hitting_time(problem, last, rule=Rule(grid_step=grid_step), stop_at_hit=False,
                               reference=reference, options=options,
@@ -140,14 +210,16 @@ def run(
                               progress=None if progress is None else _as_stage(progress, GRID_STAGE))
     t3 = time.perf_counter()
     return CarExperiment(
-        case=None if x0 is not None else case,
+        case=s.case,
         exact=exact,
         grid=grid,
         T_star_grid=grid.T_star,
         reference=reference,
-        seconds={"reference": t1 - t0, "exact_search": t2 - t1, "grid_sweep": t3 - t2},
-        x0=x0,
+        seconds={"reference": t1 - t0, "exact_search": t2 - t1, "grid_sweep": t3 - t2,
+                 "total_with_compile": time.perf_counter() - t0},
+        x0=s.x0,
         grid_to=last,
+        limits=s.limits,
     )
 
 
