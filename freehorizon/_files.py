@@ -168,6 +168,20 @@ class Lock:
     def __init__(self, path: Path, argument: str, folder: Path, *, writer: str, kind: str, unit: str):
         self.path = Path(path)
         refuse_link(self.path, argument)
+        while True:  # a holder that removes the lock file as it releases it: lock the file at the path
+            fd = self._take(argument, folder, writer, kind, unit)
+            try:
+                same = os.stat(self.path, follow_symlinks=False).st_ino == os.fstat(fd).st_ino
+            except FileNotFoundError:
+                same = False
+            if same:
+                break
+            os.close(fd)
+        os.ftruncate(fd, 0)
+        os.pwrite(fd, str(os.getpid()).encode(), 0)
+        self._fd: int | None = fd
+
+    def _take(self, argument: str, folder: Path, writer: str, kind: str, unit: str) -> int:
         try:
             fd = os.open(self.path, os.O_RDWR | os.O_CREAT | os.O_NOFOLLOW | os.O_CLOEXEC, 0o644)
         except OSError as exc:
@@ -187,17 +201,19 @@ class Lock:
                     f"resume from its {unit}), or pass another `{argument}`."
                 ) from None
             raise
-        os.ftruncate(fd, 0)
-        os.pwrite(fd, str(os.getpid()).encode(), 0)
-        self._fd: int | None = fd
+        return fd
 
     @property
     def held(self) -> bool:
         return self._fd is not None
 
-    def release(self) -> None:
-        """Release the lock (the lock file stays: it holds no data); a second call does nothing."""
+    def release(self, *, remove: bool = False) -> None:
+        """Release the lock; a second call does nothing. The lock file stays (it holds no data)
+        unless ``remove``: then it is removed first, while still held (a process that opened it
+        meanwhile finds the path gone and locks the new file there instead)."""
         if self._fd is not None:
+            if remove:
+                self.path.unlink(missing_ok=True)
             fcntl.flock(self._fd, fcntl.LOCK_UN)
             os.close(self._fd)
             self._fd = None

@@ -77,10 +77,11 @@ def test_finish_writes_result_json_last_and_prints_one_object(tmp_path, capsys):
     assert json.loads((out / RESULT).read_text()) == payload and payload["xs"] == [[0.0]]
     assert sorted(p.name for p in out.iterdir()) == ["a.png", RESULT, "t.csv"]  # no markers, no temporaries
     assert oct((out / RESULT).stat().st_mode & 0o777) == oct(0o666 & ~_umask())
-    folder = open_results(out, {"case": 1})  # the same settings: replaced, the folder incomplete meanwhile
+    folder = open_results(out, {"case": 1})  # the same settings: replaced when the new run completes
     assert "holds a complete result of these settings" in capsys.readouterr().err
-    assert not (out / RESULT).exists()
-    folder.finish({"T_star": 3}, [], False, "the summary")
+    assert json.loads((out / RESULT).read_text()) == payload  # the old result stays meanwhile
+    folder.finish({"T_star": 4}, [], False, "the summary")
+    assert json.loads((out / RESULT).read_text())["T_star"] == 4
     assert capsys.readouterr().out.splitlines() == ["the summary", f"wrote {out}"]
 
 

@@ -22,10 +22,11 @@ the index gains the chunk's entry (its rows and the sha256 of the file's bytes) 
 a killed write leaves the old file or the new one, never half of one. At a resume each stored
 chunk is read back and checked (its bytes' hash, ``np.load(allow_pickle=False)``, the key,
 dtypes and shapes, its starts equal to the chunk's rows bit for bit); a chunk that fails is
-solved again (a :class:`BatchStoreWarning` names the file and why). A chunk file the index
-does not list yet (the run was killed between the two renames) is adopted when it passes the
-same checks. So a killed run loses at most the chunks in flight, and the assembled map is the
-one an uninterrupted run gives (each chunk's numbers depend on the chunk alone).
+solved again (a :class:`BatchStoreWarning` names the file and why). The store trusts only what
+it indexed: a chunk file the index does not list (a run killed between the two renames, or a
+file put there by hand) is never read; a warning names it and the chunk is solved again and
+written over it. So a killed run loses at most the chunks in flight, and the assembled map is
+the one an uninterrupted run gives (each chunk's numbers depend on the chunk alone).
 
 **One writer.** ``batch.lock`` is held (``fcntl.flock``) from opening to closing; a second
 process on the folder is refused at once. Results come back to the process that opened the
@@ -184,27 +185,29 @@ class ChunkStore:
 
     # -- chunks
     def stored(self, i: int) -> BatchResult | None:
-        """Chunk i's result when it is stored and passes every check (else None, warning why)."""
+        """Chunk i's result when the index lists it and it passes every check (else None, warning why).
+
+        A chunk file the index does not list is never read: nothing vouches for its bytes (a run
+        killed between the two renames leaves one, and so does an edit), so it is solved again.
+        """
         entry = self._entries.get(i)
         path = self.folder / chunk_name(i)
-        if entry is None and not path.exists():
+        if entry is None:
+            if path.exists() or path.is_symlink():
+                return self._bad(i, "is not listed in the index (nothing vouches for its bytes)")
             return None
         try:
-            data = files.read(path, ARGUMENT)
+            data = files.read_verified(path, ARGUMENT, entry.get("sha256"))
         except FileNotFoundError:
             return self._bad(i, "is listed in the index but missing")
+        except files.Unverified:
+            return self._bad(i, "has bytes that do not match the index's hash (edited, truncated or replaced)")
         except (OSError, ValueError) as exc:
             return self._bad(i, f"cannot be read ({exc})")
-        digest = files.sha256(data)
-        if entry is not None and entry.get("sha256") != digest:
-            return self._bad(i, "has bytes that do not match the index's hash (edited, truncated or replaced)")
         try:
-            result = self._decode(i, data)
+            return self._decode(i, data)
         except Exception as exc:  # noqa: BLE001 - any unreadable file is a bad chunk
             return self._bad(i, f"fails its checks ({exc})")
-        if entry is None:  # written, but the run was killed before the index listed it
-            self._record(i, digest)
-        return result
 
     def _bad(self, i: int, reason: str) -> None:
         warnings.warn(f"`out` {self.folder}: {self.folder / chunk_name(i)} {reason}; that chunk is solved again.",
@@ -245,7 +248,7 @@ class ChunkStore:
         files.write(self.folder / chunk_name(i), data, ARGUMENT)
         self._record(i, files.sha256(data))
 
-    def _record(self, i: int, digest: str) -> None:
+    def _record(self, i: int, digest: str) -> None:  # the index lists chunk i from now on
         start, stop = self.bounds[i]
         self._entries[i] = {"file": chunk_name(i), "start": start, "stop": stop, "sha256": digest}
         self._write_index()

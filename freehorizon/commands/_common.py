@@ -4,17 +4,23 @@
   stderr, one bar per ``event.stage`` (total and info from the event), so ``--json`` keeps stdout
   to exactly one JSON object; under ``--json`` the bars are transient (erased when done).
 - :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`.
-  The rule for a results folder: every file is written through a temporary name in the folder
-  and renamed; ``result.json`` (the payload with the command's ``settings`` and its ``files``
-  list) is written last and marks the folder complete; ``.started.json`` (the settings) is
-  written first and removed at the end. A folder holding a complete result or an unfinished run
-  of other settings is refused (the message names ``--out`` and ``--force``); ``--force``
-  removes the markers and the command's checkpoints first. A rerun with the same settings is
-  not refused: a complete result is replaced by the new run (a note on stderr says so; the
-  checkpointed commands replay their stored horizons, so it costs little), an unfinished one
-  resumes from its checkpoints. ``finish`` prints the payload as one JSON line or the summary.
-- :func:`check_arg` raises the ValueError for a bad flag, so every command checks its flags
-  and its ``--out`` before it computes anything.
+  The rule for a results folder: one process writes it, holding ``.lock`` (its pid inside;
+  :class:`freehorizon._files.Lock`) from :func:`open_results` to :meth:`ResultsFolder.finish`;
+  a second process on the folder is refused at once with one line naming that pid, and a killed
+  holder's lock is taken over. Every file is written through a temporary name in the folder and
+  renamed; ``result.json`` (the payload with the command's ``settings`` and its ``files`` list)
+  is written last and marks the folder complete; ``.started.json`` (the settings) is written
+  first and removed at the end. A folder holding a complete result or an unfinished run of other
+  settings is refused (the message names ``--out`` and ``--force``); ``--force`` removes the
+  markers and the command's checkpoints first, but never a checkpoint a live process holds. A
+  rerun with the same settings is not refused: a complete result stays until the new run
+  replaces it (a note on stderr says so; the checkpointed commands replay their stored horizons,
+  so it costs little), an unfinished one resumes from its checkpoints. ``finish`` prints the
+  payload as one JSON line or the summary.
+- :func:`check_arg` raises the ValueError for a bad flag the library does not check (how flags
+  combine); :func:`flags_named` turns a library's check of an argument into an error naming the
+  flag, so every command checks its flags and its ``--out`` before it computes anything, each
+  rule in one place.
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
 - :func:`parse_x0` parses ``--x0`` ("6,-6,1.05,10"): exactly the state's entries, each finite.
@@ -44,6 +50,7 @@ T = TypeVar("T")
 RESULT = "result.json"  # written last: the folder is complete
 STARTED = ".started.json"  # written first: a run of these settings works here
 STAGING_PREFIX = ".staging-"
+LOCK = ".lock"  # held by the one process that writes the folder (its pid inside)
 OUT = "--out"  # the flag every error about a results folder names
 PROBE_NAME_CHARS = 96  # the probe file's name is longer than any file a command writes
 
@@ -106,9 +113,17 @@ class ResultsFolder:
     payload with the command's ``settings``) last: its presence marks the folder complete.
     """
 
-    def __init__(self, path: Path, settings: dict):
+    def __init__(self, path: Path, settings: dict, lock: files.Lock | None = None):
         self.path = Path(path)
         self.settings = settings
+        self.lock = lock  # held from open_results until finish
+
+    def release(self) -> None:
+        """Give the folder up without a result (a run stopped early); :meth:`finish` does it too."""
+        if self.lock is not None:
+            self.lock.release(remove=True)
+            _HELD.pop(self.path.resolve(), None)
+            self.lock = None
 
     def write_text(self, name: str, text: str) -> Path:
         """Write ``text`` to ``<folder>/<name>`` atomically; returns the path (for the ``files`` list)."""
@@ -152,6 +167,7 @@ class ResultsFolder:
         payload["files"] = [str(f) for f in files] + [str(self.path / RESULT)]
         _atomic_write(self.path / RESULT, json.dumps(payload, indent=2).encode())
         _remove(self.path / STARTED)
+        self.release()
         if json_out:
             typer.echo(json.dumps({k: v for k, v in payload.items() if k not in stdout_omits}))
         else:
@@ -165,11 +181,13 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
     """Check ``--out`` before any work and claim it for a run with ``settings``.
 
     Refused (ValueError naming ``--out``): a path that is a file, that cannot be created or
-    written (no permission, a name too long), or a folder holding a complete result
-    (``result.json``) or an unfinished run (``.started.json``) of other settings, unless
-    ``force``: then those markers and the ``checkpoints`` subfolders are removed first. The
-    same settings rerun: a complete result is replaced (a note on stderr), an unfinished run
-    resumes from its ``checkpoints``. ``may_differ``: settings whose change (or absence on either
+    written (no permission, a name too long), a folder another live process holds (its pid
+    named), or a folder holding a complete result (``result.json``) or an unfinished run
+    (``.started.json``) of other settings, unless ``force``: then those markers and the
+    ``checkpoints`` subfolders are removed first (refused while a live process holds a lock in
+    one). The same settings rerun: a complete result stays until :meth:`ResultsFolder.finish`
+    replaces it (a note on stderr), an unfinished run resumes from its ``checkpoints``. The
+    folder is held (``.lock``) until ``finish`` or :meth:`ResultsFolder.release`. ``may_differ``: settings whose change (or absence on either
     side) is a rerun of the same settings, because the checkpoints handle it (``t_max``: the stored
     horizons are replayed, the sweep extended). ``settings`` must be JSON values (the command's flags).
     """
@@ -185,6 +203,41 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
     except OSError as exc:
         raise ValueError(f"`--out` {path} cannot be written ({exc.strerror or type(exc).__name__}); "
                          "pass a writable folder with a shorter path.") from None
+    lock = _lock(path)
+    try:
+        replace = _check_markers(path, settings, force, may_differ)
+        if force:
+            for name in checkpoints:
+                _remove_unless_held(path / name)
+        for stale in path.glob(STAGING_PREFIX + "*"):  # a killed run's: this process holds the folder
+            shutil.rmtree(stale, ignore_errors=True)
+        if replace:  # a result of other settings: it goes now (one of these settings stays until replaced)
+            _remove(path / RESULT)
+        _atomic_write(path / STARTED, json.dumps({"settings": settings}).encode())
+    except BaseException:
+        lock.release()
+        _HELD.pop(path.resolve(), None)
+        raise
+    return ResultsFolder(path, settings, lock)
+
+
+# The folders this process holds: a second open_results in the process (a command run after one
+# that stopped without finishing, as in tests) takes the folder over; other processes are refused.
+_HELD: dict[Path, files.Lock] = {}
+
+
+def _lock(path: Path) -> files.Lock:
+    held = _HELD.pop(path.resolve(), None)
+    if held is not None:
+        held.release()
+    lock = files.Lock(path / LOCK, OUT, path, writer="command", kind="results folder", unit="checkpoints")
+    _HELD[path.resolve()] = lock
+    return lock
+
+
+def _check_markers(path: Path, settings: dict, force: bool, may_differ: Sequence[str]) -> bool:
+    """Refuse a folder of other settings unless ``force``; True when its ``result.json`` must go."""
+    replace = False
     for marker, what in ((RESULT, "a complete result"), (STARTED, "an unfinished run")):
         stored = _stored_settings(path / marker)
         if stored is None:
@@ -197,16 +250,22 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
                                  for k in sorted(set(stored) | set(settings)) if stored.get(k) != settings.get(k)))
             raise ValueError(f"`--out` {path} holds {what} of other settings ({changed}); pass another "
                              "`--out`, or `--force` to replace it.")
-        if stored == settings and marker == RESULT and not force:
-            typer.echo(f"note: `--out` {path} holds a complete result of these settings; it is replaced.", err=True)
-    if force:
-        for name in checkpoints:
-            shutil.rmtree(path / name, ignore_errors=True)
-    for stale in path.glob(STAGING_PREFIX + "*"):
-        shutil.rmtree(stale, ignore_errors=True)
-    _remove(path / RESULT)
-    _atomic_write(path / STARTED, json.dumps({"settings": settings}).encode())
-    return ResultsFolder(path, settings)
+        if marker == RESULT:
+            replace = stored != settings
+            if not replace and not force:
+                typer.echo(f"note: `--out` {path} holds a complete result of these settings; it is replaced when "
+                           "this run completes.", err=True)
+    return replace
+
+
+def _remove_unless_held(folder: Path) -> None:
+    """Remove ``folder`` (``--force``), refused while a live process holds a lock file in it."""
+    for lock_file in sorted(folder.rglob("*.lock")) if folder.is_dir() else ():
+        pid = files.holder(lock_file)
+        if pid is not None:
+            raise ValueError(f"`--force` would remove {folder}, which process {pid} is writing (it holds "
+                             f"{lock_file}); wait for it to finish, or pass another `--out`.")
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def _stored_settings(marker: Path) -> dict | None:
@@ -225,6 +284,19 @@ def _remove(path: Path) -> None:
         path.unlink()
     except FileNotFoundError:
         pass
+
+
+@contextlib.contextmanager
+def flags_named(flags: dict[str, str]) -> Iterator[None]:
+    """Re-raise a library's ValueError naming the command's flag (``--t-max``) where it names the
+    argument (``T_max``): the library checks the arguments, the message points at the flag."""
+    try:
+        yield
+    except ValueError as exc:
+        text = str(exc)
+        for argument, flag in flags.items():
+            text = text.replace(f"`{argument}`", f"`{flag}`")
+        raise ValueError(text) from None
 
 
 def check_arg(ok: bool, flag: str, rule: str, value: object) -> None:
