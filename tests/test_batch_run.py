@@ -142,6 +142,24 @@ def test_a_damaged_chunk_is_solved_again_and_a_second_writer_is_refused(tmp_path
         _same_map(first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out), chunked)
 
 
+def test_a_chunk_the_index_does_not_list_is_never_adopted(tmp_path, chunked):
+    out = tmp_path / "map"
+    first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out)
+    path = out / chunk_name(1)
+    with np.load(path, allow_pickle=False) as z:
+        arrays = {name: z[name] for name in z.files}
+    arrays["T_star"] = arrays["T_star"] + 1  # a forged chunk: right key, starts, dtypes and shapes
+    arrays["J_M"] = arrays["J_M"] / 2
+    np.savez(path, **arrays)
+    index = json.loads((out / INDEX).read_text())
+    del index["chunks"]["1"]  # ... and no index entry to check its bytes against
+    (out / INDEX).write_text(json.dumps(index))
+    with pytest.warns(BatchStoreWarning, match=r"chunk_000001\.npz is not listed in the index"):
+        redone = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out)
+    _same_map(redone, chunked)  # solved again, not read
+    assert sorted(json.loads((out / INDEX).read_text())["chunks"]) == ["0", "1"]
+
+
 def test_plans_are_stored_and_read_back(tmp_path, chunked):
     out = tmp_path / "map"
     fresh = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, keep_plans=True)
