@@ -43,6 +43,9 @@ class WriteError(OSError, ValueError):
     prints it as ``error: <message>`` with exit code 2, as for every path it was given.
     """
 
+    def __str__(self) -> str:  # the one line, without OSError's "[Errno N]" prefix
+        return str(self.args[1]) if len(self.args) > 1 else super().__str__()
+
 
 class Unverified(ValueError):
     """A file's bytes do not match the sha256 that was stored for them."""
@@ -81,11 +84,12 @@ def _free_space(folder: Path) -> str:
         return "free space unknown"
 
 
-def _write_error(exc: OSError, path: Path, argument: str) -> WriteError:
+def write_error(exc: OSError, path: Path, argument: str) -> WriteError:
+    """``exc`` (a failed write of ``path``) as the :class:`WriteError` naming ``argument``."""
     reason = exc.strerror or type(exc).__name__
     full = exc.errno in (errno.ENOSPC, errno.EFBIG, errno.EDQUOT)
     advice = "free space on it" if full else "make it writable"
-    return WriteError(exc.errno, f"`{argument}`: cannot write {path} ({reason}; {_free_space(path.parent)}); "
+    return WriteError(exc.errno, f"`{argument}`: cannot write {path} ({reason}; {_free_space(Path(path).parent)}); "
                                  f"nothing stored before is lost: {advice} and rerun to resume, or pass another "
                                  f"`{argument}`.")
 
@@ -110,7 +114,7 @@ def write(path: Path, data: bytes, argument: str, *, mode: int | None = None) ->
     except OSError as exc:
         if isinstance(exc, WriteError):
             raise
-        raise _write_error(exc, path, argument) from None
+        raise write_error(exc, path, argument) from None
     finally:
         if tmp is not None and os.path.lexists(tmp):
             os.unlink(tmp)

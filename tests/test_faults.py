@@ -14,6 +14,7 @@ The checkpoints are read only through the public API (the HorizonResult), never 
 
 from __future__ import annotations
 
+import errno
 import os
 import signal
 import subprocess
@@ -25,6 +26,7 @@ import numpy as np
 import pytest
 
 import freehorizon as fh
+from freehorizon._files import WriteError
 from freehorizon.systems.car import car
 from freehorizon.systems.fish import fish
 
@@ -139,3 +141,67 @@ def test_car_sweep_under_the_default_rule_killed_many_times_resumes_bit_identica
 
 def test_fish_sweep_killed_at_random_rows_resumes_bit_identical(tmp_path):
     _kill_and_resume("fish", tmp_path, seed=17, kills=2)
+
+
+# ----------------------------------------------------------------------------- write errors and paths
+
+@pytest.mark.parametrize("code", [errno.ENOSPC, errno.EFBIG, errno.EACCES])
+def test_a_refused_write_is_one_error_naming_the_file_and_loses_no_row(tmp_path, monkeypatch, code):
+    system, T_max, kwargs = _car_sweep()
+    full = fh.first_hitting_time(system, T_max, **kwargs)
+    replace, renamed = os.replace, []
+
+    def refusing(src, dst, **kw):  # the file system refuses the 4th controls file (a full disk, say)
+        if str(dst).endswith(".npy"):
+            renamed.append(dst)
+            if len(renamed) == 4:
+                raise OSError(code, os.strerror(code), str(dst))
+        return replace(src, dst, **kw)
+
+    monkeypatch.setattr(os, "replace", refusing)
+    folder = tmp_path / "sweep"
+    with pytest.raises(WriteError) as caught:
+        fh.first_hitting_time(system, T_max, checkpoint_dir=folder, **kwargs)
+    message = str(caught.value)
+    assert isinstance(caught.value, OSError) and caught.value.errno == code
+    assert message.startswith("`checkpoint_dir`: cannot write ") and str(renamed[-1]) in message
+    assert os.strerror(code) in message and "MB free on its file system" in message and "\n" not in message
+    assert not list(folder.glob(".*.tmp"))  # the temporary file is gone, the stored rows intact
+    monkeypatch.setattr(os, "replace", replace)
+    _assert_identical(fh.first_hitting_time(system, T_max, checkpoint_dir=folder, **kwargs), full)
+
+
+def test_a_full_disk_on_a_rerun_keeps_the_old_result_and_is_one_line(tmp_path, monkeypatch):
+    from typer.testing import CliRunner
+
+    from freehorizon.cli import app
+
+    out = tmp_path / "car"
+    args = ["--no-cache", "solve", "car", "--case", "2", "--t-max", "10", "--json", "--out", str(out)]
+    first = CliRunner().invoke(app, args)
+    assert first.exit_code == 0, first.output
+    stored = (out / "result.json").read_bytes()
+    replace = os.replace
+
+    def full_disk(src, dst, **kw):
+        if Path(dst).name == "result.json":
+            raise OSError(errno.ENOSPC, os.strerror(errno.ENOSPC), str(dst))
+        return replace(src, dst, **kw)
+
+    monkeypatch.setattr(os, "replace", full_disk)
+    rerun = CliRunner().invoke(app, args)
+    assert rerun.exit_code == 2
+    # the rerun's note and the erased progress bar aside, one line
+    lines = [line for line in rerun.stderr.splitlines() if line.strip() and not line.startswith("note: ")]
+    assert len(lines) == 1 and lines[0].startswith("error: `--out`: cannot write ") and "result.json" in lines[0]
+    assert "No space left on device" in lines[0]
+    assert (out / "result.json").read_bytes() == stored  # the complete result is not lost
+
+
+def test_a_folder_that_cannot_be_created_names_its_argument(tmp_path):
+    from freehorizon.batch.store import ChunkStore
+
+    with pytest.raises(ValueError, match=r"^`checkpoint_dir` /proc/x cannot be created"):
+        fh.first_hitting_time(car(2), 5, rule=fh.AUTHORS_RULE, checkpoint_dir="/proc/x")
+    with pytest.raises(ValueError, match=r"^`out` /proc/x cannot be created"):
+        ChunkStore("/proc/x", {"key": "k", "keep_plans": False}, np.zeros((1, 4)), [(0, 1)])

@@ -19,6 +19,8 @@ from __future__ import annotations
 
 import dataclasses
 import enum
+import math
+import os
 from typing import Callable
 
 import numpy as np
@@ -53,6 +55,27 @@ class BatchStatus(enum.Enum):
         return HorizonStatus[self.name].message
 
 
+RESULT_ARRAYS = 5  # T_star, J_M, phi_T_star, status, iterations: one 8-byte number each per start
+
+
+def memory_bytes() -> int:
+    """This machine's physical memory in bytes."""
+    return os.sysconf("SC_PAGE_SIZE") * os.sysconf("SC_PHYS_PAGES")
+
+
+def check_grid_size(shape: tuple[int, ...], state_dim: int, name: str = "values") -> None:
+    """Refuse (a ValueError naming ``name``) a grid whose starts [prod(shape), n] and result
+    arrays alone, 8 bytes a number, would exceed this machine's memory: checked before anything
+    of that size is allocated, so a mistyped size is one error, not a MemoryError."""
+    starts = math.prod(int(k) for k in shape)
+    need = starts * (state_dim + RESULT_ARRAYS) * 8
+    have = memory_bytes()
+    if need > have:
+        raise ValueError(f"`{name}`: a grid of {' x '.join(str(int(k)) for k in shape)} = {starts:.3g} starts needs "
+                         f"{need / 1e9:.3g} GB for its arrays alone, more than this machine's {have / 1e9:.3g} GB of "
+                         "memory; use fewer points per axis.")
+
+
 @dataclasses.dataclass(frozen=True)
 class GridSpec:
     """A regular grid of starts: ``axes[j]`` (its state index ``dims[j]``) varies over ``values[j]``;
@@ -72,6 +95,7 @@ class GridSpec:
             if v.ndim != 1 or v.size < 2 or not np.all(np.diff(v) > 0):
                 raise ValueError(f"`values[{j}]` must be a strictly increasing vector of >= 2 points.")
         object.__setattr__(self, "base", np.asarray(self.base, dtype=np.float64))
+        check_grid_size(self.shape, self.base.size)
 
     @property
     def shape(self) -> tuple[int, ...]:

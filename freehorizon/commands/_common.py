@@ -140,11 +140,18 @@ class ResultsFolder:
         """A temporary folder inside the results folder for writers that take a folder or a path
         (the plots); on exit, each file in it is renamed into the results folder (a killed run
         leaves only the hidden ``.staging-*`` folder, which the next run removes)."""
-        staging = Path(tempfile.mkdtemp(dir=self.path, prefix=STAGING_PREFIX))
+        try:
+            staging = Path(tempfile.mkdtemp(dir=self.path, prefix=STAGING_PREFIX))
+        except OSError as exc:
+            raise files.write_error(exc, self.path / STAGING_PREFIX, OUT) from None
         try:
             yield staging
             for item in sorted(staging.iterdir()):
                 os.replace(item, self.path / item.name)
+        except OSError as exc:  # a figure the disk refused: one line naming the file
+            if isinstance(exc, files.WriteError):
+                raise
+            raise files.write_error(exc, Path(exc.filename or staging), OUT) from None
         finally:
             shutil.rmtree(staging, ignore_errors=True)
 

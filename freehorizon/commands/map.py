@@ -35,6 +35,7 @@ import typer
 
 from freehorizon.batch import GridSpec, first_hitting_times
 from freehorizon.batch.executors import open_executor, parse_cluster
+from freehorizon.batch.result import check_grid_size
 from freehorizon.batch.run import CHUNK_SIZE
 from freehorizon.commands._common import AsJson, Force, check_arg, open_results, rich_progress
 from freehorizon.report.plots import maps as map_plots
@@ -82,6 +83,7 @@ def _run_map(label: str, factory, goal, ranges: dict[str, tuple[float, float]], 
     and ``goal[:2]`` marks the target in the figures.
     """
     workers = _check_common(grid, beta, t_max, chunk_size, cluster, scheduler)
+    check_grid_size((grid, grid), len(ranges) + len(fixed), "--grid")  # before the axes are allocated
     (a, b), names = ranges.values(), tuple(name for name, _ in axes)  # the npz's axis_<name> keys
     spec = GridSpec((0, 1), (np.linspace(*a, grid), np.linspace(*b, grid)), np.array([a[0], b[0], *fixed.values()]),
                     names=tuple(f"{name} ({unit})" for name, unit in axes))
