@@ -14,9 +14,6 @@ from __future__ import annotations
 import json
 import os
 import signal
-import subprocess
-import sys
-import textwrap
 import warnings
 
 import numpy as np
@@ -83,31 +80,7 @@ def test_chunked_equals_one_chunk_equals_the_per_start_loop(loop, chunked):
     assert chunked.statuses[3] is BatchStatus.INVALID and chunked.T_star[3] == -1 and np.isnan(chunked.J_M[3])
 
 
-def test_a_run_stopped_after_a_chunk_resumes_and_solves_only_the_rest(tmp_path, chunked):
-    out = tmp_path / "map"
-
-    class Killed(Exception):
-        pass
-
-    def stop_after_first_chunk(event):
-        if event.data is not None:  # chunk event.data is stored
-            raise Killed
-
-    with pytest.raises(Killed):
-        first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out,
-                            progress=stop_after_first_chunk)
-    index = json.loads((out / INDEX).read_text())
-    assert sorted(index["chunks"]) == ["0"]
-    events = []
-    resumed = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, progress=events.append)
-    assert events[0].done == 2 and "1 chunks stored" in events[0].info  # chunk 0 is read, not solved
-    assert [(e.done, e.data) for e in events] == [(2, None), (3, None), (4, None), (4, 1)]  # starts 3, 4; chunk 1
-    _same_map(resumed, chunked)
-    # a complete folder is read back whole: the same map, no solve (no progress beyond the stored chunks)
-    events.clear()
-    again = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, progress=events.append)
-    _same_map(again, chunked)
-    assert [e.done for e in events] == [4]
+# A run stopped or killed after a chunk, resumed: tests/test_resume.py (the contract over every store).
 
 
 @pytest.mark.parametrize("change", ["T_max", "starts", "chunk_size", "rule", "system"])
@@ -185,35 +158,6 @@ def test_the_starts_and_arguments_are_checked():
         first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, grid=grid)
     with pytest.raises(ValueError, match="`--cluster`"):
         parse_cluster("local:0")
-
-
-_KILLED_CHILD = textwrap.dedent("""
-    import os, signal, sys
-    import numpy as np
-    from freehorizon.batch import first_hitting_times
-    from freehorizon.horizon import ZERO_ONLY, Rule
-    from freehorizon.systems.car import car
-    starts = np.array(json.loads(sys.argv[2]))
-    def die(event):
-        if event.data is not None:
-            os.kill(os.getpid(), signal.SIGKILL)  # the driver dies right after storing its first chunk
-    first_hitting_times(car(x0=starts[0]), starts, int(sys.argv[3]), rule=Rule(starts=ZERO_ONLY, system_starts=False,
-                        restart_every=0), chunk_size=2, out=sys.argv[1], progress=die)
-""").replace("import os,", "import json, os,")
-
-
-@pytest.mark.slow
-def test_a_driver_killed_by_sigkill_resumes_to_the_identical_map(tmp_path, chunked):
-    out = tmp_path / "map"
-    env = dict(os.environ, FREEHORIZON_CACHE_DIR="")
-    child = subprocess.run([sys.executable, "-c", _KILLED_CHILD, str(out), json.dumps(STARTS.tolist()), str(T_MAX)],
-                           capture_output=True, text=True, env=env, timeout=600, cwd=os.getcwd())
-    assert child.returncode == -signal.SIGKILL, child.stderr
-    assert sorted(json.loads((out / INDEX).read_text())["chunks"]) == ["0"]
-    events = []
-    resumed = first_hitting_times(_system(), STARTS, T_MAX, rule=RULE, chunk_size=2, out=out, progress=events.append)
-    assert events[0].done == 2
-    _same_map(resumed, chunked)
 
 
 @pytest.mark.slow

@@ -3,12 +3,10 @@ sweep to the result of an uninterrupted one; the fingerprint they are keyed on."
 
 import json
 import os
-import signal
 import subprocess
 import sys
 import textwrap
 import threading
-import time
 from pathlib import Path
 
 import jax.numpy as jnp
@@ -263,7 +261,8 @@ def test_a_symbolic_link_in_the_folder_is_refused_never_followed(tmp_path):
     assert outside.read_text() == "keep"
 
 
-# ----------------------------------------------------------------------------- one writer, kill -9
+# ----------------------------------------------------------------------------- one writer
+# (a killed sweep resumed: tests/test_resume.py, the contract over every store)
 
 _CHILD = textwrap.dedent("""
     import sys, time
@@ -307,39 +306,16 @@ def test_a_second_process_on_the_folder_is_refused_at_once(tmp_path):
     child = _child(tmp_path, "integrator", 0.0, "wait")
     try:
         _wait_for_row(child, 3)  # the child holds the folder, blocked after storing row 3
-        t0 = time.perf_counter()
+        # refused at once: the child waits for this test, so a waiting lock would never return
         with pytest.raises(ValueError, match=rf"`checkpoint_dir` {tmp_path} is in use by another sweep \(process "
                                              rf"{child.pid}"):
             fh.first_hitting_time(integrator(), T_MAX, rule=RULE, checkpoint_dir=tmp_path)
-        assert time.perf_counter() - t0 < 5.0
         child.stdin.write("\n")
         child.stdin.flush()
         assert child.stdout.read().split()[-1] == "done" and child.wait() == 0
     finally:
         _end(child)
     _assert_same(fh.first_hitting_time(integrator(), T_MAX, rule=RULE, checkpoint_dir=tmp_path), _fresh(integrator()))
-
-
-@pytest.mark.parametrize("system, kill_after", [("integrator", 12),
-                                                pytest.param("car", 20, marks=pytest.mark.slow)])
-def test_a_sweep_killed_by_sigkill_resumes_to_the_uninterrupted_result(tmp_path, system, kill_after):
-    problem = integrator() if system == "integrator" else car(2)
-    child = _child(tmp_path, system, 0.02, "run")
-    try:
-        _wait_for_row(child, kill_after)
-        os.kill(child.pid, signal.SIGKILL)  # wherever it is: solving the next horizon, or writing it
-        assert child.wait() == -signal.SIGKILL
-    finally:
-        _end(child)
-    stored = len(_rows(tmp_path))
-    assert kill_after <= stored < problem_T_star(problem)
-    resumed = fh.first_hitting_time(problem, T_MAX, rule=RULE, checkpoint_dir=tmp_path)
-    _assert_same(resumed, _fresh(problem))
-    assert not list(tmp_path.glob(".*.tmp"))  # a killed write's temporary file is removed at the resume
-
-
-def problem_T_star(problem) -> int:
-    return _fresh(problem).T_star
 
 
 # ----------------------------------------------------------------------------- results never lie

@@ -130,17 +130,9 @@ def _kill_and_resume(name: str, tmp_path: Path, seed: int, kills: int) -> None:
     assert events == []
 
 
-def test_car_sweep_killed_at_random_rows_resumes_bit_identical(tmp_path):
-    _kill_and_resume("car", tmp_path, seed=17, kills=2)
-
-
 @pytest.mark.slow
 def test_car_sweep_under_the_default_rule_killed_many_times_resumes_bit_identical(tmp_path):
     _kill_and_resume("car-default-rule", tmp_path, seed=1700, kills=6)
-
-
-def test_fish_sweep_killed_at_random_rows_resumes_bit_identical(tmp_path):
-    _kill_and_resume("fish", tmp_path, seed=17, kills=2)
 
 
 # ----------------------------------------------------------------------------- write errors and paths

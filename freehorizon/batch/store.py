@@ -39,7 +39,6 @@ import hashlib
 import io
 import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 
