@@ -99,7 +99,8 @@ def test_other_settings_are_refused_unless_forced(tmp_path):
         open_results(out, {"case": 2, "t_max": 150})
     assert (out / RESULT).exists() and (out / "checkpoint").exists()
     open_results(out, {"case": 1, "t_max": 200}, may_differ=("t_max",))  # a longer sweep of the same run
-    with pytest.raises(ValueError, match="unfinished run of other settings"):
+    assert (out / RESULT).exists()  # kept until the longer run completes
+    with pytest.raises(ValueError, match="complete result of other settings"):
         open_results(out, {"case": 2, "t_max": 200}, checkpoints=("checkpoint",))
     open_results(out, {"case": 2, "t_max": 200}, force=True, checkpoints=("checkpoint",))
     assert not (out / "checkpoint").exists() and not (out / RESULT).exists()

@@ -123,12 +123,13 @@ class _Stop(Exception):
      "car-case2-accel1.5-steer0.2"),
 ])
 def test_solve_car_passes_the_limits_to_the_experiment(tmp_path, monkeypatch, args, limits, folder):
-    """The flags reach ``experiments.car.run`` 1:1, the default folder is named after the problem,
-    and the folder's settings hold exactly the limits given (none for the paper's problem)."""
+    """The flags reach ``experiments.car.run`` 1:1 (as the settings the experiment checked), the
+    default folder is named after the problem, and the folder's settings hold exactly the limits
+    given (none for the paper's problem)."""
     seen = {}
 
-    def run(case, **kwargs):
-        seen.update(kwargs, case=case)
+    def run(settings, **kwargs):
+        seen.update(settings.limits, name=settings.name, problem=settings.problem)
         raise _Stop
 
     monkeypatch.chdir(tmp_path)
@@ -136,6 +137,8 @@ def test_solve_car_passes_the_limits_to_the_experiment(tmp_path, monkeypatch, ar
     r = _invoke(["solve", "car", *args])
     assert isinstance(r.exception, _Stop), r.output
     assert {k: seen.get(k) for k in ("accel_max", "steer_max")} == {"accel_max": None, "steer_max": None, **limits}
+    u_max = [limits.get("accel_max", math.inf), limits.get("steer_max", math.inf)]
+    assert seen["name"] == folder and list(seen["problem"].u_max) == u_max  # the problem run solves
     started = json.loads((tmp_path / "results" / folder / STARTED).read_text())["settings"]
     case = 2 if "--case" in args else 1
     assert started == {"command": "solve car", "case": case, "t_max": 150, **limits}
