@@ -222,7 +222,7 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
             _remove(path / RESULT)
         _atomic_write(path / STARTED, json.dumps({"settings": settings}).encode())
     except BaseException:
-        lock.release()
+        lock.release(remove=True)
         _HELD.pop(path.resolve(), None)
         raise
     return ResultsFolder(path, settings, lock)
