@@ -43,8 +43,9 @@ HOLD_CHECKPOINT = """
 
 
 def _hold(script: str, path) -> subprocess.Popen:
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
     child = subprocess.Popen([sys.executable, "-c", textwrap.dedent(script), str(path)], stdin=subprocess.PIPE,
-                             stdout=subprocess.PIPE, text=True, env={**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)})
+                             stdout=subprocess.PIPE, text=True, env=env)
     assert child.stdout.readline().strip() == "held"
     return child
 

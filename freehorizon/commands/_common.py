@@ -194,9 +194,10 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
     ``checkpoints`` subfolders are removed first (refused while a live process holds a lock in
     one). The same settings rerun: a complete result stays until :meth:`ResultsFolder.finish`
     replaces it (a note on stderr), an unfinished run resumes from its ``checkpoints``. The
-    folder is held (``.lock``) until ``finish`` or :meth:`ResultsFolder.release`. ``may_differ``: settings whose change (or absence on either
-    side) is a rerun of the same settings, because the checkpoints handle it (``t_max``: the stored
-    horizons are replayed, the sweep extended). ``settings`` must be JSON values (the command's flags).
+    folder is held (``.lock``) until ``finish`` or :meth:`ResultsFolder.release`.
+    ``may_differ``: settings whose change (or absence on either side) is a rerun of the same
+    settings, because the checkpoints handle it (``t_max``: the stored horizons are replayed, the
+    sweep extended). ``settings`` must be JSON values (the command's flags).
     """
     path = Path(out)
     settings = json.loads(json.dumps(settings))
