@@ -77,10 +77,11 @@ def test_finish_writes_result_json_last_and_prints_one_object(tmp_path, capsys):
     assert json.loads((out / RESULT).read_text()) == payload and payload["xs"] == [[0.0]]
     assert sorted(p.name for p in out.iterdir()) == ["a.png", RESULT, "t.csv"]  # no markers, no temporaries
     assert oct((out / RESULT).stat().st_mode & 0o777) == oct(0o666 & ~_umask())
-    folder = open_results(out, {"case": 1})  # the same settings: replaced, the folder incomplete meanwhile
+    folder = open_results(out, {"case": 1})  # the same settings: replaced when the new run completes
     assert "holds a complete result of these settings" in capsys.readouterr().err
-    assert not (out / RESULT).exists()
-    folder.finish({"T_star": 3}, [], False, "the summary")
+    assert json.loads((out / RESULT).read_text()) == payload  # the old result stays meanwhile
+    folder.finish({"T_star": 4}, [], False, "the summary")
+    assert json.loads((out / RESULT).read_text())["T_star"] == 4
     assert capsys.readouterr().out.splitlines() == ["the summary", f"wrote {out}"]
 
 
@@ -98,7 +99,8 @@ def test_other_settings_are_refused_unless_forced(tmp_path):
         open_results(out, {"case": 2, "t_max": 150})
     assert (out / RESULT).exists() and (out / "checkpoint").exists()
     open_results(out, {"case": 1, "t_max": 200}, may_differ=("t_max",))  # a longer sweep of the same run
-    with pytest.raises(ValueError, match="unfinished run of other settings"):
+    assert (out / RESULT).exists()  # kept until the longer run completes
+    with pytest.raises(ValueError, match="complete result of other settings"):
         open_results(out, {"case": 2, "t_max": 200}, checkpoints=("checkpoint",))
     open_results(out, {"case": 2, "t_max": 200}, force=True, checkpoints=("checkpoint",))
     assert not (out / "checkpoint").exists() and not (out / RESULT).exists()

@@ -22,10 +22,11 @@ the index gains the chunk's entry (its rows and the sha256 of the file's bytes) 
 a killed write leaves the old file or the new one, never half of one. At a resume each stored
 chunk is read back and checked (its bytes' hash, ``np.load(allow_pickle=False)``, the key,
 dtypes and shapes, its starts equal to the chunk's rows bit for bit); a chunk that fails is
-solved again (a :class:`BatchStoreWarning` names the file and why). A chunk file the index
-does not list yet (the run was killed between the two renames) is adopted when it passes the
-same checks. So a killed run loses at most the chunks in flight, and the assembled map is the
-one an uninterrupted run gives (each chunk's numbers depend on the chunk alone).
+solved again (a :class:`BatchStoreWarning` names the file and why). The store trusts only what
+it indexed: a chunk file the index does not list (a run killed between the two renames, or a
+file put there by hand) is never read; a warning names it and the chunk is solved again and
+written over it. So a killed run loses at most the chunks in flight, and the assembled map is
+the one an uninterrupted run gives (each chunk's numbers depend on the chunk alone).
 
 **One writer.** ``batch.lock`` is held (``fcntl.flock``) from opening to closing; a second
 process on the folder is refused at once. Results come back to the process that opened the
@@ -38,17 +39,18 @@ import hashlib
 import io
 import json
 import warnings
-from pathlib import Path
 
 import numpy as np
 
+from freehorizon import _files as files
 from freehorizon.batch.result import BatchResult
 from freehorizon.fingerprint import Unfingerprintable, fingerprint
-from freehorizon.horizon.checkpoint import _atomic_write, _read, _refuse_link, _versions, lock_folder, unlock_folder
+from freehorizon.horizon.checkpoint import versions
 
 FORMAT = 1  # the layout of index.json this module reads and writes
 INDEX = "index.json"
 LOCK = "batch.lock"
+ARGUMENT = "out"  # the argument every error of the store names
 ARRAYS = ("T_star", "J_M", "phi_T_star", "status", "iterations")
 DTYPES = {"T_star": np.int64, "J_M": np.float64, "phi_T_star": np.float64, "status": np.int64,
           "iterations": np.int64}
@@ -84,7 +86,7 @@ def batch_settings(system, x0s: np.ndarray, T_max: int, *, rule, options, chunk_
         name=getattr(system, "name", type(system).__name__), system=system_key, rule=rule_key, options=options_key,
         options_repr=repr(options), T_max=int(T_max), M=float(system.M), beta=float(system.beta),
         chunk_size=int(chunk_size), starts_count=int(x0s.shape[0]), state_dim=int(x0s.shape[1]),
-        starts=hashlib.sha256(x0s.tobytes()).hexdigest(), keep_plans=bool(keep_plans), versions=_versions(),
+        starts=hashlib.sha256(x0s.tobytes()).hexdigest(), keep_plans=bool(keep_plans), versions=versions(),
     )
     settings = json.loads(json.dumps(settings))
     return dict(settings, key=fingerprint(settings, name="settings"))
@@ -113,47 +115,27 @@ class ChunkStore:
     """
 
     def __init__(self, folder, settings: dict, x0s: np.ndarray, bounds: list[tuple[int, int]]):
-        self.folder = Path(folder)
-        if self.folder.exists() and not self.folder.is_dir():
-            raise ValueError(f"`out` {self.folder} is a file, not a folder; pass a folder (it is created when "
-                             "missing).")
-        try:
-            self.folder.mkdir(parents=True, exist_ok=True)
-        except OSError as exc:
-            raise ValueError(f"`out` {self.folder} cannot be created ({exc.strerror}); pass a writable folder.") \
-                from None
+        self.folder = files.make_folder(folder, ARGUMENT)
         self.settings, self.key, self.x0s, self.bounds = settings, settings["key"], x0s, bounds
         self.keep_plans = bool(settings["keep_plans"])
-        self._lock_fd = self._lock()
+        self._lock = files.Lock(self.folder / LOCK, ARGUMENT, self.folder, writer="batch", kind="map", unit="chunks")
         try:
-            self._remove_temporaries()
+            files.remove_temporaries(self.folder, (f"{INDEX}.", "chunk_"))
             self._entries = self._load_index()
             self._write_index()  # a new folder records its settings before any chunk
         except BaseException:
             self.close()
             raise
 
-    # -- the lock
-    def _lock(self) -> int:
-        return lock_folder(self.folder / LOCK, "out", self.folder, "batch", "map", "chunks")
-
     def close(self) -> None:
         """Release the lock (the lock file stays: it holds no data)."""
-        if self._lock_fd is not None:
-            unlock_folder(self._lock_fd)
-            self._lock_fd = None
+        self._lock.release()
 
     def __enter__(self) -> "ChunkStore":
         return self
 
     def __exit__(self, *exc) -> None:
         self.close()
-
-    def _remove_temporaries(self) -> None:
-        """Temporary files of a killed writer (never renamed): safe to remove under the lock."""
-        for p in self.folder.glob(".*.tmp"):
-            if p.name.startswith((f".{INDEX}.", ".chunk_")):
-                p.unlink(missing_ok=True)
 
     # -- the index
     def _corrupt(self, why: str) -> ValueError:
@@ -163,13 +145,13 @@ class ChunkStore:
 
     def _load_index(self) -> dict[int, dict]:
         path = self.folder / INDEX
-        _refuse_link(path, "out")
+        files.refuse_link(path, ARGUMENT)
         if not path.exists():
             if any(self.folder.glob("chunk_*.npz")):
                 raise self._corrupt("it is missing while chunk files are present")
             return {}
         try:
-            saved = json.loads(_read(path, "out").decode("utf-8"))
+            saved = json.loads(files.read(path, ARGUMENT).decode("utf-8"))
         except (UnicodeDecodeError, json.JSONDecodeError) as exc:
             raise self._corrupt(f"not JSON: {exc}") from exc
         if not isinstance(saved, dict) or not isinstance(saved.get("settings"), dict) or not isinstance(
@@ -198,31 +180,33 @@ class ChunkStore:
     def _write_index(self) -> None:
         blob = json.dumps({"format": FORMAT, "key": self.key, "settings": self.settings,
                            "chunks": {str(i): self._entries[i] for i in sorted(self._entries)}}, indent=1).encode()
-        _atomic_write(self.folder / INDEX, blob, "out")
+        files.write(self.folder / INDEX, blob, ARGUMENT)
 
     # -- chunks
     def stored(self, i: int) -> BatchResult | None:
-        """Chunk i's result when it is stored and passes every check (else None, warning why)."""
+        """Chunk i's result when the index lists it and it passes every check (else None, warning why).
+
+        A chunk file the index does not list is never read: nothing vouches for its bytes (a run
+        killed between the two renames leaves one, and so does an edit), so it is solved again.
+        """
         entry = self._entries.get(i)
         path = self.folder / chunk_name(i)
-        if entry is None and not path.exists():
+        if entry is None:
+            if path.exists() or path.is_symlink():
+                return self._bad(i, "is not listed in the index (nothing vouches for its bytes)")
             return None
         try:
-            data = _read(path, "out")
+            data = files.read_verified(path, ARGUMENT, entry.get("sha256"))
         except FileNotFoundError:
             return self._bad(i, "is listed in the index but missing")
+        except files.Unverified:
+            return self._bad(i, "has bytes that do not match the index's hash (edited, truncated or replaced)")
         except (OSError, ValueError) as exc:
             return self._bad(i, f"cannot be read ({exc})")
-        digest = hashlib.sha256(data).hexdigest()
-        if entry is not None and entry.get("sha256") != digest:
-            return self._bad(i, "has bytes that do not match the index's hash (edited, truncated or replaced)")
         try:
-            result = self._decode(i, data)
+            return self._decode(i, data)
         except Exception as exc:  # noqa: BLE001 - any unreadable file is a bad chunk
             return self._bad(i, f"fails its checks ({exc})")
-        if entry is None:  # written, but the run was killed before the index listed it
-            self._record(i, digest)
-        return result
 
     def _bad(self, i: int, reason: str) -> None:
         warnings.warn(f"`out` {self.folder}: {self.folder / chunk_name(i)} {reason}; that chunk is solved again.",
@@ -260,10 +244,10 @@ class ChunkStore:
         """Store chunk i: its file first (atomically), then the index entry that lists it."""
         start, stop = self.bounds[i]
         data = _encode(result, self.x0s[start:stop], self.key, self.keep_plans)
-        _atomic_write(self.folder / chunk_name(i), data, "out")
-        self._record(i, hashlib.sha256(data).hexdigest())
+        files.write(self.folder / chunk_name(i), data, ARGUMENT)
+        self._record(i, files.sha256(data))
 
-    def _record(self, i: int, digest: str) -> None:
+    def _record(self, i: int, digest: str) -> None:  # the index lists chunk i from now on
         start, stop = self.bounds[i]
         self._entries[i] = {"file": chunk_name(i), "start": start, "stop": stop, "sha256": digest}
         self._write_index()

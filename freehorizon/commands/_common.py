@@ -4,17 +4,23 @@
   stderr, one bar per ``event.stage`` (total and info from the event), so ``--json`` keeps stdout
   to exactly one JSON object; under ``--json`` the bars are transient (erased when done).
 - :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`.
-  The rule for a results folder: every file is written through a temporary name in the folder
-  and renamed; ``result.json`` (the payload with the command's ``settings`` and its ``files``
-  list) is written last and marks the folder complete; ``.started.json`` (the settings) is
-  written first and removed at the end. A folder holding a complete result or an unfinished run
-  of other settings is refused (the message names ``--out`` and ``--force``); ``--force``
-  removes the markers and the command's checkpoints first. A rerun with the same settings is
-  not refused: a complete result is replaced by the new run (a note on stderr says so; the
-  checkpointed commands replay their stored horizons, so it costs little), an unfinished one
-  resumes from its checkpoints. ``finish`` prints the payload as one JSON line or the summary.
-- :func:`check_arg` raises the ValueError for a bad flag, so every command checks its flags
-  and its ``--out`` before it computes anything.
+  The rule for a results folder: one process writes it, holding ``.lock`` (its pid inside;
+  :class:`freehorizon._files.Lock`) from :func:`open_results` to :meth:`ResultsFolder.finish`;
+  a second process on the folder is refused at once with one line naming that pid, and a killed
+  holder's lock is taken over. Every file is written through a temporary name in the folder and
+  renamed; ``result.json`` (the payload with the command's ``settings`` and its ``files`` list)
+  is written last and marks the folder complete; ``.started.json`` (the settings) is written
+  first and removed at the end. A folder holding a complete result or an unfinished run of other
+  settings is refused (the message names ``--out`` and ``--force``); ``--force`` removes the
+  markers and the command's checkpoints first, but never a checkpoint a live process holds. A
+  rerun with the same settings is not refused: a complete result stays until the new run
+  replaces it (a note on stderr says so; the checkpointed commands replay their stored horizons,
+  so it costs little), an unfinished one resumes from its checkpoints. ``finish`` prints the
+  payload as one JSON line or the summary.
+- :func:`check_arg` raises the ValueError for a bad flag the library does not check (how flags
+  combine); :func:`flags_named` turns a library's check of an argument into an error naming the
+  flag, so every command checks its flags and its ``--out`` before it computes anything, each
+  rule in one place.
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
 - :func:`parse_x0` parses ``--x0`` ("6,-6,1.05,10"): exactly the state's entries, each finite.
@@ -35,6 +41,7 @@ from typing import Annotated, Callable, Iterator, Sequence, TypeVar
 
 import typer
 
+from freehorizon import _files as files
 from freehorizon.progress import Progress, ProgressEvent
 from freehorizon.report.serialize import to_jsonable
 
@@ -43,11 +50,18 @@ T = TypeVar("T")
 RESULT = "result.json"  # written last: the folder is complete
 STARTED = ".started.json"  # written first: a run of these settings works here
 STAGING_PREFIX = ".staging-"
+LOCK = ".lock"  # held by the one process that writes the folder (its pid inside)
+OUT = "--out"  # the flag every error about a results folder names
 PROBE_NAME_CHARS = 96  # the probe file's name is longer than any file a command writes
 
 # The options of every command that writes a results folder (default False in each signature).
 Force = Annotated[bool, typer.Option("--force", help="Replace a results folder of other settings.")]
 AsJson = Annotated[bool, typer.Option("--json", help="Print the summary as one JSON object on stdout.")]
+
+
+def _atomic_write(path: Path, data: bytes) -> None:
+    """Write ``data`` to ``path`` atomically with the mode open() would give (errors name ``--out``)."""
+    files.write(path, data, OUT, mode=FILE_MODE)
 
 
 def _file_mode() -> int:
@@ -99,14 +113,26 @@ class ResultsFolder:
     payload with the command's ``settings``) last: its presence marks the folder complete.
     """
 
-    def __init__(self, path: Path, settings: dict):
+    def __init__(self, path: Path, settings: dict, lock: files.Lock | None = None):
         self.path = Path(path)
         self.settings = settings
+        self.lock = lock  # held from open_results until finish
+
+    def release(self) -> None:
+        """Give the folder up without a result (a run stopped early); :meth:`finish` does it too."""
+        if self.lock is not None:
+            self.lock.release(remove=True)
+            _HELD.pop(self.path.resolve(), None)
+            self.lock = None
 
     def write_text(self, name: str, text: str) -> Path:
         """Write ``text`` to ``<folder>/<name>`` atomically; returns the path (for the ``files`` list)."""
+        return self.write_bytes(name, text.encode())
+
+    def write_bytes(self, name: str, data: bytes) -> Path:
+        """Write ``data`` to ``<folder>/<name>`` atomically; returns the path (for the ``files`` list)."""
         path = self.path / name
-        _atomic_write(path, text.encode())
+        _atomic_write(path, data)
         return path
 
     @contextlib.contextmanager
@@ -114,11 +140,18 @@ class ResultsFolder:
         """A temporary folder inside the results folder for writers that take a folder or a path
         (the plots); on exit, each file in it is renamed into the results folder (a killed run
         leaves only the hidden ``.staging-*`` folder, which the next run removes)."""
-        staging = Path(tempfile.mkdtemp(dir=self.path, prefix=STAGING_PREFIX))
+        try:
+            staging = Path(tempfile.mkdtemp(dir=self.path, prefix=STAGING_PREFIX))
+        except OSError as exc:
+            raise files.write_error(exc, self.path / STAGING_PREFIX, OUT) from None
         try:
             yield staging
             for item in sorted(staging.iterdir()):
                 os.replace(item, self.path / item.name)
+        except OSError as exc:  # a figure the disk refused: one line naming the file
+            if isinstance(exc, files.WriteError):
+                raise
+            raise files.write_error(exc, Path(exc.filename or staging), OUT) from None
         finally:
             shutil.rmtree(staging, ignore_errors=True)
 
@@ -141,6 +174,7 @@ class ResultsFolder:
         payload["files"] = [str(f) for f in files] + [str(self.path / RESULT)]
         _atomic_write(self.path / RESULT, json.dumps(payload, indent=2).encode())
         _remove(self.path / STARTED)
+        self.release()
         if json_out:
             typer.echo(json.dumps({k: v for k, v in payload.items() if k not in stdout_omits}))
         else:
@@ -154,13 +188,16 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
     """Check ``--out`` before any work and claim it for a run with ``settings``.
 
     Refused (ValueError naming ``--out``): a path that is a file, that cannot be created or
-    written (no permission, a name too long), or a folder holding a complete result
-    (``result.json``) or an unfinished run (``.started.json``) of other settings, unless
-    ``force``: then those markers and the ``checkpoints`` subfolders are removed first. The
-    same settings rerun: a complete result is replaced (a note on stderr), an unfinished run
-    resumes from its ``checkpoints``. ``may_differ``: settings whose change (or absence on either
-    side) is a rerun of the same settings, because the checkpoints handle it (``t_max``: the stored
-    horizons are replayed, the sweep extended). ``settings`` must be JSON values (the command's flags).
+    written (no permission, a name too long), a folder another live process holds (its pid
+    named), or a folder holding a complete result (``result.json``) or an unfinished run
+    (``.started.json``) of other settings, unless ``force``: then those markers and the
+    ``checkpoints`` subfolders are removed first (refused while a live process holds a lock in
+    one). The same settings rerun: a complete result stays until :meth:`ResultsFolder.finish`
+    replaces it (a note on stderr), an unfinished run resumes from its ``checkpoints``. The
+    folder is held (``.lock``) until ``finish`` or :meth:`ResultsFolder.release`.
+    ``may_differ``: settings whose change (or absence on either side) is a rerun of the same
+    settings, because the checkpoints handle it (``t_max``: the stored horizons are replayed, the
+    sweep extended). ``settings`` must be JSON values (the command's flags).
     """
     path = Path(out)
     settings = json.loads(json.dumps(settings))
@@ -174,6 +211,41 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
     except OSError as exc:
         raise ValueError(f"`--out` {path} cannot be written ({exc.strerror or type(exc).__name__}); "
                          "pass a writable folder with a shorter path.") from None
+    lock = _lock(path)
+    try:
+        replace = _check_markers(path, settings, force, may_differ)
+        if force:
+            for name in checkpoints:
+                _remove_unless_held(path / name)
+        for stale in path.glob(STAGING_PREFIX + "*"):  # a killed run's: this process holds the folder
+            shutil.rmtree(stale, ignore_errors=True)
+        if replace:  # a result of other settings: it goes now (one of these settings stays until replaced)
+            _remove(path / RESULT)
+        _atomic_write(path / STARTED, json.dumps({"settings": settings}).encode())
+    except BaseException:
+        lock.release(remove=True)
+        _HELD.pop(path.resolve(), None)
+        raise
+    return ResultsFolder(path, settings, lock)
+
+
+# The folders this process holds: a second open_results in the process (a command run after one
+# that stopped without finishing, as in tests) takes the folder over; other processes are refused.
+_HELD: dict[Path, files.Lock] = {}
+
+
+def _lock(path: Path) -> files.Lock:
+    held = _HELD.pop(path.resolve(), None)
+    if held is not None:
+        held.release()
+    lock = files.Lock(path / LOCK, OUT, path, writer="command", kind="results folder", unit="checkpoints")
+    _HELD[path.resolve()] = lock
+    return lock
+
+
+def _check_markers(path: Path, settings: dict, force: bool, may_differ: Sequence[str]) -> bool:
+    """Refuse a folder of other settings unless ``force``; True when its ``result.json`` must go."""
+    replace = False
     for marker, what in ((RESULT, "a complete result"), (STARTED, "an unfinished run")):
         stored = _stored_settings(path / marker)
         if stored is None:
@@ -186,16 +258,22 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
                                  for k in sorted(set(stored) | set(settings)) if stored.get(k) != settings.get(k)))
             raise ValueError(f"`--out` {path} holds {what} of other settings ({changed}); pass another "
                              "`--out`, or `--force` to replace it.")
-        if stored == settings and marker == RESULT and not force:
-            typer.echo(f"note: `--out` {path} holds a complete result of these settings; it is replaced.", err=True)
-    if force:
-        for name in checkpoints:
-            shutil.rmtree(path / name, ignore_errors=True)
-    for stale in path.glob(STAGING_PREFIX + "*"):
-        shutil.rmtree(stale, ignore_errors=True)
-    _remove(path / RESULT)
-    _atomic_write(path / STARTED, json.dumps({"settings": settings}).encode())
-    return ResultsFolder(path, settings)
+        if marker == RESULT:
+            replace = stored != settings
+            if not replace and not force:
+                typer.echo(f"note: `--out` {path} holds a complete result of these settings; it is replaced when "
+                           "this run completes.", err=True)
+    return replace
+
+
+def _remove_unless_held(folder: Path) -> None:
+    """Remove ``folder`` (``--force``), refused while a live process holds a lock file in it."""
+    for lock_file in sorted(folder.rglob("*.lock")) if folder.is_dir() else ():
+        pid = files.holder(lock_file)
+        if pid is not None:
+            raise ValueError(f"`--force` would remove {folder}, which process {pid} is writing (it holds "
+                             f"{lock_file}); wait for it to finish, or pass another `--out`.")
+    shutil.rmtree(folder, ignore_errors=True)
 
 
 def _stored_settings(marker: Path) -> dict | None:
@@ -209,26 +287,24 @@ def _stored_settings(marker: Path) -> dict | None:
         return {"unreadable": str(marker)}
 
 
-def _atomic_write(path: Path, data: bytes) -> None:
-    """Write ``data`` through a unique temporary file beside ``path`` and rename it over ``path``."""
-    fd, tmp = tempfile.mkstemp(dir=path.parent, prefix=f".{path.name}.", suffix=".tmp")
-    try:
-        os.chmod(fd, FILE_MODE)  # mkstemp's 0600 would make results private
-        with os.fdopen(fd, "wb") as fh:
-            fh.write(data)
-            fh.flush()
-            os.fsync(fh.fileno())
-        os.replace(tmp, path)
-    except BaseException:
-        _remove(Path(tmp))
-        raise
-
-
 def _remove(path: Path) -> None:
     try:
         path.unlink()
     except FileNotFoundError:
         pass
+
+
+@contextlib.contextmanager
+def flags_named(flags: dict[str, str]) -> Iterator[None]:
+    """Re-raise a library's ValueError naming the command's flag (``--t-max``) where it names the
+    argument (``T_max``): the library checks the arguments, the message points at the flag."""
+    try:
+        yield
+    except ValueError as exc:
+        text = str(exc)
+        for argument, flag in flags.items():
+            text = text.replace(f"`{argument}`", f"`{flag}`")
+        raise ValueError(text) from None
 
 
 def check_arg(ok: bool, flag: str, rule: str, value: object) -> None:
