@@ -24,18 +24,18 @@ _GLOBAL_OPS = frozenset({"LOAD_GLOBAL", "STORE_GLOBAL", "DELETE_GLOBAL", "LOAD_N
 _OWN = __name__.split(".")[0]  # freehorizon: walked like the user's code, wherever it is installed
 # Class attributes that describe a class rather than define what it computes (or that a dataclass
 # generates from its fields, which are hashed with the instance).
-_CLASS_METADATA = frozenset({
+CLASS_METADATA = frozenset({
     "__module__", "__qualname__", "__doc__", "__dict__", "__weakref__", "__annotations__", "__slots__",
     "__dataclass_fields__", "__dataclass_params__", "__match_args__", "__orig_bases__", "__parameters__",
     "__abstractmethods__", "_abc_impl", "__firstlineno__", "__static_attributes__"})
-_DATACLASS_GENERATED = frozenset({"__init__", "__repr__", "__eq__", "__hash__", "__setattr__", "__delattr__"})
+DATACLASS_GENERATED = frozenset({"__init__", "__repr__", "__eq__", "__hash__", "__setattr__", "__delattr__"})
 # Class attributes that give access to an instance's data (slots, named-tuple fields), hashed with the instance.
-_ACCESSORS = (types.MemberDescriptorType, types.GetSetDescriptorType,
+ACCESSORS = (types.MemberDescriptorType, types.GetSetDescriptorType,
               type(collections.namedtuple("_Pair", "a").a))
 
 
 @functools.lru_cache(maxsize=None)
-def _is_library(module_name: str | None) -> bool:
+def is_library(module_name: str | None) -> bool:
     """Whether a module is installed library code (the standard library, site-packages)."""
     if not module_name:
         return False
@@ -52,7 +52,7 @@ def _is_library(module_name: str | None) -> bool:
 
 
 @functools.lru_cache(maxsize=None)
-def _library_version(module_name: str) -> str:
+def library_version(module_name: str) -> str:
     top = module_name.split(".")[0]
     version = getattr(sys.modules.get(top), "__version__", None)
     if version is None:
@@ -63,41 +63,41 @@ def _library_version(module_name: str) -> str:
     return str(version)
 
 
-def _qualname(obj) -> str:
+def qualname(obj) -> str:
     return f"{getattr(obj, '__module__', None)}.{getattr(obj, '__qualname__', getattr(obj, '__name__', '?'))}"
 
 
-def _walks_class(klass: type) -> bool:
+def walks_class(klass: type) -> bool:
     """Whether a class is the user's code (not a library's, not freehorizon's): its body is hashed."""
     module = getattr(klass, "__module__", None)
-    return not _is_library(module) and (module or "").split(".")[0] != _OWN
+    return not is_library(module) and (module or "").split(".")[0] != _OWN
 
 
 @functools.lru_cache(maxsize=4096)
-def _global_names(code: types.CodeType) -> frozenset[str]:
+def global_names(code: types.CodeType) -> frozenset[str]:
     """The names ``code`` (and the code nested in it) loads, stores or deletes as globals."""
     names = {ins.argval for ins in dis.get_instructions(code) if ins.opname in _GLOBAL_OPS}
     for const in code.co_consts:
         if isinstance(const, types.CodeType):
-            names |= _global_names(const)
+            names |= global_names(const)
     return frozenset(names)
 
 
 @functools.lru_cache(maxsize=4096)
-def _read_names(code: types.CodeType) -> frozenset[str]:
+def read_names(code: types.CodeType) -> frozenset[str]:
     """Every name ``code`` (and the code nested in it) reads: globals and attributes (``co_names``)."""
     names = set(code.co_names)
     for const in code.co_consts:
         if isinstance(const, types.CodeType):
-            names |= _read_names(const)
+            names |= read_names(const)
     return frozenset(names)
 
 
-def _is_jax_array(obj) -> bool:
+def is_jax_array(obj) -> bool:
     jax = sys.modules.get("jax")
     return jax is not None and isinstance(obj, jax.Array)
 
 
-def _is_mj_model(obj) -> bool:
+def is_mj_model(obj) -> bool:
     mujoco = sys.modules.get("mujoco")
     return mujoco is not None and isinstance(obj, mujoco.MjModel)

@@ -57,8 +57,8 @@ import types
 import numpy as np
 
 from freehorizon._fingerprint_names import (
-    _ACCESSORS, _CLASS_METADATA, _DATACLASS_GENERATED, _global_names, _is_jax_array, _is_library, _is_mj_model,
-    _library_version, _qualname, _read_names, _walks_class,
+    ACCESSORS, CLASS_METADATA, DATACLASS_GENERATED, global_names, is_jax_array, is_library, is_mj_model,
+    library_version, qualname, read_names, walks_class,
 )
 
 
@@ -100,9 +100,9 @@ class _Walk:
             self._text(h, "singleton", repr(obj))
             return
         if isinstance(obj, enum.Enum):
-            self._text(h, "enum", f"{_qualname(type(obj))}.{obj.name}")
+            self._text(h, "enum", f"{qualname(type(obj))}.{obj.name}")
             return
-        if isinstance(obj, (np.ndarray, np.generic)) or _is_jax_array(obj):
+        if isinstance(obj, (np.ndarray, np.generic)) or is_jax_array(obj):
             self._array(h, obj, path)
             return
         if isinstance(obj, bool):
@@ -123,10 +123,10 @@ class _Walk:
         if isinstance(obj, (bytes, bytearray, memoryview)):
             self._put(h, "bytes", bytes(obj))
             return
-        if isinstance(obj, types.ModuleType) and (not self._reads or _is_library(obj.__name__)):
+        if isinstance(obj, types.ModuleType) and (not self._reads or is_library(obj.__name__)):
             self._text(h, "module", obj.__name__)
             return
-        if isinstance(obj, type) and not _walks_class(obj):
+        if isinstance(obj, type) and not walks_class(obj):
             self._named(h, "type", obj)
             return
         if isinstance(obj, types.CodeType):
@@ -150,7 +150,7 @@ class _Walk:
             self._class(h, obj, path)
             return
         if isinstance(obj, functools.partial):
-            self._text(h, "partial", _qualname(type(obj)))
+            self._text(h, "partial", qualname(type(obj)))
             self.feed(h, obj.func, f"{path} -> partial.func")
             self._items(h, obj.args, f"{path} -> partial.args")
             self._mapping(h, dict(sorted(obj.keywords.items())), f"{path} -> partial.keywords")
@@ -165,16 +165,16 @@ class _Walk:
             return
         if isinstance(obj, (tuple, list, dict)):
             if isinstance(obj, dict):
-                self._text(h, "dict", _qualname(type(obj)))
+                self._text(h, "dict", qualname(type(obj)))
                 self._mapping(h, obj, path)
             else:
-                self._text(h, "sequence", _qualname(type(obj)))
+                self._text(h, "sequence", qualname(type(obj)))
                 self._items(h, obj, path)
-            if _walks_class(type(obj)):  # the user's NamedTuple or dict subclass: its methods too
+            if walks_class(type(obj)):  # the user's NamedTuple or dict subclass: its methods too
                 self.feed(h, type(obj), f"{path} -> class")
             return
         if isinstance(obj, (set, frozenset)):
-            self._text(h, "set", _qualname(type(obj)))
+            self._text(h, "set", qualname(type(obj)))
             digests = []
             for item in obj:
                 sub = hashlib.sha256()
@@ -183,7 +183,7 @@ class _Walk:
             for d in sorted(digests):
                 self._put(h, "item", d)
             return
-        if _is_mj_model(obj):
+        if is_mj_model(obj):
             self._mj_model(h, obj)
             return
         if dataclasses.is_dataclass(obj):
@@ -194,13 +194,13 @@ class _Walk:
             self._class_code(h, obj, path)
             return
         if isinstance(obj, (types.BuiltinFunctionType, np.ufunc)) or (
-                callable(obj) and not hasattr(obj, "__dict__") and _is_library(getattr(obj, "__module__", None))
+                callable(obj) and not hasattr(obj, "__dict__") and is_library(getattr(obj, "__module__", None))
                 and hasattr(obj, "__qualname__")):
             self._library_callable(h, obj, path)
             return
         wrapped = getattr(obj, "__wrapped__", None)
-        if wrapped is not None and callable(obj) and _is_library(type(obj).__module__):  # jax.jit(f) and the like
-            if _is_library(getattr(obj, "__module__", None)):
+        if wrapped is not None and callable(obj) and is_library(type(obj).__module__):  # jax.jit(f) and the like
+            if is_library(getattr(obj, "__module__", None)):
                 self._library_callable(h, obj, path)
             else:
                 self._named(h, "wrapper", type(obj))
@@ -224,8 +224,8 @@ class _Walk:
     def _named(self, h, tag: str, obj) -> None:
         """A class or library object by its qualified name (and a library's version)."""
         module = getattr(obj, "__module__", None)
-        version = _library_version(module) if _is_library(module) else ""
-        self._text(h, tag, f"{_qualname(obj)}@{version}")
+        version = library_version(module) if is_library(module) else ""
+        self._text(h, tag, f"{qualname(obj)}@{version}")
 
     def _library_callable(self, h, obj, path: str) -> None:
         if not hasattr(obj, "__qualname__") and not hasattr(obj, "__name__"):
@@ -262,7 +262,7 @@ class _Walk:
             self.feed(h, const, f"{path} -> constant")
 
     def _function(self, h, fn: types.FunctionType, path: str) -> None:
-        if _is_library(fn.__module__):
+        if is_library(fn.__module__):
             self._named(h, "library", fn)
             return
         self._text(h, "function", "")
@@ -270,7 +270,7 @@ class _Walk:
         self.feed(h, fn.__defaults__, f"{path} -> defaults")
         self.feed(h, None if fn.__kwdefaults__ is None else dict(sorted(fn.__kwdefaults__.items())),
                   f"{path} -> keyword defaults")
-        reads = _read_names(fn.__code__)
+        reads = read_names(fn.__code__)
         for name, cell in zip(fn.__code__.co_freevars, fn.__closure__ or ()):
             self._text(h, "cell", name)
             try:
@@ -280,14 +280,14 @@ class _Walk:
                 continue
             self._read(h, value, reads, f"{path} -> closure {name!r}")
         g = fn.__globals__
-        for name in sorted(_global_names(fn.__code__)):
+        for name in sorted(global_names(fn.__code__)):
             if name in g:
                 self._text(h, "global", name)
                 self._read(h, g[name], reads, f"{path} -> global {name!r}")
 
     def _read(self, h, value, reads: frozenset[str], path: str) -> None:
         """A value code reads; of a module that is not a library, the attributes the code names."""
-        if not isinstance(value, types.ModuleType) or _is_library(value.__name__):
+        if not isinstance(value, types.ModuleType) or is_library(value.__name__):
             self.feed(h, value, path)
             return
         self._reads.append(reads)
@@ -310,12 +310,12 @@ class _Walk:
             sub = hashlib.sha256()
             self._named(sub, "class", klass)
             for base in klass.__mro__:
-                if not _walks_class(base):
+                if not walks_class(base):
                     continue
-                skip = _CLASS_METADATA | (_DATACLASS_GENERATED if dataclasses.is_dataclass(base) else frozenset())
+                skip = CLASS_METADATA | (DATACLASS_GENERATED if dataclasses.is_dataclass(base) else frozenset())
                 self._text(sub, "base", "")
                 for name, value in sorted(vars(base).items()):
-                    if name in skip or isinstance(value, _ACCESSORS):
+                    if name in skip or isinstance(value, ACCESSORS):
                         continue
                     if isinstance(value, (staticmethod, classmethod)):
                         value = value.__func__
@@ -331,11 +331,11 @@ class _Walk:
     def _class_code(self, h, obj, path: str) -> None:
         """What ``type(obj)`` computes: the user's class whole, else the code of a non-library ``__call__``."""
         klass = type(obj)
-        if _walks_class(klass):
+        if walks_class(klass):
             self.feed(h, klass, f"{path} -> class")
             return
         call = getattr(klass, "__call__", None)
-        if isinstance(call, types.FunctionType) and not _is_library(call.__module__):
+        if isinstance(call, types.FunctionType) and not is_library(call.__module__):
             self._text(h, "__call__", "")
             self._function(h, call, f"{path} -> __call__")
 
@@ -348,7 +348,7 @@ class _Walk:
             buffer = np.empty(mujoco.mj_sizeModel(model), dtype=np.uint8)
             mujoco.mj_saveModel(model, None, buffer)
             cached = self._digests[key] = (model, hashlib.sha256(buffer.data).digest())
-        self._text(h, "mjmodel", _library_version("mujoco"))
+        self._text(h, "mjmodel", library_version("mujoco"))
         self._put(h, "mjb", cached[1])
 
     def _pytree(self, h, obj, path: str) -> bool:
@@ -372,7 +372,7 @@ class _Walk:
                  if s not in ("__dict__", "__weakref__")]
         if not isinstance(state, dict) and not slots:
             raise Unfingerprintable(
-                f"{path} -> <{type(obj).__name__}>: an object of type {_qualname(type(obj))} has no data the "
+                f"{path} -> <{type(obj).__name__}>: an object of type {qualname(type(obj))} has no data the "
                 "fingerprint can read (no fields, no __dict__, no slots)")
         self._named(h, "object", type(obj))
         if isinstance(state, dict):

@@ -107,12 +107,12 @@ def test_euler_closures_differ_when_freehorizon_lies_among_the_libraries(monkeyp
     """freehorizon in site-packages (as ``pip install .`` puts it) is still walked."""
     monkeypatch.setattr(_fingerprint_names, "_LIBRARY_ROOTS",
                         _fingerprint_names._LIBRARY_ROOTS + (str(Path(freehorizon.__file__).parents[1]) + os.sep,))
-    _fingerprint_names._is_library.cache_clear()
+    _fingerprint_names.is_library.cache_clear()
     try:
-        assert _fingerprint_names._is_library("jax")  # the roots still name the libraries
+        assert _fingerprint_names.is_library("jax")  # the roots still name the libraries
         keys = _euler_keys(_ode_a, _ode_b)
     finally:
-        _fingerprint_names._is_library.cache_clear()
+        _fingerprint_names.is_library.cache_clear()
     assert len(set(keys)) == 4
 
 

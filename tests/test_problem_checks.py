@@ -242,7 +242,7 @@ def test_solver_bytes_bounds_xla_memory_analysis(monkeypatch):
     """The estimate is an upper bound within 1.5x of XLA's own count for the compiled car
     program (arguments + outputs + temporaries) at a capacity where the per-stage arrays dominate."""
     solve_module = importlib.import_module("freehorizon.ilqr.solve")  # the package's `solve` shadows the module
-    program = solve_module._program
+    program = solve_module.compiled_program
 
     def spy(*args, **kwargs):
         prog, data, key = program(*args, **kwargs)
@@ -252,7 +252,7 @@ def test_solver_bytes_bounds_xla_memory_analysis(monkeypatch):
 
         return call, data, key
 
-    monkeypatch.setattr(solve_module, "_program", spy)
+    monkeypatch.setattr(solve_module, "compiled_program", spy)
     p, Tp = car(1), 4000
     for second in (False, True):
         with pytest.raises(_Captured) as captured:

@@ -31,7 +31,7 @@ import numpy as np
 
 from freehorizon._checks import check_controls, check_fits, check_int
 from freehorizon.ilqr import Options, Status
-from freehorizon.ilqr.program import _program, _unpack_meta, program_cache
+from freehorizon.ilqr.program import compiled_program, unpack_meta, program_cache
 from freehorizon.problem import Problem
 
 LANES = 16  # starts per compiled call: a call runs at its slowest lane's iteration count (benchmarks/batch_unicycle.py)
@@ -101,7 +101,7 @@ def solve_fixed(problem: Problem, T: int, x0s, us_init=None, *, options: Options
         if us0.shape[0] != N:
             raise ValueError(f"`us_init` must have shape (T, m) or (N, T, m) = ({N}, {T}, {m}); got {us.shape}.")
     check_fits(T * min(lanes, N), n, m, second_order=options.second_order, name="T * lanes")
-    program, data, _ = _program(problem, T, options)  # the program freehorizon.solve runs at horizon T
+    program, data, _ = compiled_program(problem, T, options)  # the program freehorizon.solve runs at horizon T
     run = _vmapped(program)
     box = (problem.u_min, problem.u_max) if problem.bounded else None
     parts = []
@@ -117,7 +117,7 @@ def solve_fixed(problem: Problem, T: int, x0s, us_init=None, *, options: Options
     xs = np.concatenate([p[0] for p in parts])[:, : T + 1]
     us = np.concatenate([p[1] for p in parts])[:, :T]
     meta = np.concatenate([p[2] for p in parts])
-    unpacked = [_unpack_meta(row) for row in meta]
+    unpacked = [unpack_meta(row) for row in meta]
     running = np.array([u[0] for u in unpacked])
     phi = np.array([u[1] for u in unpacked])
     return FixedBatch(

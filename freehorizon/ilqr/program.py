@@ -146,7 +146,7 @@ def _split(functions):
 _SPLITS: "weakref.WeakKeyDictionary[JaxProblem, tuple]" = weakref.WeakKeyDictionary()
 
 
-def _program(problem: JaxProblem, capacity: int, options: Options, blocked: bool = False):
+def compiled_program(problem: JaxProblem, capacity: int, options: Options, blocked: bool = False):
     """The compiled solver for these functions' structure, capacity, options, ``blocked``
     (skip blocks of padded stages: a program for many horizons) and ``problem.bounded`` (the
     control-limited iteration, its limits passed to the program as ``box``); its data; and its
@@ -221,7 +221,7 @@ def _pack_meta(carry: _Carry, K, k, clamped=None, *, continuation: bool) -> _Out
     return _Output(carry.xs, carry.us, K, k, meta, clamped=clamped, D=D)
 
 
-def _unpack_meta(meta: np.ndarray) -> tuple[float, float, int, int, Trace]:
+def unpack_meta(meta: np.ndarray) -> tuple[float, float, int, int, Trace]:
     """The inverse of :func:`_pack_meta` on ``meta``: running, phi, iterations, status, trace."""
     running, phi, iterations, status = float(meta[0]), float(meta[1]), int(meta[2]), int(meta[3])
     return running, phi, iterations, status, Trace(*meta[4:].reshape(len(Trace._fields), -1))

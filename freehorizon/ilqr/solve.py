@@ -10,7 +10,7 @@ from freehorizon._checks import as_vector, check_controls, check_fits, check_hor
 from freehorizon.ilqr.backend import Backend, Derivatives, JaxProblem
 from freehorizon.ilqr.iterate import _iterate
 from freehorizon.ilqr.options import Options
-from freehorizon.ilqr.program import _Output, _pack_meta, _program, _unpack_meta, _zero_linearization
+from freehorizon.ilqr.program import _Output, _pack_meta, compiled_program, unpack_meta, _zero_linearization
 from freehorizon.ilqr.result import IterationRecord, Solution, Status
 
 
@@ -58,7 +58,7 @@ def solve(
     x0 = problem.x0 if x0 is None else as_vector(x0, "x0", size=problem.state_dim)
     x0 = np.asarray(x0, np.float64)
     us_pad = _padded_controls(us_init, extends, T, problem.control_dim, capacity)
-    prog, data, key = _program(problem, capacity, options, blocked)
+    prog, data, key = compiled_program(problem, capacity, options, blocked)
     box = (problem.u_min, problem.u_max) if problem.bounded else None
     limits = (problem.u_min, problem.u_max)
     if not blocked:  # a program for one horizon: no continuation (it would cost every solve two buffers)
@@ -150,7 +150,7 @@ def _to_solution(out: _Output, T: int, beta: float, limits, linearization: _Line
     # not D: it stays on the device. np.asarray per array, not jax.device_get: on a CPU that
     # copies each buffer at once, where device_get's asynchronous copies cost more per array.
     c = _Output(*(None if a is None else np.asarray(a) for a in out[:6]))
-    running, phi, iterations, status, rows = _unpack_meta(c.meta)
+    running, phi, iterations, status, rows = unpack_meta(c.meta)
     trace = tuple(
         IterationRecord(
             iteration=i,
