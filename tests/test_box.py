@@ -28,7 +28,7 @@ from objective import total_cost
 from twins import random_lq
 
 CAPACITY = 30  # one program for every LQ horizon here (and one for its limited twin)
-TOL = 1e-8
+EPS = np.finfo(float).eps
 
 
 def rel(a, b):
@@ -49,6 +49,7 @@ def enumerated_box_qp(H, g, lo, hi):
         if F.any():
             d[F] = np.linalg.solve(H[np.ix_(F, F)], -(g[F] + H[np.ix_(F, ~F)] @ d[~F]))
         f = 0.5 * d @ H @ d + g @ d
+        # feasible up to the rounding of a free control solved onto its bound (|d| < 10 here)
         if np.all(d >= lo - 1e-12) and np.all(d <= hi + 1e-12) and f < best_f:
             best, best_f = d, f
     return best
@@ -77,13 +78,15 @@ def test_box_qp_equals_the_enumeration_of_active_sets(m):
     for i in range(len(qps)):
         d = np.asarray(out.d[i])
         expected = enumerated_box_qp(H[i], g[i], lo[i], hi[i])
-        assert rel(d, expected) < 1e-10
         assert bool(out.converged[i]) and bool(out.ok[i])
+        # the final face's Newton step is a Cholesky solve: the KKT conditions to its round-off,
+        # and the enumeration's answer within what that round-off allows (roundoff's docstring)
+        assert np.all(np.abs(kkt_residual(H[i], g[i], d, lo[i], hi[i])) <= roundoff(H[i], g[i], d))
+        assert within_roundoff_of_the_minimizer(d, expected, H[i], g[i], lo[i], hi[i])
         grad = g[i] + H[i] @ d
         clamped = ~np.asarray(out.free[i])
-        # clamped = at a bound with the gradient pushing out; free controls have no gradient
+        # clamped = at a bound with the gradient pushing out (the free ones: the residual above)
         assert np.all((d[clamped] == lo[i][clamped]) & (grad[clamped] > 0) | (d[clamped] == hi[i][clamped]) & (grad[clamped] < 0))
-        assert np.all(np.abs(grad[~clamped]) <= 1e-10 * max(1.0, np.max(np.abs(g[i]))))
         active += clamped.any()
     assert active >= len(qps) // 3  # the boxes cut: many QPs have clamped controls
     # the same answer called one QP at a time with NumPy arrays (the MuJoCo path's inputs)
@@ -114,9 +117,61 @@ def limited_lq(seed, unstable, T, beta=1.0):
     return problem, problem.replace(u_min=-0.5 * reach, u_max=0.4 * reach), mats
 
 
+def kkt_residual(H, g, U, lo, hi):
+    """r [N]: the change of g that makes U an exact KKT point of the box QP (module docstring):
+    the gradient HU + g on free controls, its wrong-signed part on those at a bound."""
+    grad = H @ U + g
+    r = grad.copy()
+    r[U == lo] = np.minimum(grad[U == lo], 0.0)
+    r[U == hi] = np.maximum(grad[U == hi], 0.0)
+    return r
+
+
+def roundoff(H, g, U):
+    """[N] what round-off leaves of the KKT residual at a minimizer U of the box QP computed by a
+    backward-stable solve, and of forming HU + g to check it, with gamma = gamma_{N+1} (Higham,
+    Accuracy and Stability of Numerical Algorithms, 3.1 and 10.1): a Cholesky solve of the free
+    block is exact for some H + dH with |dH_ij| <= gamma sqrt(H_ii H_jj) (|L||L'| bounded by
+    Cauchy-Schwarz on the rows of L), and the check adds gamma (|H||U| + |g|)."""
+    n = U.size + 1
+    gamma = n * EPS / (1 - n * EPS)
+    h = np.sqrt(np.diag(H))
+    return gamma * (h * (h @ np.abs(U)) + np.abs(H) @ np.abs(U) + np.abs(g))
+
+
+def within_roundoff_of_the_minimizer(V, W, H, g, lo, hi):
+    """|V - W| <= r(V) + r(W), r(V) = |kkt_residual(V)| + roundoff(V) over lambda_min(H): V is the
+    exact minimizer of the QP with g minus its true residual, and the minimizer of a QP strongly
+    convex with modulus lambda_min(H) moves by at most |dg| / lambda_min(H); so each of V and W
+    lies within its r of the true minimizer."""
+    lam_min = np.linalg.eigvalsh(H)[0]
+    r = lambda X: np.linalg.norm(np.abs(kkt_residual(H, g, X, lo, hi)) + roundoff(H, g, X)) / lam_min  # noqa: E731
+    return np.linalg.norm(V - W) <= r(V) + r(W)
+
+
+def never_rises(costs, T):
+    """The costs of a trace followed by the Solution's total_cost never rise. Between trace entries
+    exactly: the program accepts a step only when its J is lower, and repeats J otherwise. The
+    last pair up to the rounding of recomputing J = running + beta^T phi on the host: beta^T by at
+    most 2 log2(T) + 1 roundings (powers by squaring), then one multiply and one add, on positive
+    terms."""
+    trace, final = costs[:-1], costs[-1]
+    ulps = 2 * np.log2(max(T, 2)) + 3
+    return all(b <= a for a, b in zip(trace, trace[1:])) and final <= trace[-1] + ulps * EPS * abs(trace[-1])
+
+
 def assert_solves_the_condensed_qp(sol, limited, mats, T):
-    """KKT conditions of the condensed QP to TOL, its BVLS solution to TOL, the clamped set
-    inside the active one with zero feedback rows, and a trace whose cost never rises."""
+    """The plan is the condensed QP's minimizer up to round-off (KKT conditions, and BVLS's answer
+    within what the conditioning of H allows), its cost is the QP's value at the plan, the
+    clamped set lies inside the active one with zero feedback rows, and the cost never rises.
+
+    Tolerances. CONVERGED on these LQ problems ends at the stationary test (-d1 <= gtol (1 + |J|):
+    the backward pass, exact on a quadratic, finds no step on any stage; the callers assert the
+    last iteration accepted none). The plan is then a KKT point of the condensed QP up to the
+    round-off of the backward-stable solves that produced it (:func:`roundoff`; the Riccati
+    sweep solves the same KKT system stage by stage), and BVLS's answer lies within what that
+    round-off and lambda_min(H) allow (:func:`within_roundoff_of_the_minimizer`).
+    """
     A, B, Q, R, S, x0 = mats
     H, g, const = condensed(A, B, Q, R, S, x0, T, limited.beta)
     U = sol.us.ravel()
@@ -124,21 +179,25 @@ def assert_solves_the_condensed_qp(sol, limited, mats, T):
     assert np.all(U >= lo) and np.all(U <= hi)
     at_lo, at_hi = U == lo, U == hi
     assert np.any(at_lo | at_hi)  # some limits are active
-    # KKT: the projected gradient of the condensed QP is zero
-    grad, scale = H @ U + g, max(1.0, np.max(np.abs(g)))
-    free = ~(at_lo | at_hi)
-    assert np.all(np.abs(grad[free]) <= TOL * scale)
-    assert np.all(grad[at_lo] >= -TOL * scale) and np.all(grad[at_hi] <= TOL * scale)
+    # KKT: free gradients zero, clamped ones pointing out of the box, to round-off
+    assert np.all(np.abs(kkt_residual(H, g, U, lo, hi)) <= roundoff(H, g, U))
     # an independent solve: BVLS on the Cholesky form 0.5 |L'U + L^-1 g|^2 of the same QP
     L = np.linalg.cholesky(H)
-    ref = lsq_linear(L.T, -scipy.linalg.solve_triangular(L, g, lower=True), bounds=(lo, hi), method="bvls", tol=1e-15)
-    assert rel(U, ref.x) < TOL
-    assert sol.total_cost == pytest.approx(0.5 * U @ H @ U + g @ U + const, rel=1e-9)
+    ref = lsq_linear(L.T, -scipy.linalg.solve_triangular(L, g, lower=True), bounds=(lo, hi), method="bvls", tol=1e-15).x
+    assert within_roundoff_of_the_minimizer(U, ref, H, g, lo, hi)
+    # the cost: the condensed value 0.5 U'HU + g'U + const cancels large terms for the unstable
+    # systems (const ~ 6e8 for J ~ 76 at T = 30); its rounding is at most gamma_n times the same
+    # sum in absolute values, which Cauchy-Schwarz (W diagonal, >= 0) bounds by
+    # 0.5 (sum_i sqrt(H_ii) |U_i| + sqrt(2 const))^2; n = (T + 1) n_x + T m, the longest inner
+    # product building and evaluating it. The solver's own sum of positive stage costs is exact
+    # to a few ulps.
+    n = (T + 1) * A.shape[0] + U.size
+    magnitude = 0.5 * (np.sqrt(np.diag(H)) @ np.abs(U) + np.sqrt(2 * const)) ** 2
+    assert abs(sol.total_cost - (0.5 * U @ H @ U + g @ U + const)) <= n * EPS * magnitude
     # the clamped controls the Solution reports sit at a bound, and their feedback rows are zero
     assert np.all((at_lo | at_hi)[sol.clamped.ravel()])
     np.testing.assert_array_equal(sol.K[sol.clamped], 0.0)
-    costs = [r.cost for r in sol.trace] + [sol.total_cost]
-    assert all(b <= a for a, b in zip(costs, costs[1:]))  # the line search never raises J
+    assert never_rises([r.cost for r in sol.trace] + [sol.total_cost], T)  # the line search never raises J
 
 
 @pytest.mark.parametrize("unstable", [False, True])
@@ -147,12 +206,12 @@ def assert_solves_the_condensed_qp(sol, limited, mats, T):
 def test_limited_lq_solves_the_condensed_qp(seed, beta, unstable, T):
     _, limited, mats = limited_lq(seed, unstable, T, beta)
     sol = fh.solve(limited, T, capacity=CAPACITY)
-    assert sol.status is fh.Status.CONVERGED, sol.message
+    assert sol.status is fh.Status.CONVERGED and not sol.trace[-1].accepted, sol.message  # stationary
     assert_solves_the_condensed_qp(sol, limited, mats, T)
 
 
 def test_infinite_limits_are_the_unbounded_solver_bit_for_bit():
-    problem, _ = random_lq(2, unstable=True)
+    problem, mats = random_lq(2, unstable=True)
     open_box = problem.replace(u_min=-np.inf, u_max=np.inf)
     assert not open_box.bounded
     a, b = fh.solve(problem, 20, capacity=CAPACITY), fh.solve(open_box, 20, capacity=CAPACITY)
@@ -161,9 +220,15 @@ def test_infinite_limits_are_the_unbounded_solver_bit_for_bit():
     assert a.total_cost == b.total_cost and a.trace == b.trace
     assert not b.clamped.any() and np.all(b.u_max == np.inf)
     # Far limits run the limited sweep and clamp nothing: the same plan to round-off (another
-    # compiled program: XLA may order the same float operations differently).
+    # compiled program: XLA may order the same float operations differently): both plans are
+    # minimizers of the open condensed QP to round-off (within_roundoff_of_the_minimizer).
     far = fh.solve(problem.replace(u_min=-1e6, u_max=1e6), 20, capacity=CAPACITY)
-    assert rel(far.us, a.us) < 1e-12 and rel(far.K, a.K) < 1e-12 and not far.clamped.any()
+    assert not far.clamped.any()
+    H, g, _ = condensed(*mats, 20, problem.beta)
+    assert within_roundoff_of_the_minimizer(far.us.ravel(), a.us.ravel(), H, g, -np.inf, np.inf)
+    # K_k = -Quu^-1 Qux from the same recursion in another order: the rounding of 20 Riccati
+    # steps, each amplified by cond(Quu) <= 2.2 on this problem: a few hundred ulps at most
+    assert rel(far.K, a.K) < 1e-12
 
 
 def test_problems_differing_only_in_limits_share_one_program():
@@ -177,15 +242,20 @@ def test_problems_differing_only_in_limits_share_one_program():
 
 
 def test_a_guess_outside_the_box_is_projected():
-    _, limited, _ = limited_lq(3, True, 12)
+    _, limited, mats = limited_lq(3, True, 12)
     guess = np.tile([5.0, -5.0], (12, 1))  # outside on both controls
     sol = fh.solve(limited, 12, guess, capacity=CAPACITY)
     projected = np.clip(guess, limited.u_min, limited.u_max)
     J = total_cost(limited)
-    assert sol.trace[0].cost == pytest.approx(float(J(projected)), rel=1e-12)  # iLQR started from the projection
-    assert float(J(guess)) != pytest.approx(sol.trace[0].cost, rel=1e-3)
+    # iLQR started from the projection: the same sum of 13 positive costs along a rollout that
+    # amplifies rounding by at most |A|^12 (spectral radius 1.3: ~23), in another order: << 1e-12
+    assert sol.trace[0].cost == pytest.approx(float(J(projected)), rel=1e-12)
+    assert float(J(guess)) > 2 * sol.trace[0].cost  # and not from the guess, far costlier
     assert np.all(sol.us >= limited.u_min) and np.all(sol.us <= limited.u_max)
-    assert rel(sol.us, fh.solve(limited, 12, capacity=CAPACITY).us) < 1e-8  # the same optimum
+    # the same optimum as from zero controls: both minimize the condensed QP to round-off
+    H, g, _ = condensed(*mats, 12, limited.beta)
+    lo, hi = np.tile(limited.u_min, 12), np.tile(limited.u_max, 12)
+    assert within_roundoff_of_the_minimizer(sol.us.ravel(), fh.solve(limited, 12, capacity=CAPACITY).us.ravel(), H, g, lo, hi)
 
 
 def test_python_driven_backend_solves_the_limited_problem():
@@ -207,7 +277,7 @@ def test_python_driven_backend_solves_the_limited_problem():
                      second_order=False, u_min=limited.u_min, u_max=limited.u_max)
     guess = np.tile([5.0, -5.0], (T, 1))  # outside the box: projected by the first rollout
     sol = ilqr.solve_backend(backend, limited.x0, T, guess, beta=limited.beta, options=fh.Options(second_order=False))
-    assert sol.status is fh.Status.CONVERGED, sol.message
+    assert sol.status is fh.Status.CONVERGED and not sol.trace[-1].accepted, sol.message  # stationary
     assert_solves_the_condensed_qp(sol, limited, mats, T)
     np.testing.assert_array_equal(sol.u_min, limited.u_min)
 
@@ -227,5 +297,4 @@ def test_car_with_an_active_steering_limit():
     # every plan in the box is a plan of the open problem: it cannot be cheaper (both are the
     # optima iLQR reaches from zero controls, on the same branch)
     assert sol.total_cost >= free.total_cost
-    costs = [r.cost for r in sol.trace] + [sol.total_cost]
-    assert all(b <= a for a, b in zip(costs, costs[1:]))
+    assert never_rises([r.cost for r in sol.trace] + [sol.total_cost], T)
