@@ -52,12 +52,19 @@ def test_comma_list():
     assert comma_list("1,0.5", float, "betas") == (1.0, 0.5)
 
 
-def test_rich_progress_takes_events_of_several_stages():
-    with rich_progress(transient=True) as progress:
+def test_rich_progress_draws_one_bar_per_stage_at_its_last_event(capsys):
+    with rich_progress() as progress:
         for i in range(3):
             progress(ProgressEvent("horizon", i + 1, 3, f"T={i + 1}"))
         progress(ProgressEvent("reference", 0))  # unknown total: an indeterminate bar
         progress(ProgressEvent("reference", 1, 1, "done"))
+    bars = [line.split() for line in capsys.readouterr().err.splitlines() if line.strip()]
+    # the final frame (stderr is no terminal: drawn once, on exit): stage, bar, count, info
+    assert [b[0] for b in bars] == ["horizon", "reference"]
+    assert bars[0][2:4] == ["3/3", "T=3"] and bars[1][2:4] == ["1/1", "done"]  # after the bar itself
+    with rich_progress(transient=True) as progress:
+        progress(ProgressEvent("horizon", 1, 3, "T=1"))
+    assert capsys.readouterr().err.strip() == ""  # transient (--json): erased, nothing left
 
 
 def test_finish_writes_result_json_last_and_prints_one_object(tmp_path, capsys):
