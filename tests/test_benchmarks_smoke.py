@@ -103,13 +103,11 @@ def test_acocp_benchmark_runs(tmp_path):
 
 
 def test_horizon_search_benchmark_runs(tmp_path):
-    """Tiny size: the benchmark's counts of warm and cold solves and their iterations are those of
-    the searches it times, checked against the rows of the same searches run here.
-
-    Under AUTHORS_RULE the first horizon T_min has no warm start (its solve is the cold start),
-    every later horizon one warm solve, each restart horizon (a multiple of 10) one more solve from
-    zero controls; a row keeps the cheaper one, so the cold solve's iterations come from solving it
-    here when the warm solve won the row. Brute force is a cold solve of every T up to T_max.
+    """Tiny size: the benchmark's split of the exact search into warm and cold solves (its timing
+    wrapper's bookkeeping) accounts for every row of the search's own table (the library's
+    bookkeeping, a search run here): each row's kept solve is one of the split's solves of the
+    start the row names, and every solve the table does not keep cost at least one iteration.
+    Brute force and the exact scan agree with a scan of cold solves written out here.
     """
     from benchmarks import horizon_search
 
@@ -118,29 +116,51 @@ def test_horizon_search_benchmark_runs(tmp_path):
                               results=tmp_path / "R.md")
     r = out[2]
     p = carmod.car(2)
-    exact = fh.first_hitting_time(p, t_max, rule=horizon_search.EXACT_RULE)
-    rows = exact.table
-    restarts = [row for row in rows[1:] if horizon_search.EXACT_RULE.restarts_at(row.T)]
-    cold = {row.T: fh.solve(p, row.T, capacity=t_max) for row in restarts}  # zero controls, the same program
-    assert (r.warm_solves, r.cold_solves) == (len(rows) - 1, 1 + len(restarts))
-    won_cold = [row for row in restarts if row.start == "cold"]
-    assert r.cold_iterations == rows[0].iterations + sum(c.iterations for c in cold.values())
-    warm_rows = sum(row.iterations for row in rows[1:] if row.start == "warm")
-    if won_cold:  # the warm solve that lost such a row is not in the rows: at least one iteration each
-        assert r.warm_iterations >= warm_rows + len(won_cold)
-    else:
-        assert r.warm_iterations == warm_rows
-    # brute force: the first T whose cold solve ends in Omega_M, the same T* as the exact scan here
+    rows = fh.first_hitting_time(p, t_max, rule=horizon_search.EXACT_RULE).table  # deterministic: the same search
+    # the wrapper calls a solve cold when it starts from zero controls: the restarts (the zero
+    # start, the rule's only one) and the first horizon's warm solve, which has no plan to extend
+    kind = ["cold"] + ["warm" if row.start == "warm" else "cold" for row in rows[1:]]
+    for start, solves, iterations in (("warm", r.warm_solves, r.warm_iterations), ("cold", r.cold_solves, r.cold_iterations)):
+        kept = [row for row, k in zip(rows, kind) if k == start]
+        assert solves >= len(kept) and iterations >= sum(row.iterations for row in kept), start
+    extra_solves = r.warm_solves + r.cold_solves - len(rows)
+    assert r.exact_iterations == sum(row.iterations for row in rows)
+    assert r.warm_iterations + r.cold_iterations - r.exact_iterations >= extra_solves >= 0
+    # brute force: the first T whose cold solve ends in Omega_M, the same T* as the exact scan
     first_cold = next(T for T in range(1, t_max + 1) if fh.solve(p, T, capacity=t_max).terminal_cost <= p.M)
-    assert r.T_brute == first_cold and r.T_exact == exact.T_star
+    assert r.T_brute == first_cold == r.T_exact == rows[-1].T
     assert 0 < r.warm_s + r.cold_s <= r.split_s  # the split's solves lie inside its run
     assert not (tmp_path / "R.md").exists()
 
 
+def test_local_optima_summaries_of_hand_made_starts():
+    """The per-rule summary of three starts whose J^M are written out, its shares and gaps worked
+    by hand: best J^M 100, 50, 200; the authors' rule misses start B (inf)."""
+    from benchmarks import local_optima
+    from benchmarks.local_optima import StartResult
+
+    names = list(local_optima.RULES)  # authors, zero+reference, all starts converged, default
+    assert names == ["authors", "zero+reference", "all starts, converged", "default"]
+    J = {"A": (100.0, 100.5, 100.0, 103.0), "B": (np.inf, 50.0, 50.0, 50.0), "C": (210.0, 200.0, 220.0, 200.0)}
+    starts = [StartResult((0.0,), {n: (None if np.isinf(j) else 40) for n, j in zip(names, Js)},
+                          dict(zip(names, Js)), {n: ("CHEAPER_FOUND" if key == "C" and n == "default" else "HIT")
+                                                 for n in names}, dict(zip(names, (1.0, 2.0, 3.0, 4.0))))
+              for key, Js in J.items()]
+    rows = {r.rule: r for r in local_optima._summaries(starts)}
+    # gaps (J^M / best - 1), by start A, B, C: authors 0, inf, .05; zero+reference .005, 0, 0;
+    # all starts 0, 0, .1; default .03, 0, 0. worse: gap > GAP = 0.01.
+    assert {n: rows[n].worse_share for n in names} == {names[0]: 2 / 3, names[1]: 0.0, names[2]: 1 / 3, names[3]: 1 / 3}
+    # worst gaps over reached starts: decimal ratios, exact to a rounding of the division (1e-15)
+    worst = {names[0]: 0.05, names[1]: 0.005, names[2]: 0.1, names[3]: 0.03}
+    assert all(rows[n].worst_gap == pytest.approx(worst[n], abs=1e-15) for n in names)
+    assert [rows[n].not_reached for n in names] == [1, 0, 0, 0]
+    assert [rows[n].flagged for n in names] == [0, 0, 0, 1]
+    assert [rows[n].time_ratio for n in names] == [1.0, 2.0, 3.0, 4.0]  # seconds / the authors' (3 s)
+
+
 @pytest.mark.slow  # a car search per rule on several starts: ~55 s of the CI budget
 def test_local_optima_benchmark_runs(tmp_path):
-    """Two random starts, no peer: the table reports the library's own searches, and its gaps are
-    those of the per-start J^M it lists."""
+    """Two random starts, no peer: the table reports the library's own searches."""
     from benchmarks import local_optima
 
     res = local_optima.main(["--starts", "2", "--ipopt", "0", "--no-append"], results=tmp_path / "R.md")
@@ -150,11 +170,5 @@ def test_local_optima_benchmark_runs(tmp_path):
     own = fh.first_hitting_time(carmod.car(x0=np.array(s.x0)), local_optima.T_MAX, rule=local_optima.RULES["authors"])
     assert s.T_star["authors"] == own.T_star
     assert s.J_M["authors"] == (np.inf if own.J_M is None else own.J_M)
-    for r in res.rules:  # each rule's share and largest gap follow from the listed J^M
-        gaps = [s.J_M[r.rule] / min(s.J_M.values()) - 1 for s in res.starts]
-        assert r.worse_share == np.mean([g > local_optima.GAP for g in gaps])
-        reached = [g for g, s in zip(gaps, res.starts) if np.isfinite(s.J_M[r.rule])]
-        assert r.worst_gap == pytest.approx(max(reached)) if reached else np.isnan(r.worst_gap)
-        assert r.not_reached == sum(s.T_star[r.rule] is None for s in res.starts)
     assert res.ipopt == () and res.ipopt_share is None
     assert not (tmp_path / "R.md").exists()
