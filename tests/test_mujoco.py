@@ -242,9 +242,18 @@ def test_system_protocol_and_capacities():
     b = s.backend(4)
     xs, us = np.stack([s.x0] * 5), s.guess(4)
     D = b.derivatives(xs, us, 4)
-    again = b.derivatives(xs, us, 4, start=2, previous=D)  # accepted and ignored: same numbers
-    for name in ("fx", "fu", "cx", "cxx", "px", "pxx"):
-        np.testing.assert_array_equal(getattr(D, name), getattr(again, name))
+    # a continuation copies stages k < start from `previous` and computes only the others: a
+    # `previous` of sevens shows where each stage came from
+    stage_fields = ("fx", "fu", "cx", "cu", "cxx", "cuu", "cux")
+    sevens = D._replace(**{name: np.full_like(np.asarray(getattr(D, name)), 7.0) for name in stage_fields})
+    computed = b.stats["derivative_stages"]
+    again = b.derivatives(xs, us, 4, start=2, previous=sevens)
+    assert b.stats["derivative_stages"] - computed == 2
+    for name in stage_fields:
+        np.testing.assert_array_equal(getattr(again, name)[:2], 7.0)
+        np.testing.assert_array_equal(getattr(again, name)[2:4], getattr(D, name)[2:4])  # f is pure: the same numbers
+    for name in ("px", "pxx"):  # the terminal model is always computed
+        np.testing.assert_array_equal(getattr(again, name), getattr(D, name))
 
 
 def test_tangent_and_squash_have_one_definition():
