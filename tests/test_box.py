@@ -5,10 +5,8 @@
     infinite limits            the unbounded solver, bit for bit
     the car, an active limit   every control in the box, J >= the open problem's J at the same T
 
-The condensed QP of an LQ problem: with U = (u_0, ..., u_{T-1}) and x = Phi x0 + G U,
-J(U) = 0.5 U'HU + g'U + const, H = G'WG + blkdiag(beta^k R), g = G'W Phi x0, W = blkdiag(beta^k Q,
-beta^T S); its KKT conditions on the box lo <= U <= hi: dJ/dU = HU + g is 0 on free controls,
->= 0 on those at their lower bound, <= 0 on those at their upper bound.
+The condensed QP of an LQ problem, its KKT conditions and the round-off bounds the tolerances
+come from: tests/twins.py.
 """
 
 from __future__ import annotations
@@ -18,17 +16,17 @@ import itertools
 import jax
 import numpy as np
 import pytest
-import scipy.linalg
-from scipy.optimize import lsq_linear
 
 import freehorizon as fh
 from freehorizon import ilqr
 from freehorizon.ilqr.boxqp import box_qp
 from objective import total_cost
-from twins import random_lq
+from twins import (
+    EPS, bvls, condensed, condensed_value, condensed_value_roundoff, kkt_residual, random_lq, roundoff,
+    within_roundoff_of_the_minimizer,
+)
 
 CAPACITY = 30  # one program for every LQ horizon here (and one for its limited twin)
-EPS = np.finfo(float).eps
 
 
 def rel(a, b):
@@ -94,59 +92,12 @@ def test_box_qp_equals_the_enumeration_of_active_sets(m):
     np.testing.assert_array_equal(np.asarray(one.d), np.asarray(out.d[0]))
 
 
-def condensed(A, B, Q, R, S, x0, T, beta):
-    """H [T m, T m], g [T m] and the constant 0.5 x0'Phi'W Phi x0 of the condensed QP (module docstring)."""
-    n, m = B.shape
-    Phi = np.zeros(((T + 1) * n, n))
-    G = np.zeros(((T + 1) * n, T * m))
-    Phi[:n] = np.eye(n)
-    for k in range(T):
-        Phi[(k + 1) * n : (k + 2) * n] = A @ Phi[k * n : (k + 1) * n]
-        G[(k + 1) * n : (k + 2) * n] = A @ G[k * n : (k + 1) * n]
-        G[(k + 1) * n : (k + 2) * n, k * m : (k + 1) * m] = B
-    W = scipy.linalg.block_diag(*[beta**k * Q for k in range(T)], beta**T * S)
-    Rb = scipy.linalg.block_diag(*[beta**k * R for k in range(T)])
-    return G.T @ W @ G + Rb, G.T @ W @ Phi @ x0, 0.5 * x0 @ Phi.T @ W @ Phi @ x0
-
-
 def limited_lq(seed, unstable, T, beta=1.0):
     """A random LQ problem with limits that cut its open optimum: u_min = -0.5 reach, u_max =
     0.4 reach, reach = the largest |u| of each control in the open plan at T."""
     problem, mats = random_lq(seed, unstable=unstable, beta=beta)
     reach = np.max(np.abs(fh.solve(problem, T, capacity=CAPACITY).us), axis=0)
     return problem, problem.replace(u_min=-0.5 * reach, u_max=0.4 * reach), mats
-
-
-def kkt_residual(H, g, U, lo, hi):
-    """r [N]: the change of g that makes U an exact KKT point of the box QP (module docstring):
-    the gradient HU + g on free controls, its wrong-signed part on those at a bound."""
-    grad = H @ U + g
-    r = grad.copy()
-    r[U == lo] = np.minimum(grad[U == lo], 0.0)
-    r[U == hi] = np.maximum(grad[U == hi], 0.0)
-    return r
-
-
-def roundoff(H, g, U):
-    """[N] what round-off leaves of the KKT residual at a minimizer U of the box QP computed by a
-    backward-stable solve, and of forming HU + g to check it, with gamma = gamma_{N+1} (Higham,
-    Accuracy and Stability of Numerical Algorithms, 3.1 and 10.1): a Cholesky solve of the free
-    block is exact for some H + dH with |dH_ij| <= gamma sqrt(H_ii H_jj) (|L||L'| bounded by
-    Cauchy-Schwarz on the rows of L), and the check adds gamma (|H||U| + |g|)."""
-    n = U.size + 1
-    gamma = n * EPS / (1 - n * EPS)
-    h = np.sqrt(np.diag(H))
-    return gamma * (h * (h @ np.abs(U)) + np.abs(H) @ np.abs(U) + np.abs(g))
-
-
-def within_roundoff_of_the_minimizer(V, W, H, g, lo, hi):
-    """|V - W| <= r(V) + r(W), r(V) = |kkt_residual(V)| + roundoff(V) over lambda_min(H): V is the
-    exact minimizer of the QP with g minus its true residual, and the minimizer of a QP strongly
-    convex with modulus lambda_min(H) moves by at most |dg| / lambda_min(H); so each of V and W
-    lies within its r of the true minimizer."""
-    lam_min = np.linalg.eigvalsh(H)[0]
-    r = lambda X: np.linalg.norm(np.abs(kkt_residual(H, g, X, lo, hi)) + roundoff(H, g, X)) / lam_min  # noqa: E731
-    return np.linalg.norm(V - W) <= r(V) + r(W)
 
 
 def never_rises(costs, T):
@@ -181,19 +132,11 @@ def assert_solves_the_condensed_qp(sol, limited, mats, T):
     assert np.any(at_lo | at_hi)  # some limits are active
     # KKT: free gradients zero, clamped ones pointing out of the box, to round-off
     assert np.all(np.abs(kkt_residual(H, g, U, lo, hi)) <= roundoff(H, g, U))
-    # an independent solve: BVLS on the Cholesky form 0.5 |L'U + L^-1 g|^2 of the same QP
-    L = np.linalg.cholesky(H)
-    ref = lsq_linear(L.T, -scipy.linalg.solve_triangular(L, g, lower=True), bounds=(lo, hi), method="bvls", tol=1e-15).x
+    # an independent solve: BVLS on the same QP
+    ref = bvls(H, g, lo, hi)
     assert within_roundoff_of_the_minimizer(U, ref, H, g, lo, hi)
-    # the cost: the condensed value 0.5 U'HU + g'U + const cancels large terms for the unstable
-    # systems (const ~ 6e8 for J ~ 76 at T = 30); its rounding is at most gamma_n times the same
-    # sum in absolute values, which Cauchy-Schwarz (W diagonal, >= 0) bounds by
-    # 0.5 (sum_i sqrt(H_ii) |U_i| + sqrt(2 const))^2; n = (T + 1) n_x + T m, the longest inner
-    # product building and evaluating it. The solver's own sum of positive stage costs is exact
-    # to a few ulps.
-    n = (T + 1) * A.shape[0] + U.size
-    magnitude = 0.5 * (np.sqrt(np.diag(H)) @ np.abs(U) + np.sqrt(2 * const)) ** 2
-    assert abs(sol.total_cost - (0.5 * U @ H @ U + g @ U + const)) <= n * EPS * magnitude
+    # the cost: the QP's value at the plan, to the rounding of the condensed form
+    assert abs(sol.total_cost - condensed_value(H, g, const, U)) <= condensed_value_roundoff(H, const, U, T, A.shape[0])
     # the clamped controls the Solution reports sit at a bound, and their feedback rows are zero
     assert np.all((at_lo | at_hi)[sol.clamped.ravel()])
     np.testing.assert_array_equal(sol.K[sol.clamped], 0.0)

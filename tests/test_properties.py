@@ -47,7 +47,9 @@ from hypothesis import strategies as st
 
 import freehorizon as fh
 from freehorizon.systems.linear import linear_dynamics
-from twins import riccati
+from twins import (
+    EPS, bvls, condensed, condensed_value, condensed_value_roundoff, riccati, roundoff, within_roundoff_of_the_minimizer,
+)
 
 CAPACITY = 40  # every horizon 1..40 runs in the one program of this capacity
 SHAPE = (4, 3)  # the program's (n, m); smaller problems are embedded in it
@@ -143,10 +145,86 @@ def test_ilqr_equals_riccati_nightly_general_cholesky(case):
     check_ilqr_equals_riccati(case, shape=(6, 5))
 
 
-# ----------------------------------------------------------------------------- box-bounded LQ
-# Box limits u_min <= u <= u_max (Problem.u_min / u_max) make FH-OCP a convex QP whose solution
-# the Riccati twin no longer gives. Their property goes here: ``lq_cases`` plus drawn limits
-# (some active at the unconstrained optimum, some not), the problem built with u_min/u_max, and
-# a QP twin in tests/twins.py (the condensed problem min 0.5 U'HU + g'U over the box, by a
-# projected Newton or scipy's bounded solver) compared on the cost and on the active set; the
-# unconstrained case above is its limit of open boxes.
+# ----------------------------------------------------------------------------- box-limited LQ
+# Limits u_min <= u <= u_max make FH-OCP a convex QP that the Riccati twin no longer solves: the
+# condensed QP (tests/twins.py) is solved by scipy's BVLS and the plan checked against the KKT
+# conditions. The class: lq_cases with rho <= BOX_RHO_MAX and T <= BOX_T_MAX, where the
+# condensed form's entries (~rho^2T) stay far from float64's range, and each control's limits
+# drawn as fractions of its reach in the open optimum (some cut it, some do not, some open).
+
+BOX_RHO_MAX, BOX_T_MAX = 1.2, 20
+BOX_CAPACITY = BOX_T_MAX
+
+
+@st.composite
+def box_lq_cases(draw):
+    """(case, u_min [m], u_max [m]): an LQ case of the box class and limits around 0 whose
+    fractions of the open optimum's reach are drawn (< 1 cuts it, inf leaves a side open)."""
+    case = draw(lq_cases())
+    rho = max(abs(np.linalg.eigvals(case.A)))
+    if rho > BOX_RHO_MAX:  # rescale into the class (the draw stays seeded and shrinkable)
+        case = case._replace(A=case.A / rho * BOX_RHO_MAX)
+    case = case._replace(T=min(case.T, BOX_T_MAX))
+    m = case.B.shape[1]
+    open_plan = riccati(case.A, case.B, 0.5 * (case.Q + case.Q.T), 0.5 * (case.R + case.R.T),
+                        0.5 * (case.S + case.S.T), case.x0, case.T, case.beta).us
+    reach = np.max(np.abs(open_plan), axis=0)
+    reach = np.where(reach > 0, reach, 1.0)  # an open optimum at u = 0 (Q = S = 0): limits of 1
+    side = st.one_of(st.floats(0.1, 1.5), st.just(np.inf))
+    lo = np.array([draw(side) for _ in range(m)]) * reach
+    hi = np.array([draw(side) for _ in range(m)]) * reach
+    return case, -lo, hi
+
+
+def check_box_lq(case: LQCase, u_min, u_max) -> None:
+    n, m = case.B.shape
+    T = case.T
+    pad = SHAPE[1] - m  # padded controls: B = 0, R = I, optimum 0 inside a box [-1, 1]
+    problem = _embedded_problem(case, SHAPE).replace(u_min=np.r_[u_min, -np.ones(pad)], u_max=np.r_[u_max, np.ones(pad)])
+    sol = fh.solve(problem, T, capacity=BOX_CAPACITY)
+    assert sol.status is fh.Status.CONVERGED and not sol.trace[-1].accepted, sol.message  # the stationary stop
+    H, g, const = condensed(case.A, case.B, 0.5 * (case.Q + case.Q.T), 0.5 * (case.R + case.R.T),
+                            0.5 * (case.S + case.S.T), case.x0, T, case.beta)
+    U = sol.us[:, :m].ravel()
+    lo, hi = np.tile(u_min, T), np.tile(u_max, T)
+    ref = bvls(H, g, lo, hi)  # the QP solver's minimizer
+    # Tolerances. The stationary stop leaves a model decrease -d1 <= eps = gtol (1 + |J|), and on
+    # an LQ problem the model is exact: the plan's gap J(U) - J* is at most eps (checked below
+    # against BVLS). Strong convexity turns the gap into |U - U*|^2 <= 2 eps / lambda_min(H),
+    # which moves the gradient by at most |H|_2 sqrt(2 eps / lambda_min); round-off adds what a
+    # backward-stable solve leaves (twins.roundoff).
+    eps = fh.Options().gtol * (1 + abs(sol.total_cost))
+    lam = np.linalg.eigvalsh(H)
+    tol = roundoff(H, g, U) + lam[-1] * np.sqrt(2 * eps / lam[0])
+    # KKT: the plan is in the box; the multipliers of the active bounds (nu_lo = grad at a lower
+    # bound, nu_hi = -grad at an upper one, 0 elsewhere: complementarity) are >= 0; the
+    # Lagrangian's gradient grad - nu_lo + nu_hi is 0 on every control (stationarity)
+    assert np.all(lo <= U) and np.all(U <= hi)
+    grad = H @ U + g
+    at_lo, at_hi = U == lo, U == hi
+    nu_lo, nu_hi = np.where(at_lo, grad, 0.0), np.where(at_hi, -grad, 0.0)
+    assert np.all(nu_lo >= -tol) and np.all(nu_hi >= -tol)
+    assert np.all(np.abs(grad - nu_lo + nu_hi) <= tol)
+    # the QP solver's minimizer: within what the residuals and lambda_min(H) allow of the plan,
+    # and no cheaper by more than eps (the difference written without const: no cancellation;
+    # its rounding bounded as twins.roundoff's)
+    assert within_roundoff_of_the_minimizer(U, ref, H, g, lo, hi)
+    d = U - ref
+    gap = 0.5 * d @ H @ d + (H @ ref + g) @ d
+    assert gap <= eps + roundoff(H, g, ref) @ np.abs(d) + U.size * EPS * np.abs(d) @ np.abs(H) @ np.abs(d)
+    # the cost is the QP's value at the plan, to the rounding of the condensed form
+    assert abs(sol.total_cost - condensed_value(H, g, const, U)) <= condensed_value_roundoff(H, const, U, T, n)
+    # the padding stays at its optimum 0, inside its box
+    assert not np.any(sol.us[:, m:]) and not np.any(sol.xs[:, n:])
+
+
+@given(box_lq_cases())
+def test_box_lq_plan_is_the_qp_minimizer(drawn):
+    check_box_lq(*drawn)
+
+
+@pytest.mark.slow
+@settings(settings.get_profile("nightly"))
+@given(box_lq_cases())
+def test_box_lq_plan_is_the_qp_minimizer_nightly(drawn):
+    check_box_lq(*drawn)

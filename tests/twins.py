@@ -7,6 +7,17 @@
     rollout(step, x0, us)                   xs [T+1, n] of a plan by the dynamics alone, step by step
     car_cold_sweep(case, T_max)             the car's cold sweep T = 1..T_max, solved once per session
     rollout_gradient(system, us, h)         dJ/du of a MuJoCo system's rollout cost by central differences
+
+The box-limited LQ problem as one QP (tests/test_box.py, tests/test_properties.py): with U = (u_0,
+..., u_{T-1}) and x = Phi x0 + G U, J(U) = 0.5 U'HU + g'U + const, H = G'WG + blkdiag(beta^k R),
+g = G'W Phi x0, W = blkdiag(beta^k Q, beta^T S); its KKT conditions on lo <= U <= hi: the gradient
+HU + g is 0 on free controls, >= 0 on those at their lower bound, <= 0 at their upper bound.
+
+    condensed(A, B, Q, R, S, x0, T, beta)   H, g, const of that QP
+    bvls(H, g, lo, hi)                      its minimizer by scipy's bounded least squares
+    kkt_residual, roundoff                  the KKT residual at a plan, and what round-off leaves of it
+    within_roundoff_of_the_minimizer        two plans within what their residuals allow of one minimizer
+    condensed_value(_roundoff)              J(U) from H, g, const, and a bound on its rounding
 """
 
 from __future__ import annotations
@@ -18,6 +29,8 @@ from typing import Callable, NamedTuple
 import jax
 import jax.numpy as jnp
 import numpy as np
+import scipy.linalg
+from scipy.optimize import lsq_linear
 
 import freehorizon as fh
 from freehorizon.horizon import HorizonResult, acocp_cost
@@ -187,3 +200,79 @@ def rollout_gradient(system, us, h: float) -> np.ndarray:
         up, down = np.minimum(us + e, system.u_max), np.maximum(us - e, system.u_min)
         g[idx] = (J(up) - J(down)) / (up[idx] - down[idx])
     return g
+
+
+# ----------------------------------------------------------------------------- the condensed QP
+EPS = np.finfo(float).eps
+
+
+def condensed(A, B, Q, R, S, x0, T, beta):
+    """H [T m, T m], g [T m] and the constant 0.5 x0'Phi'W Phi x0 of the condensed QP (module docstring)."""
+    n, m = B.shape
+    Phi = np.zeros(((T + 1) * n, n))
+    G = np.zeros(((T + 1) * n, T * m))
+    Phi[:n] = np.eye(n)
+    for k in range(T):
+        Phi[(k + 1) * n : (k + 2) * n] = A @ Phi[k * n : (k + 1) * n]
+        G[(k + 1) * n : (k + 2) * n] = A @ G[k * n : (k + 1) * n]
+        G[(k + 1) * n : (k + 2) * n, k * m : (k + 1) * m] = B
+    W = scipy.linalg.block_diag(*[beta**k * Q for k in range(T)], beta**T * S)
+    Rb = scipy.linalg.block_diag(*[beta**k * R for k in range(T)])
+    return G.T @ W @ G + Rb, G.T @ W @ Phi @ x0, 0.5 * x0 @ Phi.T @ W @ Phi @ x0
+
+
+def bvls(H, g, lo, hi):
+    """argmin 0.5 U'HU + g'U on lo <= U <= hi by scipy's BVLS on the Cholesky form
+    0.5 |L'U + L^-1 g|^2 (H = LL'), an active-set method exact up to round-off."""
+    L = np.linalg.cholesky(H)
+    return lsq_linear(L.T, -scipy.linalg.solve_triangular(L, g, lower=True), bounds=(lo, hi), method="bvls", tol=1e-15).x
+
+
+def kkt_residual(H, g, U, lo, hi):
+    """r [N]: the change of g that makes U an exact KKT point of the box QP (module docstring):
+    the gradient HU + g on free controls, its wrong-signed part on those at a bound."""
+    grad = H @ U + g
+    r = grad.copy()
+    r[U == lo] = np.minimum(grad[U == lo], 0.0)
+    r[U == hi] = np.maximum(grad[U == hi], 0.0)
+    return r
+
+
+def roundoff(H, g, U):
+    """[N] what round-off leaves of the KKT residual at a minimizer U of the box QP computed by a
+    backward-stable solve, and of forming HU + g to check it, with gamma = gamma_{N+1} (Higham,
+    Accuracy and Stability of Numerical Algorithms, 3.1 and 10.1): a Cholesky solve of the free
+    block is exact for some H + dH with |dH_ij| <= gamma sqrt(H_ii H_jj) (|L||L'| bounded by
+    Cauchy-Schwarz on the rows of L), and the check adds gamma (|H||U| + |g|)."""
+    n = U.size + 1
+    gamma = n * EPS / (1 - n * EPS)
+    h = np.sqrt(np.diag(H))
+    return gamma * (h * (h @ np.abs(U)) + np.abs(H) @ np.abs(U) + np.abs(g))
+
+
+def within_roundoff_of_the_minimizer(V, W, H, g, lo, hi):
+    """|V - W| <= r(V) + r(W), r(V) = |kkt_residual(V)| + roundoff(V) over lambda_min(H): V is the
+    exact minimizer of the QP with g minus its true residual, and the minimizer of a QP strongly
+    convex with modulus lambda_min(H) moves by at most |dg| / lambda_min(H); so each of V and W
+    lies within its r of the true minimizer."""
+    lam_min = np.linalg.eigvalsh(H)[0]
+    r = lambda X: np.linalg.norm(np.abs(kkt_residual(H, g, X, lo, hi)) + roundoff(H, g, X)) / lam_min  # noqa: E731
+    return np.linalg.norm(V - W) <= r(V) + r(W)
+
+
+def condensed_value(H, g, const, U):
+    """J(U) = 0.5 U'HU + g'U + const."""
+    return 0.5 * U @ H @ U + g @ U + const
+
+
+def condensed_value_roundoff(H, const, U, T, n_x):
+    """A bound on the rounding of :func:`condensed_value` built by :func:`condensed`.
+
+    The condensed value cancels large terms for unstable systems (const ~ 6e8 for J ~ 76 at T =
+    30 in tests/test_box.py); its rounding is at most gamma_n times the same sum in absolute
+    values, n = the longest inner product building and evaluating it ((T + 1) n_x + T m), and
+    Cauchy-Schwarz (W diagonal, >= 0) bounds that sum by 0.5 (sum_i sqrt(H_ii) |U_i| + sqrt(2 const))^2.
+    """
+    n = (T + 1) * n_x + U.size
+    magnitude = 0.5 * (np.sqrt(np.diag(H)) @ np.abs(U) + np.sqrt(2 * const)) ** 2
+    return n * EPS / (1 - n * EPS) * magnitude
