@@ -14,6 +14,21 @@ from freehorizon.systems.car import car  # noqa: E402
 
 CAR_T_MAX = 100
 
+# The integration tier (marker `integration`: CI runs it, the default run does not): modules that
+# drive subprocesses, the CLI, kills and faults, the documentation site, `reproduce --quick`,
+# the benchmarks and their peers (crocoddyl, CasADi), or long searches of the library end to end.
+INTEGRATION = {
+    "test_batch_run", "test_benchmarks_smoke", "test_box_benchmarks_smoke", "test_cache", "test_car_resume",
+    "test_checkpoint", "test_cli", "test_cli_limits", "test_docs", "test_faults", "test_report", "test_reproduce",
+    "test_tutorial", "test_xla_loops",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        if item.module.__name__.rpartition(".")[2] in INTEGRATION:
+            item.add_marker(pytest.mark.integration)
+
 # Hypothesis profiles: "fast" for the default suite, "nightly" for `make nightly` (slow tests name it
 # with @settings(settings.get_profile("nightly"))). Derandomized: CI draws the same examples every
 # run; no example database is written. No deadline: the first example of a property compiles.

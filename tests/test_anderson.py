@@ -64,6 +64,8 @@ def test_anderson_is_exact_on_a_linear_contraction():
     for _ in range(N + 1):
         plain = A @ plain + b
     assert bool(taken)
+    # on a linear map N + 1 Anderson steps are exact (a Krylov method); 1e-9 leaves the least-squares
+    # solve's round-off times the conditioning of the Krylov differences
     np.testing.assert_allclose(u, u_star, rtol=0, atol=1e-9 * np.abs(u_star).max())
     assert np.abs(plain - u_star).max() > 1e-2 * np.abs(u_star).max()  # the plain iterates are not there
 
@@ -83,6 +85,7 @@ def test_jax_system_reaches_the_same_optimum_with_acceleration():
     plain = car.solve(80, options=Options())
     fast = car.solve(80, options=Options(anderson=3))
     assert plain.status is fast.status is ilqr.Status.CONVERGED
+    # the same optimum, each solve stopped by rtol = 1e-12 on the relative decrease: ~1e-12 relative
     assert fast.total_cost == pytest.approx(plain.total_cost, rel=1e-12)
     costs = [plain.trace[0].cost] + [r.cost for r in fast.trace]
     assert all(b <= a for a, b in zip(costs[1:], costs[2:]))  # J never rises
@@ -108,6 +111,7 @@ def test_fish_solve_with_acceleration_is_stationary():
     # KKT of the box-limited problem by central differences of the rollout cost: the projected
     # gradient P(u - g) - u is what the stopping rule leaves, far below the start's
     projected = lambda us: np.clip(us - rollout_gradient(s, us, H), s.u_min, s.u_max) - us  # noqa: E731
+    # (the sweep's stop, rtol 1e-6 over 3 steps, and finite differences at step H leave about 1 %)
     assert np.abs(projected(sol.us)).max() <= 1e-2 * np.abs(projected(s.guess(T))).max()
 
 

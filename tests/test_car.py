@@ -34,7 +34,10 @@ def test_plan_at_T_star_is_stationary(car1_search):
     sol = res.solution
     J = total_cost(car(1))
     g = jax.grad(J)(jnp.asarray(sol.us))
+    # the same sum of positive stage costs in another program: round-off ~T eps, amplified by the
+    # rollout's sensitivity; 1e-9 relative leaves it room
     assert abs(float(J(jnp.asarray(sol.us))) - sol.total_cost) < 1e-9 * sol.total_cost
+    # the stop at a relative decrease rtol = 1e-12 leaves |g| ~ sqrt(2 rtol lambda_max J), ~1e-6 J here
     assert float(jnp.max(jnp.abs(g))) < 1e-6 * sol.total_cost
 
 
@@ -72,6 +75,8 @@ def test_cold_search_rows_equal_independent_cold_solves(case):
         assert (row.J_T, row.phi_T, row.running, row.iterations, row.status) == (
             sol.total_cost, sol.terminal_cost, sol.running_cost, sol.iterations, sol.status), T
         xs = rollout(car_dynamics, p.x0, sol.us)
+# the same steps evaluated one at a time: round-off of <= 100 steps amplified by the car's
+# sensitivity to its state (|df/dx| ~ 1 per step)
         np.testing.assert_allclose(xs, sol.xs, rtol=1e-10, atol=1e-10)
         assert (p.phi(xs[-1]) <= p.M) is (T == T_star), (T, p.phi(xs[-1]))
 
@@ -107,11 +112,14 @@ def test_default_search_hit_holds_on_the_rolled_out_plan(car1_search, car2_searc
         assert all(row.phi_T > p.M for row in res.table[: T_star - 1]) and res.table[T_star - 1].phi_T <= p.M
         assert sol.T == T_star and sol.us.shape == (T_star, 2)
         xs = rollout(car_dynamics, p.x0, sol.us)
+# the same steps evaluated one at a time: round-off of <= 100 steps amplified by the car's
+# sensitivity to its state (|df/dx| ~ 1 per step)
         np.testing.assert_allclose(xs, sol.xs, rtol=1e-10, atol=1e-10)
         phi = p.phi(xs[-1])
         assert phi <= p.M
         running = sum(float(car_running_cost(jnp.asarray(x), jnp.asarray(u))) for x, u in zip(xs[:-1], sol.us))
         row = res.table[T_star - 1]
+        # the costs of that rollout: its round-off (above) carried into sums of positive stage costs
         assert abs(running - row.running) <= 1e-9 * row.running and abs(phi - row.phi_T) <= 1e-9
         if res.check.adopted is None:  # the first hit returned as it is: J^M = running + M (phi <= M)
             assert res.J_M == pytest.approx(running + p.M, rel=1e-9)
@@ -122,6 +130,8 @@ def test_past_T_star_the_cost_flattens_to_the_reference(car1_search):
     assert ref.status is fh.Status.CONVERGED
     late = [row for row in car1_search.table if row.T >= car1_search.T_star]
     for row in late:
+        # a property of the problem, not round-off: past T* the car is parked in the goal region and
+        # the remaining stages of the 500-step reference cost below 0.1 % of J_ref
         assert abs(row.J_T - ref.total_cost) <= 1e-3 * ref.total_cost
 
 
@@ -149,6 +159,7 @@ def test_case2_start_is_near_case1_state_at_40():
 
 def test_acocp_cost_uses_max_phi_M(car2_search):
     sol = car2_search.solution
+    # the same two-term sum (running + max(phi, M)) computed twice: equal to an ulp (approx: 1e-6)
     assert car2_search.J_M == pytest.approx(acocp_cost_of(sol, 0.1))
     assert acocp_cost_of(sol, 0.1) == acocp_cost(sol.running_cost, sol.terminal_cost, sol.T, sol.beta, 0.1)
     assert car2_search.J_M == pytest.approx(sol.running_cost + 0.1)  # phi(x_T*) < M

@@ -78,6 +78,7 @@ def test_total_cost_figure_shows_the_gap_to_the_reference_on_a_linear_axis():
     overview, gap = fig.axes
     assert overview.get_yscale() == "log" and gap.get_yscale() == "linear"
     star = [line for line in gap.get_lines() if line.get_marker() == "*"][0]
+    # the plotted percentage is computed from the written costs: equal up to their rounding (approx: 1e-6)
     assert star.get_xdata()[0] == 40 and star.get_ydata()[0] == pytest.approx(2.0)  # J^M / J_ref - 1 in %
     drawn = [line for line in gap.get_lines() if line.get_marker() == "."][0]
     # Only rows within 2 J_ref are drawn, in percent of the reference.

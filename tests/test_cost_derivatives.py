@@ -42,11 +42,14 @@ def test_running_cost_derivatives_equal_autodiff_and_differences(wrap):
         own = cost_derivatives(c, jnp.asarray(x), jnp.asarray(u))
         auto = _autodiff(c, jnp.asarray(x), jnp.asarray(u))
         for a, b in zip(own, auto):
+            # closed forms against JAX's autodiff of the same cost: the same arithmetic in another order,
+            # a few ulps of terms of size |x|^2 ~ 1e2 (atol 1e-12 covers the entries near 0)
             np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-12)
         h = 1e-6  # the gradient against central differences of the cost itself
         for i in range(n):
             e = np.zeros(n); e[i] = h
             fd = (float(c(jnp.asarray(x + e), jnp.asarray(u))) - float(c(jnp.asarray(x - e), jnp.asarray(u)))) / (2 * h)
+            # central differences at h = 1e-6: truncation h^2 |c'''| ~ 1e-12 and round-off eps |c| / h ~ 1e-8
             assert abs(fd - float(own[0][i])) < 1e-6 * max(1.0, abs(fd))
 
 
@@ -56,6 +59,7 @@ def test_terminal_cost_derivatives_equal_autodiff():
     for _ in range(5):
         x = jnp.asarray(rng.normal(size=3) * 4.0)
         px, pxx = terminal_derivatives(phi, x)
+        # closed forms against autodiff: the same arithmetic in another order (a few ulps)
         np.testing.assert_allclose(np.asarray(px), np.asarray(jax.grad(phi)(x)), rtol=1e-13, atol=1e-12)
         np.testing.assert_allclose(np.asarray(pxx), np.asarray(jax.hessian(phi)(x)), rtol=1e-13, atol=1e-12)
 
@@ -69,6 +73,7 @@ def test_asymmetric_weights_differentiate_as_their_symmetric_part():
     c = QuadraticRunningCost(jnp.asarray(Q), jnp.asarray(R), jnp.zeros(3), jnp.zeros(2))
     x, u = jnp.asarray(rng.normal(size=3)), jnp.asarray(rng.normal(size=2))
     for a, b in zip(cost_derivatives(c, x, u), _autodiff(c, x, u)):
+        # closed forms against autodiff: the same arithmetic in another order (a few ulps)
         np.testing.assert_allclose(np.asarray(a), np.asarray(b), rtol=1e-13, atol=1e-13)
     phi = QuadraticTerminalCost(jnp.asarray(Q), jnp.zeros(3))
     np.testing.assert_allclose(np.asarray(terminal_derivatives(phi, x)[1]), np.asarray(jax.hessian(phi)(x)), rtol=1e-14)
@@ -93,5 +98,8 @@ def test_a_solve_with_closed_form_derivatives_equals_the_autodiff_solve():
     twin = p.replace(running_cost=_Plain(p.running_cost), terminal_cost=_Plain(p.terminal_cost))
     a, b = fh.solve(p, 30), fh.solve(twin, 30)
     assert a.converged and b.converged and a.iterations == b.iterations
+    # derivatives equal to a few ulps steer the same iterations (asserted above); what differs is their
+    # round-off carried through 30 stages and the iterations: 1e-12 in J, and in the plan the
+    # square root of it (J is quadratic about the optimum), bounded by 1e-8
     np.testing.assert_allclose(a.total_cost, b.total_cost, rtol=1e-12)
     np.testing.assert_allclose(a.us, b.us, rtol=1e-8, atol=1e-10)

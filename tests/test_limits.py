@@ -46,6 +46,8 @@ def test_policy_saturates_and_follows_the_limited_plan(limited):
     problem = car(1, steer_max=STEER)
     policy = fh.Policy.from_horizon(problem, limited)
     traj = fh.simulate(problem, policy, limited.T_star + 20)
+    # the policy replays the plan (k + K dx with dx = 0 up to round-off): the simulator's steps equal
+    # the solver's to the round-off of <= 100 car steps
     np.testing.assert_allclose(traj.xs[: limited.T_star + 1], limited.solution.xs, atol=1e-9)
     assert np.all(np.abs(traj.us[:, 1]) <= STEER)
     # A perturbed start: the feedback would push the steering past the limit; the policy clips it.

@@ -36,6 +36,7 @@ def test_linear_policy_is_a_pytree_and_ignores_k():
     np.testing.assert_array_equal(pi(x), pi(x, 7))
     np.testing.assert_array_equal(pi(x), ing.u_goal - ing.K @ (x - ing.x_goal))
     traced = jax.jit(lambda p, x: p(x, 0))(pi, jnp.asarray(x))
+    # a compiled program may fuse the matrix-vector product: a few ulps
     np.testing.assert_allclose(np.asarray(traced), pi(x), rtol=1e-14, atol=1e-15)
 
 
