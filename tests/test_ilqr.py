@@ -22,6 +22,8 @@ def test_lq_equals_riccati_in_two_iterations(seed, unstable, T):
     us, xs, K, J, V0 = riccati(A, B, Q, R, S, x0, T)
     assert sol.status is fh.Status.CONVERGED, sol.message
     assert sol.iterations <= 2
+    # LQ: the first Newton step is exact; the two recursions differ by round-off amplified by the
+    # unstable A (spectral radius 1.3) over T <= 40 steps, ~1e-11 here: 1e-8 leaves room
     assert rel(sol.us, us) < 1e-8
     assert rel(sol.xs, xs) < 1e-8
     assert rel(sol.K, K) < 1e-8
@@ -38,9 +40,12 @@ def test_padding_gives_the_same_solution(T):
     problem, (A, B, Q, R, S, x0) = random_lq(3, unstable=True)
     a = fh.solve(problem, T)
     b = fh.solve(problem, T, capacity=50)
+    # the same arithmetic on the live stages; padded ones (identity, zero cost) change only the
+    # order of reductions: a few ulps, carried through <= 50 stages
     assert rel(a.us, b.us) < 1e-12 and rel(a.K, b.K) < 1e-12 and rel(a.xs, b.xs) < 1e-12
     assert abs(a.total_cost - b.total_cost) <= 1e-12 * abs(a.total_cost)
     us, xs, K, J, V0 = riccati(A, B, Q, R, S, x0, T)
+    # against the textbook recursion: as in test_lq_equals_riccati_in_two_iterations
     assert rel(b.us, us) < 1e-8 and rel(b.K, K) < 1e-8
 
 
@@ -65,6 +70,7 @@ def test_padded_stages_without_cost_curvature_leave_the_sweep_finite():
     alone = Derivatives(*(a[:T] for a in (fx, fu, cx, cu, cxx, cuu, cux)), px, pxx)
     a, b = ilqr.backward_pass(alone, 0.0, 1.0, T), ilqr.backward_pass(padded, 0.0, 1.0, T)
     assert bool(b.ok) and np.isfinite(float(b.d1)) and np.isfinite(float(b.d2))
+    # padded stages contribute exact zeros: only the order of the sums differs (a few ulps)
     assert float(b.d1) == pytest.approx(float(a.d1), rel=1e-13) and float(b.d2) == pytest.approx(float(a.d2), rel=1e-13)
     np.testing.assert_allclose(np.asarray(b.k)[:T], np.asarray(a.k), rtol=1e-13, atol=1e-15)
     np.testing.assert_allclose(np.asarray(b.K)[:T], np.asarray(a.K), rtol=1e-13, atol=1e-15)
@@ -90,6 +96,7 @@ def test_padding_gives_the_same_car_solution():
     a = fh.solve(car(1), 23)
     b = fh.solve(car(1), 23, capacity=100)
     assert a.iterations == b.iterations
+    # as on the LQ problem, through the car's nonlinear iterations (same count, asserted above)
     assert rel(a.us, b.us) < 1e-10 and abs(a.total_cost - b.total_cost) <= 1e-12 * a.total_cost
 
 
@@ -119,6 +126,7 @@ def test_sweep_compiles_one_program():
 
 def test_line_search_never_increases_the_cost(car1_solution):
     sol = car1_solution
+    # exactly: beta = 1, so the host's running + phi is the program's J bit for bit
     costs = [r.cost for r in sol.trace] + [sol.total_cost]
     assert all(b <= a for a, b in zip(costs, costs[1:]))
     for r in sol.trace:
@@ -132,6 +140,7 @@ def test_warm_start_at_the_optimum_stops_immediately():
     us, *_ = riccati(A, B, Q, R, S, x0, T)
     sol = fh.solve(problem, T, us)
     assert sol.status is fh.Status.CONVERGED and sol.iterations == 1
+    # one iteration from the twin's plan moves it by the twin's own round-off (T = 15, unstable A)
     assert rel(sol.us, us) < 1e-10
 
 
@@ -161,6 +170,8 @@ def test_reused_curvature_reaches_the_same_optimum():
     lagged = fh.solve(problem, T)
     every = fh.solve(problem, T, options=fh.Options(curvature_refresh=0.0))
     assert lagged.converged and every.converged
+    # two paths to one optimum, each stopped at a relative decrease rtol = 1e-12: J to ~1e-12, the
+    # plan to ~sqrt(1e-12) (J is quadratic about the optimum)
     assert abs(lagged.total_cost - every.total_cost) <= 1e-10 * every.total_cost
     assert rel(lagged.us, every.us) < 1e-6
     # The trace says which steps recomputed the curvature: only DDP-phase steps, and fewer of them.
@@ -171,6 +182,8 @@ def test_reused_curvature_reaches_the_same_optimum():
         assert not r.second_order or prev.curvature or prev.second_order  # the phase starts with fresh curvature
 
     g = jax.jit(jax.grad(total_cost(problem)))(jnp.asarray(lagged.us))
+    # the DDP phase ends in quadratic convergence: the final step leaves a gradient far below the
+    # sqrt(rtol) of a linear rate's stop
     assert float(jnp.max(jnp.abs(g))) < 1e-9 * lagged.total_cost
 
 
@@ -184,6 +197,7 @@ def test_kept_curvature_is_refreshed_when_convergence_slows():
     lagged = fh.solve(problem, 80, capacity=96)
     every = fh.solve(problem, 80, capacity=96, options=fh.Options(curvature_refresh=0.0))
     assert every.converged and lagged.converged
+    # two paths to one optimum, each stopped at a relative decrease rtol = 1e-12
     assert abs(lagged.total_cost - every.total_cost) <= 1e-9 * every.total_cost
 
 

@@ -33,6 +33,7 @@ def test_default_rule_finds_the_cheaper_branch(bad_searches):
     # the answer is a genuine hit of the rule: its plan ends in Omega_M, and J^M is its AC-OCP cost
     sol = default.solution
     assert sol.terminal_cost <= problem.M
+    # the same two-term sum computed twice: an ulp
     assert default.J_M == pytest.approx(sol.running_cost + max(sol.terminal_cost, problem.M), rel=1e-12)
     # the branch came from one of the car's own starts, at a restart horizon
     labels = {row.start for row in default.table}
@@ -81,6 +82,7 @@ def test_check_counts_only_plans_in_omega_cheaper_by_rtol():
             cand(30, 10.0, 5.0)]  # far cheaper but outside Omega_M
     check = consistency_check(problem, J_M, T_star, (), seen, (), T_max=150, rtol=0.01)
     assert [p.T for p in check.cheaper] == [40]
+    # one addition: exact to an ulp (approx: 1e-6)
     assert check.cheaper[0].cost == pytest.approx(98.0 + M)
     assert check.compared == 4
     none = consistency_check(problem, None, None, (), seen[1:2], (), T_max=150)
@@ -92,10 +94,12 @@ def test_reference_cut_costs_match_the_plan():
     problem = car(1)
     ref = fh.reference_solve(problem, 200)
     c, phi = problem.stage_costs(ref.xs, ref.us)
+    # 200 positive stage costs summed in another order: <= 200 eps
     assert c.sum() == pytest.approx(ref.running_cost, rel=1e-12)
     assert phi[-1] == pytest.approx(problem.phi(ref.xs[-1]), rel=1e-12)
     T = 120
     cut = fh.solve(problem, T, ref.us[:T], options=fh.Options(max_iter=1))  # the cut, rolled out
+    # the same controls rolled out by another program: the states' round-off over 120 car steps
     assert cut.trace[0].cost == pytest.approx(c[:T].sum() + phi[T], rel=1e-10)
 
 

@@ -36,6 +36,7 @@ def problem(f=shift, c=None, phi=None, n=2, m=1, **kw):
 def test_a_control_weight_sized_for_another_m_is_refused():
     """R 2x2 with control_dim = 1: u [1] broadcasts against u_target [2] and is priced twice."""
     c2 = fh.quadratic_running_cost(np.eye(2), np.diag([1.0, 100.0]), np.zeros(2))
+    # decimal results of a few exact operations: equal to an ulp (approx: 1e-6)
     assert float(c2(jnp.zeros(2), jnp.ones(1))) == pytest.approx(50.5)  # the broadcast: 0.5 (1 + 100)
     with pytest.raises(ValueError, match="`running_cost`.*`control_dim` = 1"):
         problem(c=c2)
@@ -76,6 +77,7 @@ def test_in_bounds_indices_pass():
         return x.at[-1].add(0.1 * u[0] * x[i])
 
     p = problem(f=f, phi=lambda x: x[-1] ** 2 + x[:2] @ x[:2])
+    # 1 + 0.1: exact to an ulp (allclose: 1e-7)
     np.testing.assert_allclose(p.step(np.ones(2), np.ones(1)), [1.0, 1.1])
 
 

@@ -39,6 +39,7 @@ def test_changed_captured_array_is_a_new_program():
     twin = fh.solve(_problem(lambda x, u: jnp.asarray(A2) @ x + jnp.asarray(B2) * u[0], x0), 12)
     np.testing.assert_array_equal(changed.us, twin.us)
     assert changed.total_cost == twin.total_cost
+    # (the change moves J by O(1), far above any round-off)
     assert abs(changed.total_cost - first.total_cost) > 1e-6  # the data did change the problem
 
 
