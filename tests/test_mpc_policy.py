@@ -70,9 +70,12 @@ def test_lqr_terminal_is_the_dare_gain_and_fixed_point_of_ilqr():
     # With phi = 0.5 x'Px the Riccati recursion is at its fixed point: every iLQR gain is K_lqr
     # (python-control's "finite horizon with the DARE terminal cost reproduces LQR").
     sol = fh.solve(problem, 20, capacity=60)  # capacity 60: the program of the re-solve test
+    # phi is the exact cost-to-go, so every stage's Riccati gain is the DARE's; the backward pass
+    # reaches it after one Newton step, to its round-off times the 2x2 DARE's small condition number
     np.testing.assert_allclose(sol.K, np.broadcast_to(K_DI, sol.K.shape), rtol=1e-8, atol=1e-10)
     # And the optimal value is 0.5 x0'P x0 (LQ: iLQR is exact in one Newton step).
     x0 = problem.x0
+    # the value function at x0: the same Bellman identity, to round-off over 20 stages
     assert abs(sol.total_cost - 0.5 * x0 @ P_DI @ x0) <= 1e-10 * (0.5 * x0 @ P_DI @ x0)
     assert default_terminal(problem).K.shape == (1, 2)
 
@@ -144,6 +147,7 @@ def test_brake_terminal_keeps_the_car_in_omega_m_for_500_steps(case2):
     problem, plan = case2
     traj = simulate(problem, Policy(problem, plan), T_PLAN + 500)
     assert np.all(traj.phi[T_PLAN:] <= problem.M)
+    # (the brake's v -> 0 is exact up to the rounding of the last Euler substep's v + dt a)
     assert traj.xs[-1, 3] == 0.0 or abs(traj.xs[-1, 3]) < 1e-14  # at rest
     assert traj.entry_time() <= T_PLAN
 
@@ -157,6 +161,8 @@ def test_tail_of_the_plan_is_optimal_for_the_tail_problem(case2):
     # The tail starts at a stationary point; iLQR's stopping tolerances (rtol 1e-12) bound the change.
     np.testing.assert_allclose(tail.us, plan.us[j:], rtol=0, atol=1e-6)
     tail_cost = plan.terminal_cost + sum(float(problem.running_cost(x, u)) for x, u in zip(plan.xs[j:-1], plan.us[j:]))
+    # the tail's cost against the plan's stage costs: the plan change above, squared (J is
+    # stationary in u), plus the round-off of summing positive stage costs
     assert abs(tail.total_cost - tail_cost) <= 1e-9 * tail_cost
 
 
@@ -170,6 +176,7 @@ def test_mpc_with_n_at_least_t_star_follows_the_plan_cost(case2):
     traj = res.trajectory
     assert res.status in (MPCStatus.CONVERGED, MPCStatus.BUDGET), res.message
     # Step 0 solves exactly the plan's problem from the same zero controls: the same input.
+    # (another compiled program for the same problem: round-off only)
     np.testing.assert_allclose(traj.us[0], plan.us[0], rtol=0, atol=1e-12)
     # Later steps re-plan over a horizon receding past T*, so the closed loop leaves the plan
     # (it enters Omega_M at 43, not 40) but its score once settled in Omega_M is again within M of
@@ -210,6 +217,7 @@ def test_plant_noise_is_injected_and_seeded(case2):
     a = simulate(problem, Policy(problem, plan), T_PLAN, ws=ws)
     b = simulate(problem, Policy(problem, plan), T_PLAN, ws=ws)
     np.testing.assert_array_equal(a.xs, b.xs)
+    # (a kick of the noise's size moves the states by far more than any round-off)
     assert np.max(np.abs(a.xs - plan.xs)) > 1e-4  # the noise did reach the plant
     with pytest.raises(ValueError, match="`ws`"):
         simulate(problem, Policy(problem, plan), T_PLAN, ws=ws[:-1])
@@ -222,6 +230,7 @@ def test_trajectory_scores():
     # cost_to is sum_{k<T} c + phi(x_T); phi = 0.5 x'Px is the exact LQR cost-to-go, so under the
     # LQR policy cost_to(T) is constant in T (Bellman equation of the LQ problem).
     values = [traj.cost_to(T) for T in range(61)]
+    # (the identity holds exactly in real arithmetic: what is left is 60 steps of round-off)
     np.testing.assert_allclose(values, values[0], rtol=1e-12)
     e = traj.entry_time()
     assert traj.phi[e] <= problem.M and np.all(traj.phi[:e] > problem.M)
@@ -238,6 +247,7 @@ def test_compiled_simulation_matches_the_loop():
     assert scan.status is SimStatus.COMPLETED
     # The same recursion, one compiled scan against NumPy steps: equal to round-off.
     for name in ("xs", "us", "c", "phi"):
+        # (a stable 2x2 closed loop over 60 steps: a few ulps carried, not amplified)
         np.testing.assert_allclose(getattr(scan, name), getattr(loop, name), rtol=1e-12, atol=1e-15)
     np.testing.assert_array_equal(scan.policy_seconds, 0.0)
 
@@ -274,6 +284,7 @@ def test_event_triggered_resolve_on_drift():
     # K_lqr xs[k]: the plan's feedback policy is already u = K_lqr x, optimal from any state, so
     # re-solving from the kicked state gives the same closed loop (to iLQR's one-Newton-step round-off).
     plain = simulate(problem, Policy.from_horizon(problem, result, resolve=None), 60, ws=kick)
+    # (that round-off: the K_lqr of both solves to ~1e-10, times |x| <= ~10 over 60 stable steps)
     np.testing.assert_allclose(plain.xs, traj.xs, rtol=0, atol=1e-9)
 
 

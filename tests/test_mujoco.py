@@ -43,10 +43,13 @@ def test_fish_linearization_equals_twin(substeps):
     s = fish(2, centered=True, substeps=substeps, threads=1)
     rng = np.random.default_rng(0)
     x, u = _fish_state(s, rng), 0.5 * rng.standard_normal(s.control_dim)
+    # (a normalized quaternion: |q| = 1 to a few ulps)
     assert abs(np.linalg.norm(x[3:7]) - 1) < 1e-12 and abs(x[3]) < 0.99  # a real rotation
     A, B = s.linearize(x, u)
     # the twin: centered differences of f through mj_step, in the tangent space
     A_t, B_t = central_jacobian(s.step, x, u, difference=s.difference, integrate=s.integrate, h=EPS)
+    # both are central differences of the same f at the same step EPS, evaluated in different
+    # orders: they share the truncation error and differ by round-off ~ eps |f| / EPS
     assert np.abs(A - A_t).max() <= 1e-6 * np.abs(A).max()
     assert np.abs(B - B_t).max() <= 1e-6 * np.abs(B).max()
     # and the backend's per-stage derivatives are the same numbers
@@ -68,6 +71,7 @@ def test_fish_cost_gradient_is_finite_difference():
     # centered FD of a quadratic in p(x) (p = torso position, linear in the tangent): ~1e-9 accurate
     np.testing.assert_allclose(D.cx[0], g, atol=1e-6 * (1 + np.abs(g).max()))
     np.testing.assert_allclose(D.px, gp, atol=1e-6 * (1 + np.abs(gp).max()))
+    # (cu = 0.1 u in closed form: one multiply each)
     np.testing.assert_allclose(D.cu[0], 0.1 * u, rtol=1e-12)
 
 
@@ -125,6 +129,7 @@ def test_pendulum_dynamics_agree():
     rng = np.random.default_rng(2)
     for _ in range(5):
         x, u = rng.standard_normal(2), rng.standard_normal(1)
+        # the same semi-implicit Euler step in C and in JAX: a few ulps of |x| ~ 1
         np.testing.assert_allclose(mj.step(x, u), np.asarray(jx.dynamics(jnp.asarray(x), jnp.asarray(u))), rtol=1e-12, atol=1e-12)
 
 
@@ -137,6 +142,9 @@ def test_pendulum_same_ilqr_solution_as_jax():
     a = mj.solve(T, options=opts)
     b = fh.solve(jx, T, options=opts)
     assert a.status is fh.Status.CONVERGED and b.status is fh.Status.CONVERGED
+    # the two models' optima differ by their dynamics' difference (round-off, above) through the
+    # FD linearization the iterations use (error ~ 1e-7 at its step); the cost to second order in
+    # that plan difference (stationary), its terminal part to first order
     np.testing.assert_allclose(a.us, b.us, atol=1e-6)
     np.testing.assert_allclose(a.xs, b.xs, atol=1e-6)
     assert abs(a.total_cost - b.total_cost) <= 1e-9 * b.total_cost
@@ -163,6 +171,7 @@ def test_fish_solve_is_deterministic_and_thread_independent():
         np.testing.assert_array_equal(one.xs, s.xs)
         assert one.total_cost == s.total_cost
     assert one.total_cost < one.trace[0].cost  # iLQR lowered the cost of the gait seed
+    # (MuJoCo normalizes the quaternion every step: |q| = 1 to a few ulps)
     np.testing.assert_allclose(np.linalg.norm(one.xs[:, 3:7], axis=1), 1.0, atol=1e-12)  # unit quaternions
 
 
@@ -183,6 +192,8 @@ def test_ilqr_model_slope_is_the_true_slope_along_the_step():
     J = [(lambda ls: float(ls.running[0] + ls.phi[0]))(b.line_search(s.x0, r.xs, r.us, bw.K, bw.k, np.array([a]), T, 1.0))
          for a in (h, -h)]
     slope = (J[0] - J[1]) / (2 * h)
+    # central difference at h = 1e-5 of the line search's J(alpha): truncation h^2 |J'''| and
+    # round-off eps |J| / h ~ 1e-11 |J|; d1 the model's slope from FD derivatives (~1e-7)
     assert slope == pytest.approx(float(bw.d1), rel=1e-6)
 
 
@@ -264,6 +275,7 @@ def test_tangent_and_squash_have_one_definition():
     dx = np.full(s.tangent_dim, np.nan)
     assert difference_into(dx, s.model, x_ref, x) is dx
     np.testing.assert_array_equal(dx, difference(s.model, x_ref, x))
+    # (integrate then difference: exact inverse maps up to the quaternion product's round-off)
     np.testing.assert_allclose(s.difference(x_ref, s.integrate(x_ref, dx)), dx, atol=1e-12)
     squash = s.sigma
     assert isinstance(squash, Squash) and squash.active
@@ -291,6 +303,7 @@ def test_solution_costs_match_the_plan():
         running += s.running(x, sol.us[k])
         x = s.step(x, sol.us[k])
     np.testing.assert_allclose(x, sol.xs[-1], rtol=0, atol=0)
+    # the same states (bit for bit, above): only the order of summing 10 positive costs differs
     assert running == pytest.approx(sol.running_cost, rel=1e-12)
     assert s.phi(x) == pytest.approx(sol.terminal_cost, rel=1e-12)
 

@@ -56,6 +56,7 @@ def test_the_page_prints_what_it_says(page):
     assert len(res.table) == 29 and all(r.status.name == "CONVERGED" for r in res.table)
     assert int(np.sum(res.solution.clamped)) == 48 and res.solution.us.size == 58
     np.testing.assert_array_equal(page["arm"].u_min, [-6.0, -3.0])  # the ctrlrange, as the box
+    # (the step the page states, read from the model: a decimal to a few ulps; approx: 1e-6)
     assert page["arm"].dt == pytest.approx(0.02)
 
 
