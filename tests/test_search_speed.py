@@ -37,12 +37,16 @@ def test_the_schedule_gives_the_tight_search_s_t_star_and_j_m_with_fewer_iterati
     loose = fh.first_hitting_time(problem, T_MAX, rule=LOOSE)
     assert loose.status is tight.status is fh.HorizonStatus.REACHED
     assert loose.T_star == tight.T_star
+    # the horizon at T* is solved tight in both (rtol 1e-12) from warm starts that differ by the
+    # loose chain: the same optimum, its J to ~1e-12; 1e-9 leaves the branch's conditioning room
     assert loose.J_M == pytest.approx(tight.J_M, rel=1e-9, abs=0)
     assert loose.solution.status is fh.Status.CONVERGED
     # Every horizon near Omega_M (phi <= LOOSE_MARGIN M) is decided by a tight solve: the rows agree there.
     for a, b in zip(loose.table, tight.table):
         assert a.T == b.T
         if b.phi_T <= LOOSE_MARGIN * problem.M:
+            # both tight solves of one horizon: phi_T is first order in the plan, which rtol = 1e-12
+            # fixes to ~sqrt(1e-12)
             assert a.phi_T == pytest.approx(b.phi_T, rel=1e-6)
     assert sum(r.iterations for r in loose.table) < sum(r.iterations for r in tight.table)
     # Rows solved only to the loose tolerance say so, and lie far from Omega_M.
@@ -104,6 +108,7 @@ def test_on_random_car_starts_the_schedule_keeps_t_star_and_j_m_and_phi_moves_fa
         loose = fh.first_hitting_time(probe, 100, rule=LOOSE)
         assert loose.T_star == tight.T_star, x0
         if tight.J_M is not None:
+            # as in test_the_schedule_gives_the_tight_search_s_t_star_and_j_m_with_fewer_iterations
             assert loose.J_M == pytest.approx(tight.J_M, rel=1e-9, abs=0), x0
         kept = [(T, a, b) for T, a, b in probe.records if a > LOOSE_MARGIN * problem.M]
         worst = max([worst] + [abs(a - b) / (a - problem.M) for _, a, b in kept])

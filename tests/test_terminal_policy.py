@@ -64,6 +64,7 @@ def test_brake_to_rest_is_the_cars_brake():
         x = np.array(x)
         u = rest(x, 0)
         # a = -v / dt stops the car in one step; steering moves nothing once it stands: it stays 0.
+        # (the brake's closed form against the policy's arithmetic: round-off of -v / dt, |v| <= 10)
         np.testing.assert_allclose(u, brake(x, 0), rtol=1e-9, atol=1e-8)
         y = _readme_car().step(x, u)
         assert abs(y[3]) <= 1e-12 * (1 + abs(x[3]))
@@ -140,4 +141,5 @@ def test_user_unicycle_closed_loop_reaches_omega_m_and_stays():
 def test_brake_to_rest_uses_the_time_step_of_the_model():
     # The brake the car carries has tau = DT; BrakeToRest finds the same stop from f alone.
     x = np.array([10.0, 5.0, 0.0, 0.07])
+    # (one division against the policy's own: an ulp; 1e-9 leaves the clip's arithmetic room)
     assert BrakeToRest.of(car(1))(x)[0] == pytest.approx(-x[3] / DT, rel=1e-9)

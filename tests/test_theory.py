@@ -32,6 +32,7 @@ def test_discounted_ilqr_equals_riccati_twin(unstable):
         sol = fh.solve(base.replace(beta=beta), T, capacity=25)
         us, xs, _, _, J = riccati(A, B, Q, R, S, x0, T, beta)  # J: the value function 0.5 x0'P_0 x0
         assert sol.converged, sol.message
+        # LQ: the first Newton step is exact; round-off of two recursions over T stages separates them
         assert abs(sol.total_cost - J) <= 1e-8 * abs(J), (beta, T)
         np.testing.assert_allclose(sol.us, us, rtol=1e-8, atol=1e-8 * np.max(np.abs(us)))
         np.testing.assert_allclose(sol.xs, xs, rtol=1e-8, atol=1e-8 * np.max(np.abs(xs)))
@@ -50,12 +51,14 @@ def test_dare_terminal_cost_gives_infinite_horizon_lqr_at_every_T(beta):
     # The costs are 0.5 e'Qe + 0.5 u'Ru, so lqr's Q, R (half the Hessians) are Q / 2, R / 2.
     np.testing.assert_allclose(ing.Q, 0.5 * Q, atol=1e-12)
     P_ref = scipy.linalg.solve_discrete_are(np.sqrt(beta) * A, np.sqrt(beta) * B, 0.5 * Q, 0.5 * R)
+    # two direct DARE solvers on a well-conditioned small problem: round-off times its condition
     np.testing.assert_allclose(ing.P, P_ref, rtol=1e-10, atol=1e-12)
     assert np.all(np.abs(ing.closed_loop_eigenvalues) * np.sqrt(beta) < 1)
     lqr_problem = ing.apply(problem)
     J_inf = x0 @ ing.P @ x0
     for T in (1, 2, 5, 13, 30):
         sol = fh.solve(lqr_problem, T, capacity=30)
+        # phi = the DARE's value: the finite-horizon value equals J_inf for every T (round-off only)
         assert abs(sol.total_cost - J_inf) <= 1e-8 * J_inf, T
         u_lqr = -(ing.K @ sol.xs[:-1].T).T
         np.testing.assert_allclose(sol.us, u_lqr, atol=1e-8 * np.max(np.abs(u_lqr)))
@@ -98,6 +101,8 @@ def test_registered_systems_and_lqr_tail(name):
     x = ing.x_goal + e
     costs = fh.simulate(problem, ing.policy, 400, x0=x, jit=True).c
     phi = problem.phi(x)
+    # not round-off: the linearization at the goal, |e| = 1e-3, leaves O(|e|) relative error in the
+    # quadratic cost-to-go of the nonlinear closed loop
     assert abs(costs.sum() - phi) <= 1e-2 * phi
 
 

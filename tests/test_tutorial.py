@@ -59,6 +59,7 @@ def test_problem_has_the_stated_limits_and_hover(page):
     np.testing.assert_array_equal(problem.u_min, [0.0, 0.0])
     np.testing.assert_array_equal(problem.u_max, [4.0, 4.0])
     # the running cost's target is an equilibrium: the hover thrust holds the hover
+    # (an exact equilibrium: what is left is the rounding of thrust = m g over one step)
     np.testing.assert_allclose(problem.step(page["x_hover"], page["u_hover"]), page["x_hover"], atol=1e-12)
 
 
@@ -66,10 +67,12 @@ def test_lqr_terminal_cost_is_the_riccati_cost_to_go(page):
     lqr, problem = page["lqr"], page["problem"]
     assert np.abs(lqr.closed_loop_eigenvalues).max() < 1.0
     e = np.random.default_rng(0).normal(size=6)
+    # (the same quadratic form in two evaluations: a few ulps)
     assert problem.phi(page["x_hover"] + e) == pytest.approx(e @ lqr.P @ e, rel=1e-12)
     # the DARE: P = Q + A'PA - (A'PB)(R + B'PB)^-1 (B'PA)
     A, B, Q, R, P = lqr.A, lqr.B, lqr.Q, lqr.R, lqr.P
     rhs = Q + A.T @ P @ A - A.T @ P @ B @ np.linalg.solve(R + B.T @ P @ B, B.T @ P @ A)
+    # (the DARE's residual at the solver's P: its round-off times the problem's condition)
     np.testing.assert_allclose(P, rhs, rtol=1e-9, atol=1e-12)
 
 
@@ -87,6 +90,7 @@ def test_first_hitting_time_as_stated(page):
     assert all(row.phi_T > problem.M for row in shorter)
     # J^M = running costs + max(phi(x_T*), M)
     c, _ = problem.stage_costs(plan.xs, plan.us)
+    # (stage costs recomputed from the plan and summed in another order)
     assert res.J_M == pytest.approx(c.sum() + max(problem.phi(plan.xs[-1]), problem.M), rel=1e-9)
 
 
@@ -101,6 +105,7 @@ def test_default_terminal_policy_is_the_lqr_policy(page):
     x = page["x_hover"] + 0.01 * np.arange(6)
     k = res.T_star + 3
     expected = np.clip(lqr.policy(x), 0.0, 4.0)
+    # (the same affine map and clip, composed in another order: a few ulps)
     np.testing.assert_allclose(policy(x, k), expected, rtol=1e-12)
     np.testing.assert_allclose(same(x, k), expected, rtol=1e-12)
 
@@ -114,10 +119,12 @@ def test_closed_loop_as_stated(page):
     traj, res, plan, problem = page["traj"], page["res"], page["plan"], page["problem"]
     T = res.T_star
     assert traj.status.name == "COMPLETED"
+    # (the policy replays the plan: the simulator's steps equal the solver's up to round-off over T)
     np.testing.assert_allclose(traj.xs[: T + 1], plan.xs, atol=1e-9)
     assert traj.entry_time() == T
     assert traj.fraction_in_set_after(T) == 1.0
     assert np.all(traj.phi[T:] <= problem.M)
+    # (phi <= M there: its rounding is below eps M)
     assert np.all(np.diff(traj.phi[T:]) <= 1e-15)  # phi keeps falling under the LQR policy
     assert np.abs(traj.xs[-1] - page["x_hover"]).max() < 1e-4
     assert traj.us.min() >= 0.0 and traj.us.max() <= 4.0

@@ -134,6 +134,7 @@ def test_the_ridge_is_a_kink_and_non_finite_errors_stay_infinite():
     assert abs(below - above) <= 2 * q * np.pi * h + 1e3 * EPS
     g_below = float(jax.grad(c)(at(np.pi - h), u)[2])
     g_above = float(jax.grad(c)(at(np.pi + h), u)[2])
+    # (the wrapped error's gradient in closed form: a few ulps)
     np.testing.assert_allclose([g_below, g_above], [q * (np.pi - h), -q * (np.pi - h)], rtol=1e-12)
     plain = cartpole.cartpole_running_cost_unwrapped
     assert float(costs.state_error(at(np.inf), cartpole.GOAL, (2,))[2]) == np.inf
@@ -177,6 +178,8 @@ def test_lqr_policy_stabilizes_a_full_turn_from_upright(name):
     x_turned[index] += TWO_PI
     near = fh.simulate(problem, ing.policy, 400, x0=x_near, jit=True)
     turned = fh.simulate(problem, ing.policy, 400, x0=x_turned, jit=True)
+    # the closed loop converges geometrically (eigenvalues < 1) for 400 steps: the rest state to far
+    # below 1e-8; the two runs differ by the angle's 2 pi shift in floats (~1e-15 of |x|)
     assert abs(turned.xs[-1][index] - module.GOAL[index] - TWO_PI) < 1e-8  # at rest at the goal's copy
     assert np.max(np.abs(np.delete(turned.xs[-1] - module.GOAL, index))) < 1e-8
     np.testing.assert_allclose(turned.c, near.c, rtol=1e-6, atol=1e-9 * near.c.sum())

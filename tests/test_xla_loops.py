@@ -74,6 +74,8 @@ def test_both_ways_compute_the_same_plans(children):
     for name in ("unicycle", "car"):
         (J1, it1, us1), (J2, it2, us2) = on[name], off[name]
         assert it1 == it2
+        # the same iterations (asserted above) in two XLA loop lowerings: only the order of float
+        # operations differs, carried through the iterations; the plan's rounding is ~sqrt of J's
         assert abs(J1 - J2) <= 1e-12 * abs(J2)
         assert max(abs(a - b) for r1, r2 in zip(us1, us2) for a, b in zip(r1, r2)) < 1e-9
 
