@@ -30,6 +30,7 @@ def test_box_ipopt_benchmark_runs(tmp_path):
     fh_row, from_zero, from_fh = res.rows
     assert res.unbounded_max_abs_delta > res.steer_max  # active: the unbounded plan steers past it
     assert fh_row.max_abs_delta <= res.steer_max  # the forward pass clamps: exactly inside
+    # (the clamp writes the limit itself: equal to the ulp of the table's arithmetic; approx: 1e-6)
     assert fh_row.max_abs_delta == pytest.approx(res.steer_max)  # and uses the limit
     # IPOPT relaxes every bound by bound_relax_factor * max(1, |bound|) (its default 1e-8).
     assert max(from_zero.max_abs_delta, from_fh.max_abs_delta) <= res.steer_max + 1e-8 * (1 + 1e-6)
@@ -56,6 +57,7 @@ def test_box_crocoddyl_benchmark_runs(tmp_path):
         assert np.all(np.asarray(row.max_abs_u) <= np.asarray(res.u_max)), row
     turning = [r for r in res.rows if r.start.startswith("turning")]
     for row in turning:  # this start must turn: both bounds bind
+        # (each solver's forward pass clamps to the box: a bound that binds is met to an ulp)
         np.testing.assert_allclose(row.max_abs_u, res.u_max, rtol=1e-12)
     assert "freehorizon box iLQR vs crocoddyl BoxFDDP" in out.read_text()
 
