@@ -71,7 +71,7 @@ def test_unicycle_benchmark_runs(tmp_path):
     res = unicycle.run(5, repeats=1, warmup=0, profile=True, default_options_row=False, append=True, results=out)
     assert res.crocoddyl_missing is None
     # (each solver stops by its own rule on the same optimum: 1e-6 relative is above what either
-    # stopping rule leaves in J and far below the gaps between the car's local optima, > 1 %)
+    # stopping rule leaves in J and far below what a different local optimum costs)
     # Same problem, same local optimum: the final costs agree (the benchmark's requirement).
     assert max(r.rel_diff for r in res.rows) < 1e-6
     text = out.read_text()
