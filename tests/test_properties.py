@@ -1,4 +1,5 @@
-"""Property tests: iLQR on random linear-quadratic problems equals the finite-horizon Riccati solution.
+"""Property tests: iLQR on random linear-quadratic problems equals the finite-horizon Riccati solution;
+with box limits on the controls, the condensed QP's minimizer (the section at the end).
 
     minimize  J(us) = sum_{k<T} beta^k 0.5 (x_k'Q x_k + u_k'R u_k) + beta^T 0.5 x_T'S x_T
     subject to  x_{k+1} = A x_k + B u_k,  x_0 given
