@@ -16,11 +16,16 @@ CAR_T_MAX = 100
 
 # The integration tier (marker `integration`: CI runs it, the default run does not): modules that
 # drive subprocesses, the CLI, kills and faults, the documentation site, `reproduce --quick`,
-# the benchmarks and their peers (crocoddyl, CasADi), or long searches of the library end to end.
+# the benchmarks and their peers (crocoddyl, CasADi), or many searches of the library end to end
+# (batches of car starts, grids, rules on several starts, MPC re-solves, MuJoCo sweeps).
 INTEGRATION = {
+    # subprocesses, the CLI, kills and faults, the docs site, reproduce, benchmarks and peers
     "test_batch_run", "test_benchmarks_smoke", "test_box_benchmarks_smoke", "test_cache", "test_car_resume",
     "test_checkpoint", "test_cli", "test_cli_limits", "test_docs", "test_faults", "test_report", "test_reproduce",
     "test_tutorial", "test_xla_loops",
+    # many searches end to end
+    "test_batch", "test_car_grid", "test_local_optima", "test_mpc_policy", "test_mujoco_convergence",
+    "test_search_speed",
 }
 
 
