@@ -25,13 +25,27 @@ INTEGRATION = {
     "test_tutorial", "test_xla_loops",
     # many searches end to end
     "test_batch", "test_car_grid", "test_local_optima", "test_mpc_policy", "test_mujoco_convergence",
-    "test_search_speed",
+    "test_search_speed", "test_car",
+}
+# ... and single tests of fast modules that solve long car or cart-pole horizons many times over
+INTEGRATION_TESTS = {
+    "test_anderson::test_jax_system_reaches_the_same_optimum_with_acceleration",
+    "test_box::test_car_with_an_active_steering_limit",
+    "test_ilqr::test_a_sweep_is_bit_identical_in_any_padded_capacity",
+    "test_ilqr::test_continuation_is_the_warm_start_without_relinearizing",
+    "test_ilqr::test_kept_curvature_is_refreshed_when_convergence_slows",
+    "test_ilqr::test_line_search_never_increases_the_cost",
+    "test_ilqr::test_one_compilation_across_a_sweep",
+    "test_ilqr::test_reused_curvature_reaches_the_same_optimum",
+    "test_ilqr::test_sweep_compiles_one_program",
+    "test_ilqr::test_trace_counts_line_search_trials",
 }
 
 
 def pytest_collection_modifyitems(config, items):
     for item in items:
-        if item.module.__name__.rpartition(".")[2] in INTEGRATION:
+        module = item.module.__name__.rpartition(".")[2]
+        if module in INTEGRATION or f"{module}::{item.originalname}" in INTEGRATION_TESTS:
             item.add_marker(pytest.mark.integration)
 
 # Hypothesis profiles: "fast" for the default suite, "nightly" for `make nightly` (slow tests name it
