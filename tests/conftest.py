@@ -25,7 +25,7 @@ INTEGRATION = {
     "test_tutorial", "test_xla_loops",
     # many searches end to end
     "test_batch", "test_car_grid", "test_local_optima", "test_mpc_policy", "test_mujoco_convergence",
-    "test_search_speed", "test_car",
+    "test_search_speed", "test_car", "test_limits",
 }
 # ... and single tests of fast modules that solve long car or cart-pole horizons many times over
 INTEGRATION_TESTS = {
@@ -39,6 +39,7 @@ INTEGRATION_TESTS = {
     "test_ilqr::test_reused_curvature_reaches_the_same_optimum",
     "test_ilqr::test_sweep_compiles_one_program",
     "test_ilqr::test_trace_counts_line_search_trials",
+    "test_program_cache::test_programs_are_dropped_before_the_mappings_reach_the_kernel_limit",
 }
 
 
