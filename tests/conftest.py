@@ -14,6 +14,41 @@ from freehorizon.systems.car import car  # noqa: E402
 
 CAR_T_MAX = 100
 
+# The integration tier (marker `integration`: CI runs it, the default run does not): modules that
+# drive subprocesses, the CLI, kills and faults, the documentation site, `reproduce --quick`,
+# the benchmarks and their peers (crocoddyl, CasADi), or many searches of the library end to end
+# (batches of car starts, grids, rules on several starts, MPC re-solves, MuJoCo sweeps).
+INTEGRATION = {
+    # subprocesses, the CLI, kills and faults, the docs site, reproduce, benchmarks and peers
+    "test_batch_run", "test_benchmarks_smoke", "test_box_benchmarks_smoke", "test_cache", "test_car_resume",
+    "test_checkpoint", "test_cli", "test_cli_limits", "test_docs", "test_faults", "test_report", "test_reproduce",
+    "test_tutorial", "test_xla_loops",
+    # many searches end to end
+    "test_batch", "test_car_grid", "test_local_optima", "test_mpc_policy", "test_mujoco_convergence",
+    "test_search_speed", "test_car", "test_limits",
+}
+# ... and single tests of fast modules that solve long car or cart-pole horizons many times over
+INTEGRATION_TESTS = {
+    "test_anderson::test_jax_system_reaches_the_same_optimum_with_acceleration",
+    "test_box::test_car_with_an_active_steering_limit",
+    "test_ilqr::test_a_sweep_is_bit_identical_in_any_padded_capacity",
+    "test_ilqr::test_continuation_is_the_warm_start_without_relinearizing",
+    "test_ilqr::test_kept_curvature_is_refreshed_when_convergence_slows",
+    "test_ilqr::test_line_search_never_increases_the_cost",
+    "test_ilqr::test_one_compilation_across_a_sweep",
+    "test_ilqr::test_reused_curvature_reaches_the_same_optimum",
+    "test_ilqr::test_sweep_compiles_one_program",
+    "test_ilqr::test_trace_counts_line_search_trials",
+    "test_program_cache::test_programs_are_dropped_before_the_mappings_reach_the_kernel_limit",
+}
+
+
+def pytest_collection_modifyitems(config, items):
+    for item in items:
+        module = item.module.__name__.rpartition(".")[2]
+        if module in INTEGRATION or f"{module}::{item.originalname}" in INTEGRATION_TESTS:
+            item.add_marker(pytest.mark.integration)
+
 # Hypothesis profiles: "fast" for the default suite, "nightly" for `make nightly` (slow tests name it
 # with @settings(settings.get_profile("nightly"))). Derandomized: CI draws the same examples every
 # run; no example database is written. No deadline: the first example of a property compiles.
