@@ -167,9 +167,9 @@ def test_experiment_limits_maps_its_flags_and_writes_three_files(tmp_path, monke
     result.json, whose rows are the experiment's with inf written as null."""
     seen = {}
 
-    def run(case, **kwargs):
-        seen.update(kwargs, case=case)
-        return _fake_experiment(case, kwargs["input"], kwargs["limits"], kwargs["T_max"])
+    def run(settings, **kwargs):
+        seen.update(kwargs, case=settings.case, input=settings.input, limits=settings.limits, T_max=settings.T_max)
+        return _fake_experiment(settings.case, settings.input, settings.limits, settings.T_max)
 
     monkeypatch.setattr(limits_experiment, "run", run)
     out = tmp_path / "lim"

@@ -15,18 +15,16 @@ object on stdout.
 
 from __future__ import annotations
 
-import math
-import time
 from pathlib import Path
 
 import typer
 
-from freehorizon.commands._common import check_arg, comma_list, open_results, rich_progress
+from freehorizon.commands._common import comma_list, flags_named, open_results, rich_progress
 from freehorizon.experiments import limits as limits_experiment
 from freehorizon.report.plots import limits as limits_plots
-from freehorizon.systems.car import CASES
 
-UNITS = {"steer": "rad", "accel": "m/s^2"}
+# The flag of each argument of freehorizon.experiments.limits.settings (its errors name the flag).
+FLAGS = {"case": "--case", "input": "--input", "limits": "--limits", "T_max": "--t-max"}
 
 
 def limits_command(
@@ -42,30 +40,19 @@ def limits_command(
     as_json: bool = typer.Option(False, "--json", help="Print the result as one JSON object on stdout."),
 ) -> None:
     """T* and J^M of the car against a limit on one input; write result.json, limits.md, limits.png."""
-    check_arg(case in CASES, "--case", f"be one of {', '.join(map(str, sorted(CASES)))}", case)
-    check_arg(input_name in UNITS, "--input", "be 'steer' or 'accel'", input_name)
-    Ls = limits_experiment.DEFAULT_LIMITS[input_name] if limits is None else comma_list(limits, float, "--limits")
-    top = math.pi / 2 if input_name == "steer" else math.inf
-    check_arg(len(Ls) > 0 and all(0 < L < top for L in Ls), "--limits",
-              f"be limits in (0, {'pi/2' if input_name == 'steer' else 'inf'}) {UNITS[input_name]}",
-              limits)
-    check_arg(t_max >= 1, "--t-max", "be >= 1", t_max)
-    folder = open_results(Path(out) if out is not None else Path("results") / f"limits-case{case}-{input_name}",
-                          {"command": "experiment limits", "case": case, "input": input_name, "limits": list(Ls),
-                           "t_max": t_max}, force=force)
-    t0 = time.perf_counter()
+    with flags_named(FLAGS):
+        run = limits_experiment.settings(case, input=input_name, T_max=t_max,
+                                         limits=None if limits is None else comma_list(limits, float, "--limits"))
+    folder = open_results(Path(out) if out is not None else Path("results") / run.name,
+                          {"command": "experiment limits", "case": run.case, "input": run.input,
+                           "limits": list(run.limits), "t_max": run.T_max}, force=force)
     with rich_progress(transient=as_json) as progress:
-        exp = limits_experiment.run(case, input=input_name, limits=Ls, T_max=t_max, progress=progress)
-    table = limits_experiment.table_markdown(exp)
-    files = [folder.write_text("limits.md", table)]
+        exp = limits_experiment.run(run, progress=progress)
+    files = [folder.write_text("limits.md", limits_experiment.table_markdown(exp))]
     with folder.staged() as staging:
         figures = limits_plots.save_figures(exp, staging)
     files += folder.moved(figures)
-    payload = {**exp.as_dict(), "wall_s": time.perf_counter() - t0}
-    summary = (f"car case {case}, |{input_name}| <= limit ({UNITS[input_name]}); J^M ordered as the global "
-               f"optima must be (monotone): {exp.monotone}\n{table.rstrip()}\n"
-               f"  seconds {payload['wall_s']:.1f} (compilation included)")
-    folder.finish(payload, files, as_json, summary)
+    folder.finish(exp.as_dict(), files, as_json, exp.summary())
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

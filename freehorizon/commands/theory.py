@@ -6,31 +6,26 @@
     freehorizon experiment discount [--n-grid 5] [--betas 1,0.999,0.99,0.97,0.95] [--json] [--out DIR]
     freehorizon experiment m-convergence [--cases 1,2] [--t-max 150] [--json] [--out DIR]
 
-Each maps 1:1 onto one library call (:func:`freehorizon.experiments.theory.system_sweep`,
-:func:`freehorizon.certify.certify`, :func:`~freehorizon.experiments.theory.discount_experiment`,
+Each maps 1:1 onto one experiment call (:func:`freehorizon.experiments.theory.system_sweep`,
+:func:`~freehorizon.experiments.theory.certify_car`, :func:`~freehorizon.experiments.theory.discount_experiment`,
 :func:`~freehorizon.experiments.theory.m_convergence_experiment`) and writes a results folder
 (``result.json`` and PNG figures; checked before any work, ``result.json`` written last marks it
 complete: :func:`freehorizon.commands._common.open_results`). Progress goes to stderr;
-``--json`` prints one JSON object on stdout. ``--x0`` replaces a system's start (one finite
-number per state entry); the sweep is then :func:`~freehorizon.experiments.theory.lqr_sweep` on
-``systems.make(name, x0=...)`` with the LQR of that problem (:func:`freehorizon.lqr.lqr_terminal`),
-and the start is a setting of the folder.
+``--json`` prints one JSON object on stdout; each result carries its wall time (``wall_s``).
+``--x0`` replaces a system's start (one finite number per state entry; the sweep's ``x0=``), and
+the start is a setting of the folder.
 """
 
 from __future__ import annotations
 
 import dataclasses
 import pathlib
-import time
 
 import typer
 
-from freehorizon import certify as certificates
 from freehorizon.commands._common import check_arg, comma_list, open_results, parse_x0, rich_progress
 from freehorizon.experiments import theory as theory_experiment
 from freehorizon.report.plots import theory as theory_plots
-from freehorizon.report.serialize import to_jsonable
-from freehorizon.systems.car import car
 
 WARM = ("cold", "previous")
 
@@ -44,11 +39,6 @@ def _sweep_summary(sw) -> str:
     return "\n".join(lines)
 
 
-def _timed(result, t0: float) -> dict:
-    """The result's JSON form with the command's wall time (compilation included) as ``wall_s``."""
-    return {**to_jsonable(result), "wall_s": time.perf_counter() - t0}
-
-
 STATES = {"pendulum": ("theta", "omega"), "cartpole": ("p", "v", "theta", "omega")}
 
 
@@ -57,19 +47,11 @@ def _solve_system(name: str, json_out: bool, out, force: bool, x0: str | None = 
     settings = {"command": "solve", "system": name, **({} if start is None else {"x0": list(start)})}
     label = name if start is None else f"{name.split('-')[0]}-x0_" + "_".join(f"{v:g}" for v in start)
     folder = open_results(pathlib.Path(out or f"results/{label}"), settings, force=force)
-    t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        if start is None:
-            sw = theory_experiment.system_sweep(name, progress=progress)
-        else:
-            from freehorizon import systems
-            from freehorizon.lqr import lqr_terminal
-
-            problem = systems.make(name, x0=start)
-            sw = theory_experiment.lqr_sweep(problem, lqr_terminal(problem), progress=progress)
+        sw = theory_experiment.system_sweep(name, x0=start, progress=progress)
     with folder.staged() as staging:
         theory_plots.plot_lqr_sweep([sw], staging / "sweep.png")
-    folder.finish(_timed(sw, t0), folder.moved(["sweep.png"]), json_out, _sweep_summary(sw))
+    folder.finish(sw, folder.moved(["sweep.png"]), json_out, _sweep_summary(sw))
 
 
 def solve_pendulum(
@@ -115,21 +97,15 @@ def certify_car(
     folder = open_results(pathlib.Path(out or f"results/certify-car-case{case}"),
                           {"command": "certify car", "case": case, "t_max": t_max, "t_min": t_min, "warm": warm,
                            "every": every, "window": window}, force=force)
-    t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
-        cert = certificates.certify(car(case), t_max, rule=dataclasses.replace(certificates.COLD, warm=warm, T_min=t_min),
-                                    every=every, window=window, progress=progress)
+        cert = theory_experiment.certify_car(case, T_max=t_max, every=every, window=window, progress=progress,
+                                             rule=dataclasses.replace(theory_experiment.COLD, warm=warm, T_min=t_min))
     files = []
-    if cert.m_convergence is not None:
+    if cert.certificates.m_convergence is not None:
         with folder.staged() as staging:
-            theory_plots.plot_m_convergence({case: cert.m_convergence}, staging / "m_convergence.png")
+            theory_plots.plot_m_convergence({case: cert.certificates.m_convergence}, staging / "m_convergence.png")
         files = folder.moved(["m_convergence.png"])
-    lines = [f"car case {case}: T* = {cert.T_star}, J^M = {cert.J_M} (rule {cert.rule})"]
-    for name in ("bellman", "clf", "hitting_time", "m_convergence"):
-        rep = getattr(cert, name)
-        lines.append(f"  {name}: {'-' if rep is None else ('PASS' if rep.passed else 'FAIL')}"
-                     f"{'' if rep is None else ' - ' + rep.message}")
-    folder.finish(_timed(cert, t0), files, json_out, "\n".join(lines))
+    folder.finish(cert, files, json_out, cert.summary())
 
 
 def discount_command(
@@ -154,7 +130,6 @@ def discount_command(
     folder = open_results(pathlib.Path(out or "results/discount"),
                           {"command": "experiment discount", "betas": list(bs), "n_grid": n_grid, "extent": extent,
                            "heading": heading, "speed": speed, "t_max": t_max, "grid_step": grid_step}, force=force)
-    t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
         res = theory_experiment.discount_experiment(bs, n_grid=n_grid, extent=extent, heading=heading, speed=speed,
                                                     T_max=t_max, grid_step=grid_step, progress=progress)
@@ -162,7 +137,7 @@ def discount_command(
         theory_plots.plot_discount(res, staging / "discount.png")
     summary = "\n".join(f"beta = {b:g}: {res.reached[b]}/{res.n_starts} starts reach Omega_M by T = {res.T_max}"
                         for b in res.betas)
-    folder.finish(_timed(res, t0), folder.moved(["discount.png"]), json_out, summary)
+    folder.finish(res, folder.moved(["discount.png"]), json_out, summary)
 
 
 def m_convergence_command(
@@ -186,10 +161,9 @@ def m_convergence_command(
     folder = open_results(pathlib.Path(out or "results/m-convergence"),
                           {"command": "experiment m-convergence", "cases": list(cs), "Ms": list(ms), "t_max": t_max,
                            "t_ref": t_ref, "warm": warm}, force=force)
-    t0 = time.perf_counter()
     with rich_progress(transient=json_out) as progress:
         res = theory_experiment.m_convergence_experiment(cs, Ms=ms, T_max=t_max, T_ref=t_ref,
-                                                         rule=dataclasses.replace(certificates.COLD, warm=warm),
+                                                         rule=dataclasses.replace(theory_experiment.COLD, warm=warm),
                                                          progress=progress)
     with folder.staged() as staging:
         theory_plots.plot_m_convergence(res.cases, staging / "m_convergence.png")
@@ -197,7 +171,7 @@ def m_convergence_command(
     for c, r in res.cases.items():
         lines.append(f"case {c}: J* (T = {r.T_ref}) = {r.J_ref:.6g}")
         lines += [f"  M = {m:g}: T* = {t}, J^M = {j}, gap = {g}" for m, t, j, g in zip(r.M, r.T_star, r.J_M, r.gap)]
-    folder.finish(_timed(res, t0), folder.moved(["m_convergence.png"]), json_out, "\n".join(lines))
+    folder.finish(res, folder.moved(["m_convergence.png"]), json_out, "\n".join(lines))
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

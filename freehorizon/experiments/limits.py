@@ -10,6 +10,10 @@ little running cost (car case 2 with |delta| <= 1e-4: 4.8052787 against 4.805284
 T* = 39), and each value is a local optimum of the search. The table records the values as
 found; ``monotone`` says whether J^M is ordered as the global optima are.
 
+:func:`settings` checks the arguments (each error names its argument) and builds the problems
+before anything is solved; :func:`run` takes what it returned (or the arguments themselves) and
+records its wall time, compilation included, as ``wall_s``.
+
 The default steering limits are read against the unbounded plan: with the paper's R (100 on
 delta) case 1 steers at most 0.047 rad and case 2 at most 0.0002 rad, so limits of tenths of a
 radian are inactive. ``DEFAULT_LIMITS`` therefore starts near the unbounded maximum and goes
@@ -27,10 +31,12 @@ from freehorizon._checks import check_choice, check_int, check_scalar
 from freehorizon.experiments._common import counter
 from freehorizon.horizon import HorizonResult, first_hitting_time
 from freehorizon.ilqr import Options
+from freehorizon.problem import Problem
 from freehorizon.progress import Progress
 from freehorizon.systems.car import car
 
 INPUTS = {"accel": 0, "steer": 1}  # the car's inputs u = [a, delta]
+UNITS = {"steer": "rad", "accel": "m/s^2"}
 DEFAULT_LIMITS = {
     "steer": (0.05, 0.04, 0.03, 0.02, 0.015, 0.01, 0.005),  # rad
     "accel": (4.0, 3.0, 2.0, 1.5, 1.0, 0.5),  # m/s^2
@@ -60,6 +66,7 @@ class LimitsExperiment:
     T_max: int
     rows: tuple[LimitRow, ...]  # the unbounded problem first, then the limits in the given order
     results: tuple[HorizonResult, ...] = dataclasses.field(repr=False, compare=False)
+    wall_s: float = 0.0  # the run's wall time in seconds, compilation included
 
     @property
     def monotone(self) -> bool:
@@ -70,8 +77,45 @@ class LimitsExperiment:
     def as_dict(self) -> dict:
         return {
             "system": "car", "case": self.case, "input": self.input, "T_max": self.T_max,
-            "monotone": self.monotone, "rows": [r.as_dict() for r in self.rows],
+            "monotone": self.monotone, "rows": [r.as_dict() for r in self.rows], "wall_s": self.wall_s,
         }
+
+    def summary(self) -> str:
+        """The lines ``freehorizon experiment limits`` prints: the monotonicity, the table, the time."""
+        return (f"car case {self.case}, |{self.input}| <= limit ({UNITS[self.input]}); J^M ordered as the global "
+                f"optima must be (monotone): {self.monotone}\n{table_markdown(self).rstrip()}\n"
+                f"  seconds {self.wall_s:.1f} (compilation included)")
+
+
+@dataclasses.dataclass(frozen=True)
+class LimitsSettings:
+    """The checked arguments of :func:`run` (made by :func:`settings`), the problems built once."""
+
+    case: int
+    input: str
+    limits: tuple[float, ...]  # the limits as solved (the defaults when none were given)
+    T_max: int
+    problems: tuple[Problem, ...] = dataclasses.field(repr=False, compare=False)  # unbounded first
+
+    @property
+    def name(self) -> str:
+        """``limits-case1-steer``: the default results folder's name."""
+        return f"limits-case{self.case}-{self.input}"
+
+
+def settings(case: int = 1, *, input: str = "steer", limits: tuple[float, ...] | None = None,  # noqa: A002
+             T_max: int = 300) -> LimitsSettings:
+    """Check :func:`run`'s arguments (each error names its argument) and build the car problems."""
+    check_choice(input, "input", INPUTS)
+    limits = DEFAULT_LIMITS[input] if limits is None else tuple(check_scalar(v, "limits", positive=True) for v in limits)
+    if not limits:
+        raise ValueError("`limits` must hold at least one positive limit.")
+    T_max = check_int(T_max, "T_max")
+    try:  # the car checks each limit (steering below pi/2); the error names this function's argument
+        problems = tuple(car(case, **kw) for kw in [{}] + [{f"{input}_max": L} for L in limits])
+    except ValueError as exc:
+        raise ValueError(str(exc).replace(f"`{input}_max`", "`limits`")) from None
+    return LimitsSettings(case, input, limits, T_max, problems)
 
 
 def _row(limit: float, result: HorizonResult, index: int, seconds: float) -> LimitRow:
@@ -85,7 +129,7 @@ def _row(limit: float, result: HorizonResult, index: int, seconds: float) -> Lim
 
 
 def run(
-    case: int = 1,
+    case: int | LimitsSettings = 1,
     *,
     input: str = "steer",  # noqa: A002 - the car's input, as the CLI names it
     limits: tuple[float, ...] | None = None,
@@ -93,14 +137,14 @@ def run(
     options: Options | None = None,
     progress: Progress | None = None,
 ) -> LimitsExperiment:
-    """AC-OCP on ``car(case)`` unbounded and with |u_input| <= each of ``limits`` (events "limit")."""
-    check_choice(input, "input", INPUTS)
-    limits = DEFAULT_LIMITS[input] if limits is None else tuple(check_scalar(v, "limits", positive=True) for v in limits)
-    if not limits:
-        raise ValueError("`limits` must hold at least one positive limit.")
-    T_max = check_int(T_max, "T_max")
-    kwargs = [{}] + [{f"{input}_max": L} for L in limits]
-    problems = [car(case, **kw) for kw in kwargs]  # built first: a bad limit fails before any solve
+    """AC-OCP on ``car(case)`` unbounded and with |u_input| <= each of ``limits`` (events "limit").
+
+    ``case`` may be the :class:`LimitsSettings` that :func:`settings` returned (then the other
+    problem arguments are not given); otherwise the arguments are checked first, before any solve.
+    """
+    t_start = time.perf_counter()
+    s = case if isinstance(case, LimitsSettings) else settings(case, input=input, limits=limits, T_max=T_max)
+    case, input, limits, T_max, problems = s.case, s.input, s.limits, s.T_max, s.problems  # noqa: A001
     note = counter(progress, "limit", len(problems))
     rows, results = [], []
     for L, problem in zip((np.inf,) + limits, problems):
@@ -110,12 +154,12 @@ def run(
         rows.append(_row(float(L), result, INPUTS[input], time.perf_counter() - t0))
         results.append(result)
     note("done")
-    return LimitsExperiment(case, input, T_max, tuple(rows), tuple(results))
+    return LimitsExperiment(case, input, T_max, tuple(rows), tuple(results), time.perf_counter() - t_start)
 
 
 def table_markdown(exp: LimitsExperiment) -> str:
     """The rows as a Markdown table (limit, T*, J^M, max |u|, status)."""
-    unit = "rad" if exp.input == "steer" else "m/s^2"
+    unit = UNITS[exp.input]
     lines = [f"| limit on {exp.input} ({unit}) | T* | J^M | max abs {exp.input} | status |", "|---|---|---|---|---|"]
     for r in exp.rows:
         J = "-" if r.J_M is None else f"{r.J_M:.4f}"

@@ -23,12 +23,13 @@ reports progress as :class:`freehorizon.progress.ProgressEvent` s; the figures a
 from __future__ import annotations
 
 import dataclasses
+import time
 from typing import Sequence
 
 import numpy as np
 
 from freehorizon._checks import check_int
-from freehorizon.certify import COLD, MConvergenceReport, m_convergence
+from freehorizon.certify import COLD, Certificates, MConvergenceReport, certify, m_convergence
 from freehorizon.horizon import Rule, acocp_cost, first_hitting_time, reference_problem, reference_solve
 from freehorizon.ilqr import Options, solve
 from freehorizon.problem import Problem
@@ -77,6 +78,7 @@ class LQRSweep:
     T_short: int | None
     T_hit: int | None
     M: float
+    wall_s: float = 0.0  # the sweep's wall time in seconds, compilation included
 
 
 def lqr_sweep(
@@ -102,6 +104,7 @@ def lqr_sweep(
     """
     from freehorizon.simulate import simulate
 
+    t_start = time.perf_counter()
     Ts = tuple(sorted(int(t) for t in Ts))
     if not Ts or Ts[0] < 1:
         raise ValueError(f"`Ts` must be a non-empty sequence of horizons >= 1; got {Ts}")
@@ -136,21 +139,27 @@ def lqr_sweep(
     T_short = next((r.T for r in rows if r.total <= (1 + match_rtol) * J_ref), None)
     T_hit = next((r.T for r in rows if r.phi_T <= problem.M), None)
     return LQRSweep(problem.name, tuple(map(float, problem.x0)), tuple(rows), T_ref, ref_cold.total_cost, J_ref_warm,
-                    J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M)
+                    J_ref, tuple(map(float, ref_cold.xs[-1])), tail_steps, match_rtol, T_short, T_hit, problem.M,
+                    time.perf_counter() - t_start)
 
 
-def system_sweep(name: str, *, wrap: bool | None = None, **kwargs) -> LQRSweep:
+def system_sweep(name: str, *, wrap: bool | None = None, x0=None, **kwargs) -> LQRSweep:
     """:func:`lqr_sweep` on a registered LQR-terminal system: "pendulum", "pendulum-75deg", "cartpole".
 
     ``wrap``: the angle error in c, phi and the LQR tail wrapped to [-pi, pi] (True) or plain
     (False); default the system's own (the cart-pole wraps its pole angle, the pendulum does
-    not: ``freehorizon.systems.cartpole``, ``pendulum``).
+    not: ``freehorizon.systems.cartpole``, ``pendulum``). ``x0``: another start,
+    ``systems.make(name, x0=x0)`` with the LQR of that problem (:func:`freehorizon.lqr.lqr_terminal`).
     """
     from freehorizon import systems
+    from freehorizon.lqr import lqr_terminal
     from freehorizon.systems import cartpole, pendulum
 
     if name not in ("pendulum", "pendulum-75deg", "cartpole"):
         raise ValueError(f"`name` must be 'pendulum', 'pendulum-75deg' or 'cartpole'; got {name!r}")
+    if x0 is not None:
+        problem = systems.make(name, x0=x0)
+        return lqr_sweep(problem, lqr_terminal(problem), **kwargs)
     if wrap is None:
         problem = systems.make(name)
         wrap = bool(problem.running_cost.wrap)
@@ -160,6 +169,37 @@ def system_sweep(name: str, *, wrap: bool | None = None, **kwargs) -> LQRSweep:
         problem = pendulum.pendulum("down" if name == "pendulum" else name.removeprefix("pendulum-"), wrap=wrap)
     module = cartpole.cartpole_lqr if name == "cartpole" else pendulum.pendulum_lqr
     return lqr_sweep(problem, module(problem.beta, wrap=wrap), **kwargs)
+
+
+@dataclasses.dataclass(frozen=True)
+class CarCertificates:
+    """:func:`freehorizon.certify.certify` on a car case, with its wall time (compilation included)."""
+
+    case: int
+    certificates: Certificates
+    wall_s: float
+
+    def as_dict(self) -> dict:
+        """The certificates' summary (:meth:`~freehorizon.certify.Certificates.as_dict`) and ``wall_s``."""
+        return {**self.certificates.as_dict(), "wall_s": self.wall_s}
+
+    def summary(self) -> str:
+        """The lines ``freehorizon certify car`` prints: T*, J^M, then PASS/FAIL per certificate."""
+        cert = self.certificates
+        lines = [f"car case {self.case}: T* = {cert.T_star}, J^M = {cert.J_M} (rule {cert.rule})"]
+        for name in ("bellman", "clf", "hitting_time", "m_convergence"):
+            rep = getattr(cert, name)
+            lines.append(f"  {name}: {'-' if rep is None else ('PASS' if rep.passed else 'FAIL')}"
+                         f"{'' if rep is None else ' - ' + rep.message}")
+        return "\n".join(lines)
+
+
+def certify_car(case: int = 1, *, T_max: int = 150, rule: Rule = COLD, every: int = 5, window: int | None = None,
+                progress: Progress | None = None) -> CarCertificates:
+    """:func:`freehorizon.certify.certify` on ``car(case)`` to ``T_max`` under ``rule``, timed."""
+    t_start = time.perf_counter()
+    cert = certify(car(case), T_max, rule=rule, every=every, window=window, progress=progress)
+    return CarCertificates(case, cert, time.perf_counter() - t_start)
 
 
 # ----------------------------------------------------------------------------- 2. M -> 0
@@ -173,6 +213,7 @@ class MConvergenceExperiment:
     """Theorem 1 on the car cases: ``cases[case]`` is that case's :class:`~freehorizon.certify.MConvergenceReport`."""
 
     cases: dict[int, MConvergenceReport]
+    wall_s: float = 0.0  # the experiment's wall time in seconds, compilation included
 
 
 def m_convergence_experiment(cases: Sequence[int] = (1, 2), *, Ms: Sequence[float] = DEFAULT_MS, T_max: int = 150,
@@ -180,9 +221,10 @@ def m_convergence_experiment(cases: Sequence[int] = (1, 2), *, Ms: Sequence[floa
                              progress: Progress | None = None) -> MConvergenceExperiment:
     """Theorem 1 on the car: :func:`freehorizon.certify.m_convergence` per case under ``rule``
     (default: every horizon from zero controls); its events go to ``progress``."""
-    return MConvergenceExperiment({
-        int(c): m_convergence(car(int(c)), Ms, T_max=T_max, T_ref=T_ref, rule=rule, rtol=rtol, progress=progress)
-        for c in cases})
+    t_start = time.perf_counter()
+    reports = {int(c): m_convergence(car(int(c)), Ms, T_max=T_max, T_ref=T_ref, rule=rule, rtol=rtol, progress=progress)
+               for c in cases}
+    return MConvergenceExperiment(reports, time.perf_counter() - t_start)
 
 
 # ----------------------------------------------------------------------------- 3. the discount
@@ -211,6 +253,7 @@ class DiscountResult:
     J_M: dict
     reached: dict
     n_starts: int
+    wall_s: float = 0.0  # the experiment's wall time in seconds, compilation included
 
 
 def discount_experiment(
@@ -235,6 +278,7 @@ def discount_experiment(
         (the paper's 10-step grid, each horizon warm-started from the previous grid solution), T <= T_max.
       progress: one event (stage "discount") per finished row of starts.
     """
+    t_start = time.perf_counter()
     n_grid = check_int(n_grid, "n_grid", min=2)
     betas = tuple(float(b) for b in betas)
     offsets = tuple(float(v) for v in np.linspace(-extent, extent, n_grid))
@@ -257,4 +301,4 @@ def discount_experiment(
         T_star[beta], J_M[beta] = Tm, Jm
         reached[beta] = int(sum(t is not None for row in Tm for t in row))
     return DiscountResult(betas, offsets, float(heading), float(speed), int(T_max), int(grid_step), T_star, J_M,
-                          reached, n_grid * n_grid)
+                          reached, n_grid * n_grid, time.perf_counter() - t_start)
