@@ -44,7 +44,7 @@ def test_horizon_flags_have_one_spelling():
 def test_a_bad_list_flag_names_the_flag():
     r = CliRunner().invoke(app, ["--no-cache", "experiment", "mpc", "--horizons", "20,x"])
     assert r.exit_code == 2
-    assert r.stderr.strip() == "error: `horizons` must be a comma-separated list of int; got '20,x'"
+    assert r.stderr.strip() == "error: `--horizons` must be a comma-separated list of int; got '20,x'"
 
 
 def test_comma_list():
@@ -240,12 +240,12 @@ def test_solve_fish_without_the_mujoco_extra_says_how_to_install_it(tmp_path, mo
 
 
 def test_ctrl_c_leaves_the_car_folder_resumable(tmp_path, monkeypatch):
-    from freehorizon.commands import car as car_command
+    from freehorizon.experiments import car as car_experiment
 
     def interrupted(*args, **kwargs):
         raise KeyboardInterrupt
 
-    monkeypatch.setattr(car_command.car_experiment, "run", interrupted)
+    monkeypatch.setattr(car_experiment, "run", interrupted)
     out = tmp_path / "car"
     r = _invoke(["solve", "car", "--case", "2", "--out", str(out)])
     assert r.exit_code == 130

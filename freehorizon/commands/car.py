@@ -28,8 +28,6 @@ from pathlib import Path
 import typer
 
 from freehorizon.commands._common import AsJson, Force, check_arg, flags_named, open_results, parse_x0, rich_progress
-from freehorizon.experiments import car as car_experiment
-from freehorizon.report.plots import car as car_plots
 
 GRID_STEP = 10  # the paper's grid pass: T = 10, 20, ...
 CHECKPOINT = "checkpoint"
@@ -53,6 +51,8 @@ def solve_car(
     as_json: AsJson = False,
 ) -> None:
     """Find T* (1-step and grid), J^M and the reference cost for the car; write a results folder."""
+    from freehorizon.experiments import car as car_experiment
+
     check_arg(case is None or x0 is None, "--x0", "replace `--case`'s start; pass one of them, not both", x0)
     start = None if x0 is None else parse_x0(x0, X0_NAMES)
     with flags_named(FLAGS):
@@ -73,6 +73,8 @@ def solve_car(
         typer.echo(f"interrupted: the solved horizons are kept in {folder.path / CHECKPOINT}; rerun the same "
                    "command to resume.", err=True)
         raise typer.Exit(INTERRUPTED_EXIT) from None
+    from freehorizon.report.plots import car as car_plots
+
     files = [folder.write_text("trajectory.csv", car_experiment.trajectory_csv(result))]
     with folder.staged() as staging:
         figures = car_plots.save_figures(result, staging)

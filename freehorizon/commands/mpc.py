@@ -16,10 +16,12 @@ import pathlib
 
 import typer
 
-from freehorizon.commands._common import check_arg, comma_list, open_results, rich_progress
-from freehorizon.experiments import disturbance as disturbance_experiment
-from freehorizon.experiments import mpc as mpc_experiment
-from freehorizon.report.plots import mpc as mpc_plots
+from freehorizon.commands._common import comma_list, flags_named, open_results, rich_progress
+
+# The flag of each argument of the experiments' settings (their errors name the flag).
+MPC_FLAGS = {"case": "--case", "steps": "--steps", "grid_step": "--grid-step", "horizons": "--horizons"}
+DISTURBANCE_FLAGS = {"case": "--case", "trials": "--trials", "levels": "--levels", "seed": "--seed", "steps": "--steps",
+                     "horizons": "--horizons", "drift_tol": "--drift-tol"}
 
 
 def mpc_command(
@@ -32,16 +34,18 @@ def mpc_command(
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Paper Table II: ours vs MPC-N on the car; transfer times, costs vs T, solver time."""
-    Ns = comma_list(horizons, int, "horizons")
-    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
-    check_arg(grid_step >= 1, "--grid-step", "be >= 1", grid_step)
-    check_arg(steps >= grid_step, "--steps", f"be >= --grid-step ({grid_step})", steps)
-    check_arg(len(Ns) > 0 and min(Ns) >= 1, "--horizons", "be horizons >= 1", horizons)
-    folder = open_results(pathlib.Path(out or f"results/mpc-case{case}"),
-                          {"command": "experiment mpc", "case": case, "steps": steps, "grid_step": grid_step,
-                           "horizons": list(Ns)}, force=force)
+    from freehorizon.experiments import mpc as mpc_experiment
+
+    with flags_named(MPC_FLAGS):
+        run = mpc_experiment.settings(case, steps=steps, grid_step=grid_step,
+                                      horizons=comma_list(horizons, int, "horizons"))
+    folder = open_results(pathlib.Path(out or f"results/mpc-case{run.case}"),
+                          {"command": "experiment mpc", "case": run.case, "steps": run.steps,
+                           "grid_step": run.grid_step, "horizons": list(run.horizons)}, force=force)
+    from freehorizon.report.plots import mpc as mpc_plots
+
     with rich_progress(transient=json_out) as progress:
-        result = mpc_experiment.table2(case, steps=steps, grid_step=grid_step, horizons=Ns, progress=progress)
+        result = mpc_experiment.table2(run, progress=progress)
     markdown = mpc_experiment.table2_markdown(result)
     files = [folder.write_text("table.md", markdown), folder.write_text("table.csv", mpc_experiment.table2_csv(result))]
     with folder.staged() as staging:
@@ -63,20 +67,20 @@ def disturbance_command(
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Process noise on the plant: ours (with and without re-solve) vs MPC-N over seeded trials."""
-    Ns = comma_list(horizons, int, "horizons")
-    lv = comma_list(levels, float, "levels")
-    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
-    check_arg(trials >= 1, "--trials", "be >= 1", trials)
-    check_arg(len(lv) > 0 and all(0 <= v < float("inf") for v in lv), "--levels", "be finite deviations >= 0", levels)
-    check_arg(steps >= 1, "--steps", "be >= 1", steps)
-    check_arg(len(Ns) > 0 and min(Ns) >= 1, "--horizons", "be horizons >= 1", horizons)
-    check_arg(0 < drift_tol < float("inf"), "--drift-tol", "be > 0", drift_tol)
-    folder = open_results(pathlib.Path(out or f"results/disturbance-case{case}"),
-                          {"command": "experiment disturbance", "case": case, "trials": trials, "levels": list(lv),
-                           "seed": seed, "steps": steps, "horizons": list(Ns), "drift_tol": drift_tol}, force=force)
+    from freehorizon.experiments import disturbance as disturbance_experiment
+
+    with flags_named(DISTURBANCE_FLAGS):
+        run = disturbance_experiment.settings(case, levels=comma_list(levels, float, "levels"), trials=trials,
+                                              seed=seed, steps=steps, horizons=comma_list(horizons, int, "horizons"),
+                                              drift_tol=drift_tol)
+    folder = open_results(pathlib.Path(out or f"results/disturbance-case{run.case}"),
+                          {"command": "experiment disturbance", "case": run.case, "trials": run.trials,
+                           "levels": list(run.levels), "seed": run.seed, "steps": run.steps,
+                           "horizons": list(run.horizons), "drift_tol": run.drift_tol}, force=force)
+    from freehorizon.report.plots import mpc as mpc_plots
+
     with rich_progress(transient=json_out) as progress:
-        result = disturbance_experiment.disturbance(case, levels=lv, trials=trials, seed=seed, steps=steps,
-                                                    horizons=Ns, drift_tol=drift_tol, progress=progress)
+        result = disturbance_experiment.disturbance(run, progress=progress)
     markdown = disturbance_experiment.disturbance_markdown(result)
     files = [folder.write_text("table.md", markdown),
              folder.write_text("table.csv", disturbance_experiment.disturbance_csv(result))]

@@ -27,20 +27,20 @@ acceleration measured in docs/mujoco.md).
 from __future__ import annotations
 
 import importlib.util
+import inspect
 from pathlib import Path
-from typing import Annotated
+from typing import Annotated, Callable
 
 import typer
 
-from freehorizon.commands._common import AsJson, Force, ResultsFolder, check_arg, open_results, rich_progress
-from freehorizon.experiments.mujoco import SweepConfig, sweep
-from freehorizon.ilqr.options import MAX_ANDERSON
-from freehorizon.report.plots.mujoco import plot_sweep
-from freehorizon.report.serialize import to_jsonable
-
+from freehorizon.commands._common import AsJson, Force, ResultsFolder, flags_named, open_results, rich_progress
 
 CHECKPOINTS = ("grid", "exact")
 EXTRA_MODULES = ("mujoco", "dm_control")  # the packages of the `mujoco` extra
+# The flag of each argument of SystemSpec and SweepConfig (their errors name the flag).
+FLAGS = {"case": "--case", "links": "--links", "substeps": "--substeps", "threads": "--threads",
+         "grid_step": "--grid-step", "T_max": "--t-max", "max_iter": "--max-iter", "rtol": "--rtol",
+         "rtol_window": "--rtol-window", "gtol": "--gtol", "anderson": "--anderson"}
 
 
 def _require_extra(command: str) -> None:
@@ -51,26 +51,13 @@ def _require_extra(command: str) -> None:
                          'pip install "freehorizon[mujoco]"')
 
 
-def _check(substeps: int, config: SweepConfig, threads: int | None) -> None:
-    check_arg(substeps >= 1, "--substeps", "be >= 1", substeps)
-    check_arg(config.grid_step >= 1, "--grid-step", "be >= 1", config.grid_step)
-    check_arg(config.T_max >= config.grid_step, "--t-max", f"be >= --grid-step ({config.grid_step})", config.T_max)
-    check_arg(config.max_iter >= 1, "--max-iter", "be >= 1", config.max_iter)
-    check_arg(config.rtol >= 0, "--rtol", "be >= 0", config.rtol)
-    check_arg(config.rtol_window >= 1, "--rtol-window", "be >= 1", config.rtol_window)
-    check_arg(config.gtol >= 0, "--gtol", "be >= 0", config.gtol)
-    check_arg(0 <= config.anderson <= MAX_ANDERSON, "--anderson", f"be in 0..{MAX_ANDERSON}", config.anderson)
-    check_arg(threads is None or threads >= 1, "--threads", "be >= 1", threads)
+def _run(system, config, folder: ResultsFolder, video: bool, as_json: bool, camera: str) -> None:
+    from freehorizon.experiments.mujoco import sweep
+    from freehorizon.report.plots.mujoco import plot_sweep
+    from freehorizon.report.serialize import to_jsonable
 
-
-def _open(out: Path, settings: dict, force: bool) -> ResultsFolder:
-    return open_results(out, settings, force=force, checkpoints=CHECKPOINTS, may_differ=("t_max",))
-
-
-def _run(system, config: SweepConfig, folder: ResultsFolder, video: bool, as_json: bool, camera: str) -> None:
-    out = folder.path
     with rich_progress(transient=as_json) as progress:
-        result = sweep(system, config=config, out=out, progress=progress)
+        result = sweep(system, config=config, out=folder.path, progress=progress)
     payload = to_jsonable(result)
     with folder.staged() as staging:
         plot_sweep(payload, staging / "sweep.png")
@@ -82,19 +69,11 @@ def _run(system, config: SweepConfig, folder: ResultsFolder, video: bool, as_jso
                 names.append(Path(render_plan(system, payload["xs"], staging / "plan.gif", camera=camera)).name)
             except NoGLError as exc:
                 typer.echo(f"--video skipped: {exc}", err=True)
-    files = folder.moved(names)
-    summary = "\n".join([
-        f"{payload['name']} (control step {payload['dt']:g} s): status {payload['status']}",
-        f"  T* grid ({config.grid_step}-step)  {payload['T_grid']}",
-        f"  T* (1-step)          {payload['T_star']}",
-        f"  J^M                  {payload['J_M']}",
-        f"  seconds              {payload['seconds']:.0f}",
-    ])
-    folder.finish(payload, files, as_json, summary, stdout_omits=("xs", "us"))
+    folder.finish(payload, folder.moved(names), as_json, result.summary(config.grid_step), stdout_omits=("xs", "us"))
 
 
-# The options both commands share, each with its flag, help and default (the defaults stand in the
-# signatures); their values are the settings a results folder is keyed on.
+# The options both commands share, each with its flag, help and default; their values are the
+# settings a results folder is keyed on.
 MaxIter = Annotated[int, typer.Option("--max-iter", help="iLQR iterations per horizon (the budget).")]
 Rtol = Annotated[float, typer.Option("--rtol", help="Converged: --rtol-window accepted steps each gained (and were predicted to gain) less than this, relative.")]
 RtolWindow = Annotated[int, typer.Option("--rtol-window", help="Consecutive small steps that stop a horizon (1..10).")]
@@ -109,80 +88,65 @@ GridStep = Annotated[int, typer.Option("--grid-step", help="Coarse-pass spacing 
 TMax = Annotated[int, typer.Option("--t-max", help="Largest horizon searched (control steps).")]
 
 
-def _solve(command: str, system: tuple[str, int], start: dict, out: Path, camera: str, *, substeps: int,
-           grid_step: int, t_max: int, max_iter: int, rtol: float, rtol_window: int, gtol: float, anderson: int, exact: bool,
-           threads: int | None, seed_padding: bool, squash: bool, video: bool, force: bool, as_json: bool) -> None:
-    """The shared body: check the flags, claim ``out`` for the settings, build the system, sweep.
+def _shared_flags(grid_step: GridStep = 25, t_max: TMax = 400, max_iter: MaxIter = 100, rtol: Rtol = 1e-6,
+                  rtol_window: RtolWindow = 3, gtol: Gtol = 1e-6, anderson: Anderson = 0, exact: Exact = True,
+                  threads: Threads = None, seed_padding: SeedPadding = False, squash: Squash = False,
+                  video: Video = False, force: Force = False, as_json: AsJson = False) -> None:
+    """The flags every ``solve <mujoco system>`` command takes after its own (the signature is read)."""
 
-    ``system``: (the module and factory in :mod:`freehorizon.systems`, its first argument), imported
-    only after the checks (it imports mujoco, an optional dependency); ``start``: the setting
-    that picks the problem (``{"case": 1}``, ``{"links": 6}``), the first after ``command``.
-    """
-    config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
-                         rtol_window=rtol_window, gtol=gtol, anderson=anderson)
-    _check(substeps, config, threads)
+
+def _solve(system: str, first: int, out: Path | None, camera: str, *, substeps: int, grid_step: int, t_max: int,
+           max_iter: int, rtol: float, rtol_window: int, gtol: float, anderson: int, exact: bool, threads: int | None,
+           seed_padding: bool, squash: bool, video: bool, force: bool, as_json: bool) -> None:
+    """The body of every command: check the flags, claim ``out`` for the settings, build the system, sweep."""
+    from freehorizon.experiments.mujoco import SYSTEMS, SweepConfig, SystemSpec
+
+    with flags_named(FLAGS):
+        spec = SystemSpec(system, first, substeps, threads, seed_padding, squash)
+        config = SweepConfig(grid_step=grid_step, T_max=t_max, exact=exact, max_iter=max_iter, rtol=rtol,
+                             rtol_window=rtol_window, gtol=gtol, anderson=anderson)
+    command = f"solve {system}"
     _require_extra(command)
-    folder = _open(out, {"command": command, **start, "substeps": substeps, "grid_step": grid_step, "t_max": t_max,
-                         "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol, "anderson": anderson,
-                         "exact": exact, "seed_padding": seed_padding, "squash": squash}, force)
-    name, first = system
-    factory = getattr(importlib.import_module(f"freehorizon.systems.{name}"), name)
-    _run(factory(first, substeps=substeps, threads=threads, seed_padding=seed_padding, squash=squash), config,
-         folder, video, as_json, camera)
+    argument = SYSTEMS[system][0]
+    folder = open_results(out or Path("results") / f"{system}{'-case' if argument == 'case' else ''}{first}",
+                          {"command": command, argument: first, "substeps": substeps, "grid_step": grid_step,
+                           "t_max": t_max, "max_iter": max_iter, "rtol": rtol, "rtol_window": rtol_window, "gtol": gtol,
+                           "anderson": anderson, "exact": exact, "seed_padding": seed_padding, "squash": squash},
+                          force=force, checkpoints=CHECKPOINTS, may_differ=("t_max",))
+    _run(spec.build(), config, folder, video, as_json, camera)
 
 
-def solve_fish(
-    case: int = typer.Option(1, "--case", help="1: torso (y, z) = (0.5, 0.25), upright; 2: (-0.2, -0.1), yawed 240 deg."),
-    substeps: int = typer.Option(5, "--substeps", help="Physics steps (0.004 s) per control step."),
-    grid_step: GridStep = 25,
-    t_max: TMax = 400,
-    max_iter: MaxIter = 100,
-    rtol: Rtol = 1e-6,
-    rtol_window: RtolWindow = 3,
-    gtol: Gtol = 1e-6,
-    anderson: Anderson = 0,
-    exact: Exact = True,
-    threads: Threads = None,
-    seed_padding: SeedPadding = False,
-    squash: Squash = False,
-    video: Video = False,
-    out: Path = typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."),
-    force: Force = False,
-    as_json: AsJson = False,
-) -> None:
-    """AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder."""
-    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
-    _solve("solve fish", ("fish", case), {"case": case}, Path(out or f"results/fish-case{case}"), "tracking_x",
-           substeps=substeps, grid_step=grid_step, t_max=t_max, max_iter=max_iter, rtol=rtol,
-           rtol_window=rtol_window, gtol=gtol, anderson=anderson, exact=exact, threads=threads, seed_padding=seed_padding,
-           squash=squash, video=video, force=force, as_json=as_json)
+def _command(system: str, first: typer.models.OptionInfo, substeps: typer.models.OptionInfo, t_max: int,
+             out: typer.models.OptionInfo, camera: str, doc: str) -> Callable[..., None]:
+    """The ``solve <system>`` command: its first flag (``--case``, ``--links``), ``--substeps``,
+    then the shared flags (:func:`_shared_flags`, ``--t-max`` defaulting to ``t_max``) with ``--out``."""
+    argument = "case" if "--case" in first.param_decls else "links"
+
+    def command(**flags) -> None:
+        _solve(system, flags.pop(argument), flags.pop("out"), camera, **flags)
+
+    keyword = inspect.Parameter.POSITIONAL_OR_KEYWORD
+    shared = [p.replace(default=t_max) if p.name == "t_max" else p
+              for p in inspect.signature(_shared_flags, eval_str=True).parameters.values()]
+    at = [p.name for p in shared].index("force")  # --out stands before --force and --json
+    command.__signature__ = inspect.Signature([inspect.Parameter(argument, keyword, default=first, annotation=int),
+                                               inspect.Parameter("substeps", keyword, default=substeps, annotation=int),
+                                               *shared[:at], inspect.Parameter("out", keyword, default=out, annotation=Path),
+                                               *shared[at:]])
+    command.__name__, command.__doc__ = f"solve_{system}", doc
+    return command
 
 
-def solve_swimmer(
-    links: int = typer.Option(6, "--links", help="3 or 6 links."),
-    substeps: int = typer.Option(10, "--substeps", help="Physics steps (0.002 s) per control step."),
-    grid_step: GridStep = 25,
-    t_max: TMax = 500,
-    max_iter: MaxIter = 100,
-    rtol: Rtol = 1e-6,
-    rtol_window: RtolWindow = 3,
-    gtol: Gtol = 1e-6,
-    anderson: Anderson = 0,
-    exact: Exact = True,
-    threads: Threads = None,
-    seed_padding: SeedPadding = False,
-    squash: Squash = False,
-    video: Video = False,
-    out: Path = typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."),
-    force: Force = False,
-    as_json: AsJson = False,
-) -> None:
-    """AC-OCP on dm_control's swimmer: the nose to the target; write a results folder."""
-    check_arg(links in (3, 6), "--links", "be 3 or 6", links)
-    _solve("solve swimmer", ("swimmer", links), {"links": links}, Path(out or f"results/swimmer{links}"), "tracking1",
-           substeps=substeps, grid_step=grid_step, t_max=t_max, max_iter=max_iter, rtol=rtol,
-           rtol_window=rtol_window, gtol=gtol, anderson=anderson, exact=exact, threads=threads, seed_padding=seed_padding,
-           squash=squash, video=video, force=force, as_json=as_json)
+solve_fish = _command(
+    "fish", typer.Option(1, "--case", help="1: torso (y, z) = (0.5, 0.25), upright; 2: (-0.2, -0.1), yawed 240 deg."),
+    typer.Option(5, "--substeps", help="Physics steps (0.004 s) per control step."), 400,
+    typer.Option(None, "--out", help="Results folder (default results/fish-case<N>)."), "tracking_x",
+    "AC-OCP on dm_control's fish: T* by a grid then a 1-step pass; write a results folder.")
+solve_swimmer = _command(
+    "swimmer", typer.Option(6, "--links", help="3 or 6 links."),
+    typer.Option(10, "--substeps", help="Physics steps (0.002 s) per control step."), 500,
+    typer.Option(None, "--out", help="Results folder (default results/swimmer<links>)."), "tracking1",
+    "AC-OCP on dm_control's swimmer: the nose to the target; write a results folder.")
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

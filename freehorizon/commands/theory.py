@@ -18,52 +18,55 @@ the start is a setting of the folder.
 
 from __future__ import annotations
 
-import dataclasses
+import enum
 import pathlib
 
 import typer
 
-from freehorizon.commands._common import check_arg, comma_list, open_results, parse_x0, rich_progress
-from freehorizon.experiments import theory as theory_experiment
-from freehorizon.report.plots import theory as theory_plots
+from freehorizon.commands._common import comma_list, flags_named, open_results, parse_x0, rich_progress
 
-WARM = ("cold", "previous")
-
-
-def _sweep_summary(sw) -> str:
-    lines = [f"{sw.system}: x0 = {sw.x0}, reference T = {sw.T_ref} (phi = 0): {sw.J_ref:.6g} "
-             f"(zero-control start: {sw.J_ref_cold:.6g})", "| T | transfer | LQR tail | total | phi(x_T) |",
-             "|---|---|---|---|---|"]
-    lines += [f"| {r.T} | {r.transfer:.6g} | {r.tail:.4g} | {r.total:.6g} | {r.phi_T:.3g} |" for r in sw.rows]
-    lines.append(f"shortest T with total within {sw.match_rtol:g} of the reference: {sw.T_short}")
-    return "\n".join(lines)
-
-
+# The state entries of each system's --x0 (the sweep's x0=).
 STATES = {"pendulum": ("theta", "omega"), "cartpole": ("p", "v", "theta", "omega")}
+# The flag of each argument of the experiments' settings (their errors name the flag).
+CERTIFY_FLAGS = {"case": "--case", "T_max": "--t-max", "T_min": "--t-min", "warm": "--warm", "every": "--every",
+                 "window": "--window"}
+DISCOUNT_FLAGS = {"betas": "--betas", "n_grid": "--n-grid", "extent": "--extent", "heading": "--heading",
+                  "speed": "--speed", "T_max": "--t-max", "grid_step": "--grid-step"}
+M_CONVERGENCE_FLAGS = {"cases": "--cases", "Ms": "--Ms", "T_max": "--t-max", "T_ref": "--t-ref", "warm": "--warm"}
+
+
+class PendulumStart(str, enum.Enum):
+    """``--start``: the registered pendulum problems (``pendulum``, ``pendulum-75deg``)."""
+
+    down = "down"
+    deg75 = "75deg"
 
 
 def _solve_system(name: str, json_out: bool, out, force: bool, x0: str | None = None) -> None:
+    from freehorizon.experiments import theory as theory_experiment
+
     start = None if x0 is None else parse_x0(x0, STATES[name.split("-")[0]])
     settings = {"command": "solve", "system": name, **({} if start is None else {"x0": list(start)})}
     label = name if start is None else f"{name.split('-')[0]}-x0_" + "_".join(f"{v:g}" for v in start)
     folder = open_results(pathlib.Path(out or f"results/{label}"), settings, force=force)
+    from freehorizon.report.plots import theory as theory_plots
+
     with rich_progress(transient=json_out) as progress:
         sw = theory_experiment.system_sweep(name, x0=start, progress=progress)
     with folder.staged() as staging:
         theory_plots.plot_lqr_sweep([sw], staging / "sweep.png")
-    folder.finish(sw, folder.moved(["sweep.png"]), json_out, _sweep_summary(sw))
+    folder.finish(sw, folder.moved(["sweep.png"]), json_out, sw.summary())
 
 
 def solve_pendulum(
-    start: str = typer.Option("down", help="Start: 'down' (hanging) or '75deg'."),
+    start: PendulumStart = typer.Option("down", help="Start: 'down' (hanging) or '75deg'."),
     x0: str = typer.Option(None, "--x0", help="Start theta,omega (rad, rad/s; theta = 0 hanging) instead of --start."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/pendulum[-75deg])."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Pendulum swing-up with the LQR terminal cost: T sweep, transfer + LQR tail vs the 150-step reference."""
-    check_arg(start in ("down", "75deg"), "--start", "be 'down' or '75deg'", start)
-    _solve_system("pendulum" if start == "down" else f"pendulum-{start}", json_out, out, force, x0)
+    _solve_system("pendulum" if start is PendulumStart.down else f"pendulum-{start.value}", json_out, out, force, x0)
 
 
 def solve_cartpole(
@@ -88,22 +91,21 @@ def certify_car(
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Bellman residual, CLF decrease, Lemma 2 and M -> 0 on the car's AC-OCP solution."""
-    check_arg(case in (1, 2), "--case", "be 1 or 2", case)
-    check_arg(t_max >= 1, "--t-max", "be >= 1", t_max)
-    check_arg(1 <= t_min <= t_max, "--t-min", f"lie in [1, --t-max = {t_max}]", t_min)
-    check_arg(warm in WARM, "--warm", "be 'cold' or 'previous'", warm)
-    check_arg(every >= 1, "--every", "be >= 1", every)
-    check_arg(window is None or window >= 0, "--window", "be >= 0", window)
-    folder = open_results(pathlib.Path(out or f"results/certify-car-case{case}"),
-                          {"command": "certify car", "case": case, "t_max": t_max, "t_min": t_min, "warm": warm,
-                           "every": every, "window": window}, force=force)
+    from freehorizon.experiments import theory as theory_experiment
+
+    with flags_named(CERTIFY_FLAGS):
+        run = theory_experiment.certify_settings(case, T_max=t_max, T_min=t_min, warm=warm, every=every, window=window)
+    folder = open_results(pathlib.Path(out or f"results/certify-car-case{run.case}"),
+                          {"command": "certify car", "case": run.case, "t_max": run.T_max, "t_min": run.T_min,
+                           "warm": run.warm, "every": run.every, "window": run.window}, force=force)
+    from freehorizon.report.plots import theory as theory_plots
+
     with rich_progress(transient=json_out) as progress:
-        cert = theory_experiment.certify_car(case, T_max=t_max, every=every, window=window, progress=progress,
-                                             rule=dataclasses.replace(theory_experiment.COLD, warm=warm, T_min=t_min))
+        cert = theory_experiment.certify_car(run, progress=progress)
     files = []
     if cert.certificates.m_convergence is not None:
         with folder.staged() as staging:
-            theory_plots.plot_m_convergence({case: cert.certificates.m_convergence}, staging / "m_convergence.png")
+            theory_plots.plot_m_convergence({run.case: cert.certificates.m_convergence}, staging / "m_convergence.png")
         files = folder.moved(["m_convergence.png"])
     folder.finish(cert, files, json_out, cert.summary())
 
@@ -121,23 +123,22 @@ def discount_command(
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """D-ACOCP on the car: which starts reach Omega_M within T_max, per beta (region of attraction)."""
-    bs = comma_list(betas, float, "betas")
-    check_arg(len(bs) > 0 and all(0 < b <= 1 for b in bs), "--betas", "be discounts in (0, 1]", betas)
-    check_arg(n_grid >= 2, "--n-grid", "be >= 2", n_grid)
-    check_arg(0 < extent < float("inf"), "--extent", "be > 0", extent)
-    check_arg(grid_step >= 1, "--grid-step", "be >= 1", grid_step)
-    check_arg(t_max >= grid_step, "--t-max", f"be >= --grid-step ({grid_step})", t_max)
+    from freehorizon.experiments import theory as theory_experiment
+
+    with flags_named(DISCOUNT_FLAGS):
+        run = theory_experiment.discount_settings(comma_list(betas, float, "betas"), n_grid=n_grid, extent=extent,
+                                                  heading=heading, speed=speed, T_max=t_max, grid_step=grid_step)
     folder = open_results(pathlib.Path(out or "results/discount"),
-                          {"command": "experiment discount", "betas": list(bs), "n_grid": n_grid, "extent": extent,
-                           "heading": heading, "speed": speed, "t_max": t_max, "grid_step": grid_step}, force=force)
+                          {"command": "experiment discount", "betas": list(run.betas), "n_grid": run.n_grid,
+                           "extent": run.extent, "heading": run.heading, "speed": run.speed, "t_max": run.T_max,
+                           "grid_step": run.grid_step}, force=force)
+    from freehorizon.report.plots import theory as theory_plots
+
     with rich_progress(transient=json_out) as progress:
-        res = theory_experiment.discount_experiment(bs, n_grid=n_grid, extent=extent, heading=heading, speed=speed,
-                                                    T_max=t_max, grid_step=grid_step, progress=progress)
+        res = theory_experiment.discount_experiment(run, progress=progress)
     with folder.staged() as staging:
         theory_plots.plot_discount(res, staging / "discount.png")
-    summary = "\n".join(f"beta = {b:g}: {res.reached[b]}/{res.n_starts} starts reach Omega_M by T = {res.T_max}"
-                        for b in res.betas)
-    folder.finish(res, folder.moved(["discount.png"]), json_out, summary)
+    folder.finish(res, folder.moved(["discount.png"]), json_out, res.summary())
 
 
 def m_convergence_command(
@@ -151,27 +152,21 @@ def m_convergence_command(
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Theorem 1 on the car: J^M(x0) for decreasing M against the horizon-500 reference."""
-    cs = comma_list(cases, int, "cases")
-    ms = comma_list(Ms, float, "Ms")
-    check_arg(len(cs) > 0 and set(cs) <= {1, 2}, "--cases", "be car cases 1 and/or 2", cases)
-    check_arg(len(ms) > 0 and all(0 < m < float("inf") for m in ms), "--Ms", "be levels M > 0", Ms)
-    check_arg(t_max >= 1, "--t-max", "be >= 1", t_max)
-    check_arg(t_ref >= 1, "--t-ref", "be >= 1", t_ref)
-    check_arg(warm in WARM, "--warm", "be 'cold' or 'previous'", warm)
+    from freehorizon.experiments import theory as theory_experiment
+
+    with flags_named(M_CONVERGENCE_FLAGS):
+        run = theory_experiment.m_convergence_settings(comma_list(cases, int, "cases"), Ms=comma_list(Ms, float, "Ms"),
+                                                       T_max=t_max, T_ref=t_ref, warm=warm)
     folder = open_results(pathlib.Path(out or "results/m-convergence"),
-                          {"command": "experiment m-convergence", "cases": list(cs), "Ms": list(ms), "t_max": t_max,
-                           "t_ref": t_ref, "warm": warm}, force=force)
+                          {"command": "experiment m-convergence", "cases": list(run.cases), "Ms": list(run.Ms),
+                           "t_max": run.T_max, "t_ref": run.T_ref, "warm": run.warm}, force=force)
+    from freehorizon.report.plots import theory as theory_plots
+
     with rich_progress(transient=json_out) as progress:
-        res = theory_experiment.m_convergence_experiment(cs, Ms=ms, T_max=t_max, T_ref=t_ref,
-                                                         rule=dataclasses.replace(theory_experiment.COLD, warm=warm),
-                                                         progress=progress)
+        res = theory_experiment.m_convergence_experiment(run, progress=progress)
     with folder.staged() as staging:
         theory_plots.plot_m_convergence(res.cases, staging / "m_convergence.png")
-    lines = []
-    for c, r in res.cases.items():
-        lines.append(f"case {c}: J* (T = {r.T_ref}) = {r.J_ref:.6g}")
-        lines += [f"  M = {m:g}: T* = {t}, J^M = {j}, gap = {g}" for m, t, j, g in zip(r.M, r.T_star, r.J_M, r.gap)]
-    folder.finish(res, folder.moved(["m_convergence.png"]), json_out, "\n".join(lines))
+    folder.finish(res, folder.moved(["m_convergence.png"]), json_out, res.summary())
 
 
 def register(*, solve: typer.Typer, experiment: typer.Typer, certify: typer.Typer) -> None:

@@ -14,21 +14,22 @@ stored horizons; ``trajectory_csv`` is the plan at T* as CSV; the figures are
 
 from __future__ import annotations
 
-import csv
 import dataclasses
-import io
 import math
 import time
 from pathlib import Path
+from typing import TYPE_CHECKING
 
 import numpy as np
 
 from freehorizon._checks import as_vector, check_int
-from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
-from freehorizon.ilqr import Options, Solution
-from freehorizon.problem import Problem
+from freehorizon.experiments._common import check_car_case, plan_csv
 from freehorizon.progress import Progress, ProgressEvent, report
-from freehorizon.systems.car import car
+
+if TYPE_CHECKING:  # JAX is imported once the arguments are checked (settings builds the problem)
+    from freehorizon.horizon import HorizonResult
+    from freehorizon.ilqr import Options, Solution
+    from freehorizon.problem import Problem
 
 GRID_STAGE = "grid sweep"  # the progress stage of the grid sweep (one event per solved horizon)
 
@@ -139,12 +140,17 @@ def settings(
     accel_max: float | None = None,
     steer_max: float | None = None,
 ) -> CarSettings:
-    """Check :func:`run`'s arguments (each error names its argument) and build the car problem."""
+    """Check :func:`run`'s arguments (each error names its argument) and build the car problem.
+
+    ``x0`` replaces ``case``'s start. Every argument is checked before JAX is imported; the car
+    itself checks its limits (:func:`~freehorizon.systems.car.car`) when the problem is built, last.
+    """
     if x0 is not None:
         x0 = as_vector(x0, "x0", size=4)
         if not np.all(np.isfinite(x0)):
             raise ValueError(f"`x0` must be finite (p_x, p_y, theta, v); got {x0.tolist()}")
-    problem = car(case, x0=x0, accel_max=accel_max, steer_max=steer_max)
+    else:
+        check_car_case(case)
     check_int(grid_step, "grid_step", min=1)
     check_int(T_max, "T_max")
     if T_max < grid_step:
@@ -155,6 +161,9 @@ def settings(
             raise ValueError(f"`grid_to` must lie in [{grid_step} (the grid step), `T_max` = {T_max}] (the grid "
                              f"sweep stays within the search); got {grid_to}")
     check_int(reference_T, "reference_T", min=1)
+    from freehorizon.systems.car import car
+
+    problem = car(case, x0=x0, accel_max=accel_max, steer_max=steer_max)
     limits = {k: float(v) for k, v in (("accel_max", accel_max), ("steer_max", steer_max)) if v is not None}
     return CarSettings(problem, None if x0 is not None else case, x0, T_max, grid_step, grid_to, reference_T, limits)
 
@@ -162,35 +171,28 @@ def settings(
 def run(
     case: int | CarSettings = 1,
     *,
-    x0=None,
-    T_max: int = 150,
-    grid_step: int = 10,
-    grid_to: int | None = None,
-    reference_T: int = 500,
-    accel_max: float | None = None,
-    steer_max: float | None = None,
     options: Options | None = None,
     checkpoint_dir=None,
     progress: Progress | None = None,
+    **arguments,
 ) -> CarExperiment:
     """The reference ("reference"), the exact search ("horizon") and the grid sweep ("grid sweep").
 
-    Each search sends one progress event per solved horizon. ``x0`` [4]: the start (p_x, p_y,
-    theta, v) instead of ``case``'s. ``grid_to``: the grid sweep's last horizon, in
-    [grid_step, T_max]; None: :func:`default_grid_to`. ``checkpoint_dir``: a folder for the
+    ``case`` and ``arguments`` are :func:`settings`' (``x0``, ``T_max``, ``grid_step``,
+    ``grid_to``, ``reference_T``, ``accel_max``, ``steer_max``), checked before anything is
+    solved; or ``case`` is the :class:`CarSettings` it returned (then no ``arguments``).
+    Each search sends one progress event per solved horizon. ``checkpoint_dir``: a folder for the
     per-T checkpoints of both searches (``exact/``, ``grid/``;
     :func:`~freehorizon.horizon.first_hitting_time`): a run killed or interrupted (Ctrl-C, a
     KeyboardInterrupt out of any search) and called again with the same arguments replays the
     stored horizons and returns the identical result (the reference is solved again,
     deterministically; another ``T_max`` or ``grid_to`` extends or cuts the replayed sweeps).
-    ``T_max`` must reach the grid's first horizon, ``grid_step``; the arguments are checked
-    before anything is solved (:func:`settings`; ``case`` may be the :class:`CarSettings` it
-    returned, and then the other problem arguments are not given). ``accel_max``, ``steer_max``:
-    the actuator limits of :func:`~freehorizon.systems.car.car` (None: unbounded).
     """
-    s = case if isinstance(case, CarSettings) else settings(
-        case, x0=x0, T_max=T_max, grid_step=grid_step, grid_to=grid_to, reference_T=reference_T,
-        accel_max=accel_max, steer_max=steer_max)
+    from freehorizon.horizon import Rule, first_hitting_time, reference_solve
+
+    if isinstance(case, CarSettings) and arguments:
+        raise ValueError(f"`case` is checked settings already; pass no other arguments (got {sorted(arguments)})")
+    s = case if isinstance(case, CarSettings) else settings(case, **arguments)
     problem, T_max, grid_step = s.problem, s.T_max, s.grid_step
     folder = None if checkpoint_dir is None else Path(checkpoint_dir)
     t0 = time.perf_counter()
@@ -232,11 +234,4 @@ def _as_stage(progress: Progress, stage: str) -> Progress:
 
 def trajectory_csv(exp: CarExperiment) -> str:
     """The plan at T*: one row per k = 0..T*, columns k, p_x, p_y, theta, v, a, delta (u empty at k = T*)."""
-    sol = exp.exact.solution
-    text = io.StringIO(newline="")
-    w = csv.writer(text)
-    w.writerow(["k", "p_x", "p_y", "theta", "v", "a", "delta"])
-    for k in range(sol.T + 1):
-        u = sol.us[k] if k < sol.T else ["", ""]
-        w.writerow([k, *sol.xs[k], *u])
-    return text.getvalue()
+    return plan_csv(exp.exact.solution, ("p_x", "p_y", "theta", "v"), ("a", "delta"))

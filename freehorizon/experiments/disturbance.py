@@ -17,21 +17,22 @@ trials of one (level, policy).
 from __future__ import annotations
 
 import dataclasses
-from typing import Callable
+from typing import TYPE_CHECKING, Callable
 
 import numpy as np
 
-from freehorizon._checks import as_vector, check_int
-from freehorizon.experiments._common import counter
-from freehorizon.horizon import HorizonResult, Rule, first_hitting_time
-from freehorizon.mpc import run_mpc
-from freehorizon.policy import Policy, Resolve
-from freehorizon.problem import Problem
+from freehorizon._checks import as_vector, check_int, check_scalar
+from freehorizon.experiments._common import check_car_case, counter
+from freehorizon.experiments.mpc import check_horizons
 from freehorizon.progress import Progress
-from freehorizon.simulate import Trajectory, simulate
-from freehorizon.systems import car as car_system
 
-PLAN_RULE = Rule(grid_step=10)  # the plan's T* and every re-solve's: the paper's 10-step grid
+if TYPE_CHECKING:  # JAX is imported once the arguments are checked
+    from freehorizon.horizon import HorizonResult
+    from freehorizon.policy import Resolve
+    from freehorizon.problem import Problem
+    from freehorizon.simulate import Trajectory
+
+PLAN_GRID_STEP = 10  # the plan's T* and every re-solve's: the paper's 10-step grid
 SAMPLE_KEYS = ("cost", "entry", "in_set", "seconds", "final_phi", "resolves", "failures")
 
 
@@ -87,7 +88,22 @@ class _Run:
     failures: int
 
 
-def disturbance(
+@dataclasses.dataclass(frozen=True)
+class DisturbanceSettings:
+    """The checked arguments of :func:`disturbance` (made by :func:`settings`)."""
+
+    case: int
+    levels: tuple[float, ...]
+    trials: int
+    seed: int
+    steps: int
+    horizons: tuple[int, ...]
+    noise_scale: tuple[float, ...]
+    drift_tol: float
+    max_resolves: int
+
+
+def settings(
     case: int = 1,
     *,
     levels: tuple[float, ...] = (1e-3, 3e-3),
@@ -98,23 +114,47 @@ def disturbance(
     noise_scale: tuple[float, ...] = (1.0, 1.0, 1.0, 1.0),
     drift_tol: float = 0.1,
     max_resolves: int = 5,
-    progress: Progress | None = None,
-) -> DisturbanceResult:
+) -> DisturbanceSettings:
+    """Check :func:`disturbance`'s arguments (each error names its argument; JAX is not imported).
+
+    levels: noise standard deviations per step, finite and >= 0 (m, m, rad, m/s times
+    ``noise_scale`` [4]); Omega_M is about 0.01 m and 0.1 m/s wide, so 1e-3 .. 1e-2 spans
+    "mostly inside" to "mostly outside". trials: seeded trials per level, >= 1. seed: the base
+    of the trial draws (:func:`noise`). steps: the run length, >= 1. horizons: MPC horizons N.
+    drift_tol (> 0), max_resolves: the re-solve rule of ``ours-resolve``
+    (``Resolve(drift_tol=..., T_max=steps, max_resolves=...)`` on the plan's grid).
+    """
+    levels = tuple(check_scalar(v, "levels", nonnegative=True) for v in levels)
+    if not levels:
+        raise ValueError("`levels` must hold at least one noise deviation >= 0.")
+    scale = as_vector(noise_scale, "noise_scale", size=4)
+    drift_tol = check_scalar(drift_tol, "drift_tol", positive=True)
+    return DisturbanceSettings(check_car_case(case), levels, check_int(trials, "trials", min=1),
+                               check_int(seed, "seed", min=0), check_int(steps, "steps"), check_horizons(horizons),
+                               tuple(float(v) for v in scale), drift_tol, check_int(max_resolves, "max_resolves", min=0))
+
+
+def disturbance(case: int | DisturbanceSettings = 1, *, progress: Progress | None = None,
+                **arguments) -> DisturbanceResult:
     """Process-noise experiment on car case 1 or 2 (module docstring).
 
-    levels: noise standard deviations per step (m, m, rad, m/s times ``noise_scale``); Omega_M is
-    about 0.01 m and 0.1 m/s wide, so 1e-3 .. 1e-2 spans "mostly inside" to "mostly outside".
-    trials: seeded trials per level, >= 1. seed: the base of the trial draws (:func:`noise`). drift_tol, max_resolves: the re-solve rule of
-    ``ours-resolve`` (``Resolve(drift_tol=..., rule=PLAN_RULE, T_max=steps)``, sharing the plan's
-    compiled program). progress: one event (stage "disturbance") as the plan and each run start.
+    ``case`` and ``arguments`` are :func:`settings`' (checked before anything is solved), or
+    ``case`` is the :class:`DisturbanceSettings` it returned. progress: one event (stage
+    "disturbance") as the plan and each run start.
     """
-    trials = check_int(trials, "trials", min=1)
+    from freehorizon.horizon import Rule, first_hitting_time
+    from freehorizon.policy import Resolve
+    from freehorizon.systems import car as car_system
+
+    s = case if isinstance(case, DisturbanceSettings) else settings(case, **arguments)
+    case, levels, trials, seed, steps, horizons = s.case, s.levels, s.trials, s.seed, s.steps, s.horizons
     problem = car_system.car(case)
-    scale = as_vector(noise_scale, "noise_scale", size=problem.state_dim)
+    scale = np.asarray(s.noise_scale)
+    plan_rule = Rule(grid_step=PLAN_GRID_STEP)
     note = counter(progress, "disturbance", 1 + len(levels) * trials * (2 + len(horizons)))
     note("plan")
-    plan = first_hitting_time(problem, steps, rule=PLAN_RULE)
-    resolve = Resolve(on_exit=True, drift_tol=drift_tol, T_max=steps, rule=PLAN_RULE, max_resolves=max_resolves)
+    plan = first_hitting_time(problem, steps, rule=plan_rule)
+    resolve = Resolve(on_exit=True, drift_tol=s.drift_tol, T_max=steps, rule=plan_rule, max_resolves=s.max_resolves)
     samples: dict = {}
     rows = []
     for li, level in enumerate(levels):
@@ -144,6 +184,10 @@ def noise(seed: int, level_index: int, trial: int, level: float, scale: np.ndarr
 def _trial_runs(problem: Problem, plan: HorizonResult, resolve: Resolve, horizons, steps: int, ws: np.ndarray,
                 note: Callable[[str], None]) -> list[_Run]:
     """Every policy of one trial on the same noise ws [steps, n]; ``note(name)`` as each starts."""
+    from freehorizon.mpc import run_mpc
+    from freehorizon.policy import Policy
+    from freehorizon.simulate import simulate
+
     runs = []
     for name, extra in (("ours", {}), ("ours-resolve", {"resolve": resolve})):
         note(name)

@@ -27,13 +27,16 @@ import time
 
 import numpy as np
 
+from typing import TYPE_CHECKING
+
 from freehorizon._checks import check_choice, check_int, check_scalar
-from freehorizon.experiments._common import counter
-from freehorizon.horizon import HorizonResult, first_hitting_time
-from freehorizon.ilqr import Options
-from freehorizon.problem import Problem
+from freehorizon.experiments._common import check_car_case, counter
 from freehorizon.progress import Progress
-from freehorizon.systems.car import car
+
+if TYPE_CHECKING:  # JAX is imported once the arguments are checked (settings builds the problems)
+    from freehorizon.horizon import HorizonResult
+    from freehorizon.ilqr import Options
+    from freehorizon.problem import Problem
 
 INPUTS = {"accel": 0, "steer": 1}  # the car's inputs u = [a, delta]
 UNITS = {"steer": "rad", "accel": "m/s^2"}
@@ -105,12 +108,19 @@ class LimitsSettings:
 
 def settings(case: int = 1, *, input: str = "steer", limits: tuple[float, ...] | None = None,  # noqa: A002
              T_max: int = 300) -> LimitsSettings:
-    """Check :func:`run`'s arguments (each error names its argument) and build the car problems."""
+    """Check :func:`run`'s arguments (each error names its argument) and build the car problems.
+
+    Every argument is checked before JAX is imported; the car checks each limit (steering below
+    pi/2: :func:`~freehorizon.systems.car.car`) when the problems are built, last.
+    """
+    check_car_case(case)
     check_choice(input, "input", INPUTS)
     limits = DEFAULT_LIMITS[input] if limits is None else tuple(check_scalar(v, "limits", positive=True) for v in limits)
     if not limits:
         raise ValueError("`limits` must hold at least one positive limit.")
     T_max = check_int(T_max, "T_max")
+    from freehorizon.systems.car import car
+
     try:  # the car checks each limit (steering below pi/2); the error names this function's argument
         problems = tuple(car(case, **kw) for kw in [{}] + [{f"{input}_max": L} for L in limits])
     except ValueError as exc:
@@ -131,30 +141,32 @@ def _row(limit: float, result: HorizonResult, index: int, seconds: float) -> Lim
 def run(
     case: int | LimitsSettings = 1,
     *,
-    input: str = "steer",  # noqa: A002 - the car's input, as the CLI names it
-    limits: tuple[float, ...] | None = None,
-    T_max: int = 300,
     options: Options | None = None,
     progress: Progress | None = None,
+    **arguments,
 ) -> LimitsExperiment:
     """AC-OCP on ``car(case)`` unbounded and with |u_input| <= each of ``limits`` (events "limit").
 
-    ``case`` may be the :class:`LimitsSettings` that :func:`settings` returned (then the other
-    problem arguments are not given); otherwise the arguments are checked first, before any solve.
+    ``case`` and ``arguments`` are :func:`settings`' (``input``, ``limits``, ``T_max``), checked
+    before any solve; or ``case`` is the :class:`LimitsSettings` it returned (then no ``arguments``).
     """
+    from freehorizon.horizon import first_hitting_time
+
     t_start = time.perf_counter()
-    s = case if isinstance(case, LimitsSettings) else settings(case, input=input, limits=limits, T_max=T_max)
-    case, input, limits, T_max, problems = s.case, s.input, s.limits, s.T_max, s.problems  # noqa: A001
+    if isinstance(case, LimitsSettings) and arguments:
+        raise ValueError(f"`case` is checked settings already; pass no other arguments (got {sorted(arguments)})")
+    s = case if isinstance(case, LimitsSettings) else settings(case, **arguments)
+    input, limits, problems = s.input, s.limits, s.problems  # noqa: A001
     note = counter(progress, "limit", len(problems))
     rows, results = [], []
     for L, problem in zip((np.inf,) + limits, problems):
         note(f"|{input}| <= {L:g}")
         t0 = time.perf_counter()
-        result = first_hitting_time(problem, T_max, options=options)
+        result = first_hitting_time(problem, s.T_max, options=options)
         rows.append(_row(float(L), result, INPUTS[input], time.perf_counter() - t0))
         results.append(result)
     note("done")
-    return LimitsExperiment(case, input, T_max, tuple(rows), tuple(results), time.perf_counter() - t_start)
+    return LimitsExperiment(s.case, input, s.T_max, tuple(rows), tuple(results), time.perf_counter() - t_start)
 
 
 def table_markdown(exp: LimitsExperiment) -> str:

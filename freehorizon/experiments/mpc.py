@@ -29,16 +29,18 @@ import dataclasses
 import time
 from typing import Callable
 
+from typing import TYPE_CHECKING
+
 import numpy as np
 
+from freehorizon._checks import check_int
 from freehorizon.experiments._common import counter
-from freehorizon.horizon import HorizonResult, Rule, first_hitting_time, reference_solve
-from freehorizon.mpc import MPC, run_mpc
-from freehorizon.policy import Policy
-from freehorizon.problem import Problem
 from freehorizon.progress import Progress
-from freehorizon.simulate import Trajectory, simulate
-from freehorizon.systems import car as car_system
+
+if TYPE_CHECKING:  # JAX is imported once the arguments are checked
+    from freehorizon.horizon import HorizonResult
+    from freehorizon.problem import Problem
+    from freehorizon.simulate import Trajectory
 
 # Paper, Table II: transfer time into Omega_M (steps, on the 10-step grid).
 PAPER_TRANSFER_TIMES = {
@@ -112,7 +114,21 @@ def _row(name, traj: Trajectory, grid, *, T_plan, search_seconds, compile_second
     )
 
 
-def table2(
+@dataclasses.dataclass(frozen=True)
+class Table2Settings:
+    """The checked arguments of :func:`table2` (made by :func:`settings`)."""
+
+    case: int
+    steps: int
+    grid_step: int
+    horizons: tuple[int, ...]
+    T_max_exact: int
+    T_min_exact: int
+    reference_T: int
+    terminal_mpc: int | None
+
+
+def settings(
     case: int = 1,
     *,
     steps: int = 200,
@@ -122,21 +138,48 @@ def table2(
     T_min_exact: int = 10,
     reference_T: int = 500,
     terminal_mpc: int | None = 20,
-    progress: Progress | None = None,
-) -> Table2Result:
-    """Reproduce Table II and Fig. 4 for car case 1 or 2 (module docstring).
+) -> Table2Settings:
+    """Check :func:`table2`'s arguments (each error names its argument; JAX is not imported).
 
     steps: run length, >= the largest grid T (paper: 200). grid_step: the scoring grid (paper: 10).
     horizons: MPC horizons N (paper: 20, 40, 80). T_max_exact, T_min_exact: the 1-step search
     range. reference_T: the infinite-horizon reference horizon (paper: 500). terminal_mpc: if not
     None, one more row, ``ours`` with MPC-``terminal_mpc`` as the terminal policy after T* (not in
-    the paper: it shows what replanning inside Omega_M buys over braking). progress: one event
-    (stage "table II") as each policy starts, one as the reference starts, one at the end.
+    the paper: it shows what replanning inside Omega_M buys over braking).
     """
     if case not in PAPER_TRANSFER_TIMES:
         raise ValueError(f"`case` must be 1 or 2; got {case!r}")
-    if steps < grid_step or grid_step < 1:
+    if not (isinstance(grid_step, int) and isinstance(steps, int)) or steps < grid_step or grid_step < 1:
         raise ValueError(f"`steps` ({steps}) must be >= `grid_step` ({grid_step}) >= 1.")
+    horizons = check_horizons(horizons)
+    T_min_exact = check_int(T_min_exact, "T_min_exact")
+    T_max_exact = check_int(T_max_exact, "T_max_exact", min=T_min_exact)
+    reference_T = check_int(reference_T, "reference_T")
+    terminal_mpc = None if terminal_mpc is None else check_int(terminal_mpc, "terminal_mpc")
+    return Table2Settings(case, steps, grid_step, horizons, T_max_exact, T_min_exact, reference_T, terminal_mpc)
+
+
+def check_horizons(horizons) -> tuple[int, ...]:
+    """The MPC horizons N as a non-empty tuple of ints >= 1, else a ValueError naming ``horizons``."""
+    horizons = tuple(horizons)
+    if not horizons or not all(isinstance(N, int) and not isinstance(N, bool) and N >= 1 for N in horizons):
+        raise ValueError(f"`horizons` must be MPC horizons N >= 1 (at least one); got {list(horizons)}")
+    return horizons
+
+
+def table2(case: int | Table2Settings = 1, *, progress: Progress | None = None, **arguments) -> Table2Result:
+    """Reproduce Table II and Fig. 4 for car case 1 or 2 (module docstring).
+
+    ``case`` and ``arguments`` are :func:`settings`' (checked before anything is solved), or
+    ``case`` is the :class:`Table2Settings` it returned. progress: one event (stage "table II") as
+    each policy starts, one as the reference starts, one at the end.
+    """
+    from freehorizon.horizon import Rule, first_hitting_time, reference_solve
+    from freehorizon.systems import car as car_system
+
+    s = case if isinstance(case, Table2Settings) else settings(case, **arguments)
+    case, steps, grid_step, horizons, terminal_mpc = s.case, s.steps, s.grid_step, s.horizons, s.terminal_mpc
+    T_max_exact, T_min_exact, reference_T = s.T_max_exact, s.T_min_exact, s.reference_T
     problem = car_system.car(case)
     paper = PAPER_TRANSFER_TIMES[case]
     grid = tuple(range(grid_step, steps + 1, grid_step))
@@ -166,6 +209,9 @@ def table2(
 
 def _plan_run(problem: Problem, name: str, plan, grid, steps: int, *, paper) -> tuple[PolicyRow, Trajectory]:
     """An AC-OCP plan ``plan = (result, search seconds, compile seconds)`` run as a Policy (then the brake)."""
+    from freehorizon.policy import Policy
+    from freehorizon.simulate import simulate
+
     result, seconds, compile_s = plan
     traj = simulate(problem, Policy.from_horizon(problem, result), steps)
     row = _row(name, traj, grid, T_plan=result.T_star, search_seconds=seconds, compile_seconds=compile_s,
@@ -175,6 +221,8 @@ def _plan_run(problem: Problem, name: str, plan, grid, steps: int, *, paper) -> 
 
 def _mpc_run(problem: Problem, N: int, grid, steps: int, *, paper) -> tuple[PolicyRow, Trajectory]:
     """MPC-N on the plant, every step solved to convergence."""
+    from freehorizon.mpc import run_mpc
+
     res = run_mpc(problem, N, steps)
     row = _row(f"MPC-{N}", res.trajectory, grid, T_plan=None, search_seconds=0.0,
                compile_seconds=res.compile_seconds, paper=paper)
@@ -183,6 +231,10 @@ def _mpc_run(problem: Problem, N: int, grid, steps: int, *, paper) -> tuple[Poli
 
 def _terminal_mpc_run(problem: Problem, plan, N: int, grid, steps: int) -> tuple[PolicyRow, Trajectory]:
     """The ``ours`` plan, then MPC-N as the terminal policy after T* instead of the brake."""
+    from freehorizon.mpc import MPC
+    from freehorizon.policy import Policy
+    from freehorizon.simulate import simulate
+
     result, seconds, _ = plan
     terminal = MPC(problem, N)
     compile_s = terminal.warmup(result.solution.xs[-1])

@@ -25,13 +25,57 @@ import dataclasses
 import time
 from pathlib import Path
 
+import importlib
+from typing import TYPE_CHECKING
+
 import numpy as np
 
-from freehorizon import ilqr
-from freehorizon.horizon import HorizonResult, HorizonStatus, Rule, first_hitting_time
-from freehorizon.horizon.checkpoint import stored_controls
-from freehorizon.ilqr import Options, Solution
+from freehorizon._checks import check_bool, check_int
 from freehorizon.progress import Progress
+
+if TYPE_CHECKING:  # JAX (and MuJoCo) are imported once the arguments are checked
+    from freehorizon.horizon import HorizonResult, HorizonStatus
+    from freehorizon.ilqr import Options, Solution
+
+# The registered MuJoCo systems: the factory in freehorizon.systems.<name>, its first argument and its values.
+SYSTEMS = {"fish": ("case", (1, 2)), "swimmer": ("links", (3, 6))}
+
+
+@dataclasses.dataclass(frozen=True)
+class SystemSpec:
+    """A registered MuJoCo system, its arguments checked (each error names its argument) before
+    MuJoCo or JAX is imported; :meth:`build` makes it (``freehorizon.systems.<name>.<name>``).
+
+    name: "fish" or "swimmer". first: its first argument (:data:`SYSTEMS`: the fish's case 1 or
+    2, the swimmer's links 3 or 6). substeps: physics steps per control step (>= 1). threads:
+    worker processes for derivatives and line searches (>= 1; None: the CPUs). seed_padding,
+    squash: the factory's warm-start padding and control map.
+    """
+
+    name: str
+    first: int
+    substeps: int
+    threads: int | None = None
+    seed_padding: bool = False
+    squash: bool = False
+
+    def __post_init__(self):
+        if self.name not in SYSTEMS:
+            raise ValueError(f"`name` must be one of {', '.join(map(repr, SYSTEMS))}; got {self.name!r}")
+        argument, values = SYSTEMS[self.name]
+        if self.first not in values:
+            raise ValueError(f"`{argument}` must be {' or '.join(map(str, values))}; got {self.first!r}")
+        check_int(self.substeps, "substeps")
+        if self.threads is not None:
+            check_int(self.threads, "threads")
+        check_bool(self.seed_padding, "seed_padding")
+        check_bool(self.squash, "squash")
+
+    def build(self):
+        """The system: ``freehorizon.systems.<name>.<name>(first, substeps=..., threads=..., ...)``."""
+        factory = getattr(importlib.import_module(f"freehorizon.systems.{self.name}"), self.name)
+        return factory(self.first, substeps=self.substeps, threads=self.threads, seed_padding=self.seed_padding,
+                       squash=self.squash)
 
 
 @dataclasses.dataclass(frozen=True)
@@ -68,8 +112,16 @@ class SweepConfig:
     gtol: float = 1e-6
     anderson: int = 0
 
+    def __post_init__(self):
+        check_int(self.grid_step, "grid_step")
+        check_int(self.T_max, "T_max", min=self.grid_step)  # the grid pass's first horizon
+        check_bool(self.exact, "exact")
+        self.options()  # the iLQR options check their fields, each error naming it
+
     def options(self) -> Options:
         """The iLQR Options of every horizon of the sweep."""
+        from freehorizon.ilqr import Options
+
         return Options(max_iter=self.max_iter, rtol=self.rtol, rtol_window=self.rtol_window, gtol=self.gtol,
                        anderson=self.anderson)
 
@@ -121,6 +173,16 @@ class SweepResult:
         """The FH-OCP solution at T* (at the last grid T when no pass hit)."""
         return self.final.solution
 
+    def summary(self, grid_step: int) -> str:
+        """The lines ``freehorizon solve fish|swimmer`` prints (``grid_step``: the grid pass's spacing)."""
+        return "\n".join([
+            f"{self.name} (control step {self.dt:g} s): status {self.status.name}",
+            f"  T* grid ({grid_step}-step)  {self.T_grid}",
+            f"  T* (1-step)          {self.T_star}",
+            f"  J^M                  {self.J_M}",
+            f"  seconds              {self.seconds:.0f}",
+        ])
+
     def as_dict(self) -> dict:
         """The result file's fields: settings, T* of both passes, their rows, the plan (us, xs)."""
         return dict(
@@ -146,6 +208,9 @@ def sweep(system, *, config: SweepConfig | None = None, out: str | Path | None =
     ``out``: results folder for checkpoints (``grid/``, ``exact/``). ``progress`` receives each
     horizon's :class:`ProgressEvent` with stage ``"grid pass"`` or ``"exact pass"``.
     """
+    from freehorizon.horizon import Rule, first_hitting_time
+    from freehorizon.horizon.checkpoint import stored_controls
+
     config = SweepConfig() if config is None else config
     options = config.options()
     t0 = time.perf_counter()
@@ -173,6 +238,8 @@ def _subfolder(folder: Path | None, name: str) -> Path | None:
 
 
 def _grid_solution(system, T, config, options) -> np.ndarray:
+    from freehorizon.horizon import Rule, first_hitting_time
+
     g = first_hitting_time(system, T, rule=Rule(grid_step=config.grid_step), stop_at_hit=False, options=options)
     return np.asarray(g.solution.us)
 
@@ -181,6 +248,8 @@ def no_terminal_cost(system, T: int, *, max_iter: int = 100) -> dict:
     """The paper's claim: without phi a long horizon "does not converge". Solve FH-OCP at T with
     phi = 0 and report the iLQR status, cost trace and where the torso/nose ends (distance to the
     target's point term)."""
+    from freehorizon.ilqr import Options
+
     free = system.replace(terminal_cost=dataclasses.replace(system.terminal_cost, terms=tuple(
         dataclasses.replace(t, W=0.0 * t.W) for t in system.terminal_cost.terms)))
     t0 = time.perf_counter()
@@ -215,7 +284,9 @@ def diagnose_step(system, T: int, *, iterations: int = 8, alphas=(1.0, 0.5, 0.25
     squash's own curvature removed; the control cost still on u). ``alpha_star`` = -d1 / true is
     the best step along the Gauss-Newton direction if J were quadratic with the true curvature.
     """
-    sol = system.solve(T, options=Options(max_iter=iterations))
+    from freehorizon import ilqr
+
+    sol = system.solve(T, options=ilqr.Options(max_iter=iterations))
     xs, us = np.asarray(sol.xs), np.asarray(sol.us)
     b = system.backend(T)
     D = b.derivatives(xs, us, T)

@@ -24,17 +24,20 @@ from __future__ import annotations
 
 import dataclasses
 import time
-from typing import Sequence
+from typing import TYPE_CHECKING, Sequence
 
 import numpy as np
 
-from freehorizon._checks import check_int
-from freehorizon.certify import COLD, Certificates, MConvergenceReport, certify, m_convergence
-from freehorizon.horizon import Rule, acocp_cost, first_hitting_time, reference_problem, reference_solve
-from freehorizon.ilqr import Options, solve
-from freehorizon.problem import Problem
+from freehorizon._checks import check_choice, check_int, check_scalar
+from freehorizon.experiments._common import CAR_CASES, check_car_case
 from freehorizon.progress import Progress, report
-from freehorizon.systems.car import TARGET, car
+
+if TYPE_CHECKING:  # JAX is imported once the arguments are checked
+    from freehorizon.certify import Certificates, MConvergenceReport
+    from freehorizon.ilqr import Options
+    from freehorizon.problem import Problem
+
+WARM = ("cold", "previous")  # the rules of every horizon: from zero controls, or from the previous plan
 
 
 # ----------------------------------------------------------------------------- 1. LQR-terminal sweeps
@@ -80,6 +83,15 @@ class LQRSweep:
     M: float
     wall_s: float = 0.0  # the sweep's wall time in seconds, compilation included
 
+    def summary(self) -> str:
+        """The lines ``freehorizon solve pendulum|cartpole`` prints: the reference, then one row per T."""
+        lines = [f"{self.system}: x0 = {self.x0}, reference T = {self.T_ref} (phi = 0): {self.J_ref:.6g} "
+                 f"(zero-control start: {self.J_ref_cold:.6g})", "| T | transfer | LQR tail | total | phi(x_T) |",
+                 "|---|---|---|---|---|"]
+        lines += [f"| {r.T} | {r.transfer:.6g} | {r.tail:.4g} | {r.total:.6g} | {r.phi_T:.3g} |" for r in self.rows]
+        lines.append(f"shortest T with total within {self.match_rtol:g} of the reference: {self.T_short}")
+        return "\n".join(lines)
+
 
 def lqr_sweep(
     problem: Problem,
@@ -102,6 +114,8 @@ def lqr_sweep(
       T_ref: the reference horizon (phi = 0). tail_steps: the length of the LQR tail (>= 1).
       match_rtol: "reaches the long-horizon cost" means total <= (1 + match_rtol) J_ref.
     """
+    from freehorizon.horizon import reference_problem, reference_solve
+    from freehorizon.ilqr import solve
     from freehorizon.simulate import simulate
 
     t_start = time.perf_counter()
@@ -194,12 +208,47 @@ class CarCertificates:
         return "\n".join(lines)
 
 
-def certify_car(case: int = 1, *, T_max: int = 150, rule: Rule = COLD, every: int = 5, window: int | None = None,
-                progress: Progress | None = None) -> CarCertificates:
-    """:func:`freehorizon.certify.certify` on ``car(case)`` to ``T_max`` under ``rule``, timed."""
+@dataclasses.dataclass(frozen=True)
+class CertifySettings:
+    """The checked arguments of :func:`certify_car` (made by :func:`certify_settings`)."""
+
+    case: int
+    T_max: int
+    T_min: int
+    warm: str
+    every: int
+    window: int | None
+
+
+def certify_settings(case: int = 1, *, T_max: int = 150, T_min: int = 1, warm: str = "cold", every: int = 5,
+                     window: int | None = None) -> CertifySettings:
+    """Check :func:`certify_car`'s arguments (each error names its argument; JAX is not imported).
+
+    T_max: the sweep's last horizon (also every fresh search's); T_min in [1, T_max]: its first
+    (Theorem 1's M -> 0 needs 1). warm: the rule of every horizon, one of :data:`WARM`. every:
+    the Bellman/CLF steps k = 0, every, 2 every, ...; window: fresh searches start at
+    T* - k - 1 - window (None: at T = 1).
+    """
+    T_max = check_int(T_max, "T_max")
+    if not (isinstance(T_min, int) and 1 <= T_min <= T_max):
+        raise ValueError(f"`T_min` must lie in [1, `T_max` = {T_max}]; got {T_min!r}")
+    window = None if window is None else check_int(window, "window", min=0)
+    return CertifySettings(check_car_case(case), T_max, T_min, check_choice(warm, "warm", WARM),
+                           check_int(every, "every"), window)
+
+
+def certify_car(case: int | CertifySettings = 1, *, progress: Progress | None = None, **arguments) -> CarCertificates:
+    """:func:`freehorizon.certify.certify` on ``car(case)``, timed: the rule is the certificates'
+    (:data:`freehorizon.certify.COLD`) with ``warm`` and ``T_min``. ``case`` and ``arguments``
+    are :func:`certify_settings`' (checked first), or ``case`` is what it returned."""
+    from freehorizon.certify import COLD, certify
+    from freehorizon.systems.car import car
+
     t_start = time.perf_counter()
-    cert = certify(car(case), T_max, rule=rule, every=every, window=window, progress=progress)
-    return CarCertificates(case, cert, time.perf_counter() - t_start)
+    s = case if isinstance(case, CertifySettings) else certify_settings(case, **arguments)
+    cert = certify(car(s.case), s.T_max, rule=dataclasses.replace(COLD, warm=s.warm, T_min=s.T_min), every=s.every,
+                   window=s.window, progress=progress)
+    return CarCertificates(s.case, cert, time.perf_counter() - t_start)
 
 
 # ----------------------------------------------------------------------------- 2. M -> 0
@@ -215,15 +264,57 @@ class MConvergenceExperiment:
     cases: dict[int, MConvergenceReport]
     wall_s: float = 0.0  # the experiment's wall time in seconds, compilation included
 
+    def summary(self) -> str:
+        """The lines ``freehorizon experiment m-convergence`` prints: per case, J* then one line per M."""
+        lines = []
+        for c, r in self.cases.items():
+            lines.append(f"case {c}: J* (T = {r.T_ref}) = {r.J_ref:.6g}")
+            lines += [f"  M = {m:g}: T* = {t}, J^M = {j}, gap = {g}" for m, t, j, g in zip(r.M, r.T_star, r.J_M, r.gap)]
+        return "\n".join(lines)
 
-def m_convergence_experiment(cases: Sequence[int] = (1, 2), *, Ms: Sequence[float] = DEFAULT_MS, T_max: int = 150,
-                             T_ref: int = 500, rule: Rule = COLD, rtol: float = 1e-2,
-                             progress: Progress | None = None) -> MConvergenceExperiment:
-    """Theorem 1 on the car: :func:`freehorizon.certify.m_convergence` per case under ``rule``
-    (default: every horizon from zero controls); its events go to ``progress``."""
+
+@dataclasses.dataclass(frozen=True)
+class MConvergenceSettings:
+    """The checked arguments of :func:`m_convergence_experiment` (made by :func:`m_convergence_settings`)."""
+
+    cases: tuple[int, ...]
+    Ms: tuple[float, ...]
+    T_max: int
+    T_ref: int
+    warm: str
+    rtol: float
+
+
+def m_convergence_settings(cases: Sequence[int] = CAR_CASES, *, Ms: Sequence[float] = DEFAULT_MS, T_max: int = 150,
+                           T_ref: int = 500, warm: str = "cold", rtol: float = 1e-2) -> MConvergenceSettings:
+    """Check :func:`m_convergence_experiment`'s arguments (each error names its argument; JAX is not
+    imported): car cases (at least one), levels M > 0 (at least one), horizons >= 1, ``warm`` one of
+    :data:`WARM`, ``rtol`` >= 0."""
+    cases = tuple(cases)
+    if not cases or not set(cases) <= set(CAR_CASES):
+        raise ValueError(f"`cases` must be car cases among {', '.join(map(str, CAR_CASES))}; got {list(cases)}")
+    Ms = tuple(check_scalar(M, "Ms", positive=True) for M in Ms)
+    if not Ms:
+        raise ValueError("`Ms` must hold at least one level M > 0.")
+    return MConvergenceSettings(cases, Ms, check_int(T_max, "T_max"), check_int(T_ref, "T_ref"),
+                                check_choice(warm, "warm", WARM), check_scalar(rtol, "rtol", nonnegative=True))
+
+
+def m_convergence_experiment(cases: Sequence[int] | MConvergenceSettings = CAR_CASES, *,
+                             progress: Progress | None = None, **arguments) -> MConvergenceExperiment:
+    """Theorem 1 on the car: :func:`freehorizon.certify.m_convergence` per case, every horizon by
+    the certificates' rule (:data:`freehorizon.certify.COLD`) with ``warm``; its events go to
+    ``progress``. ``cases`` and ``arguments`` are :func:`m_convergence_settings`' (checked first),
+    or ``cases`` is what it returned."""
+    from freehorizon.certify import COLD, m_convergence
+    from freehorizon.systems.car import car
+
     t_start = time.perf_counter()
-    reports = {int(c): m_convergence(car(int(c)), Ms, T_max=T_max, T_ref=T_ref, rule=rule, rtol=rtol, progress=progress)
-               for c in cases}
+    s = cases if isinstance(cases, MConvergenceSettings) else m_convergence_settings(cases, **arguments)
+    rule = dataclasses.replace(COLD, warm=s.warm)
+    reports = {int(c): m_convergence(car(int(c)), s.Ms, T_max=s.T_max, T_ref=s.T_ref, rule=rule, rtol=s.rtol,
+                                     progress=progress)
+               for c in s.cases}
     return MConvergenceExperiment(reports, time.perf_counter() - t_start)
 
 
@@ -255,32 +346,67 @@ class DiscountResult:
     n_starts: int
     wall_s: float = 0.0  # the experiment's wall time in seconds, compilation included
 
+    def summary(self) -> str:
+        """The lines ``freehorizon experiment discount`` prints: per beta, the starts that reach Omega_M."""
+        return "\n".join(f"beta = {b:g}: {self.reached[b]}/{self.n_starts} starts reach Omega_M by T = {self.T_max}"
+                         for b in self.betas)
+
+
+@dataclasses.dataclass(frozen=True)
+class DiscountSettings:
+    """The checked arguments of :func:`discount_experiment` (made by :func:`discount_settings`)."""
+
+    betas: tuple[float, ...]
+    n_grid: int
+    extent: float
+    heading: float
+    speed: float
+    T_max: int
+    grid_step: int
+
+
+def discount_settings(betas: Sequence[float] = DEFAULT_BETAS, *, n_grid: int = 5, extent: float = 6.0,
+                      heading: float = 0.0, speed: float = 0.0, T_max: int = 120,
+                      grid_step: int = 10) -> DiscountSettings:
+    """Check :func:`discount_experiment`'s arguments (each error names its argument; JAX is not imported).
+
+    betas: discounts in (0, 1] (at least one). n_grid: points per axis (>= 2; cost grows as
+    n_grid^2 len(betas)). extent: the grid spans offsets in [-extent, extent] metres on both
+    axes (> 0). heading, speed: theta and v of every start (finite). grid_step >= 1, T_max >= grid_step.
+    """
+    betas = tuple(check_scalar(b, "betas", positive=True) for b in betas)
+    if not betas or any(b > 1 for b in betas):
+        raise ValueError(f"`betas` must be discounts in (0, 1] (at least one); got {list(betas)}")
+    grid_step = check_int(grid_step, "grid_step")
+    T_max = check_int(T_max, "T_max")
+    if T_max < grid_step:
+        raise ValueError(f"`T_max` must be >= `grid_step` ({grid_step}); got {T_max}")
+    return DiscountSettings(betas, check_int(n_grid, "n_grid", min=2), check_scalar(extent, "extent", positive=True),
+                            check_scalar(heading, "heading"), check_scalar(speed, "speed"), T_max, grid_step)
+
 
 def discount_experiment(
-    betas: Sequence[float] = DEFAULT_BETAS,
+    betas: Sequence[float] | DiscountSettings = DEFAULT_BETAS,
     *,
-    n_grid: int = 5,
-    extent: float = 6.0,
-    heading: float = 0.0,
-    speed: float = 0.0,
-    T_max: int = 120,
-    grid_step: int = 10,
     options: Options | None = None,
     progress: Progress | None = None,
+    **arguments,
 ) -> DiscountResult:
     """For each beta, run D-ACOCP from every start of an ``n_grid`` x ``n_grid`` grid around the car target.
 
-    Args:
-      betas: discounts in (0, 1]. n_grid: points per axis (>= 2; cost grows as n_grid^2 len(betas)).
-      extent: the grid spans offsets in [-extent, extent] metres on both axes.
-      heading, speed: theta and v of every start (default: at rest, facing +x).
-      T_max, grid_step: the search is :func:`first_hitting_time` under ``Rule(grid_step=grid_step)``
-        (the paper's 10-step grid, each horizon warm-started from the previous grid solution), T <= T_max.
-      progress: one event (stage "discount") per finished row of starts.
+    ``betas`` and ``arguments`` are :func:`discount_settings`' (checked first), or ``betas`` is
+    what it returned. The search from each start is :func:`first_hitting_time` under
+    ``Rule(grid_step=grid_step)`` (the paper's 10-step grid, each horizon warm-started from the
+    previous grid solution), T <= T_max. progress: one event (stage "discount") per finished row
+    of starts.
     """
+    from freehorizon.horizon import Rule, acocp_cost, first_hitting_time
+    from freehorizon.systems.car import TARGET, car
+
     t_start = time.perf_counter()
-    n_grid = check_int(n_grid, "n_grid", min=2)
-    betas = tuple(float(b) for b in betas)
+    s = betas if isinstance(betas, DiscountSettings) else discount_settings(betas, **arguments)
+    betas, n_grid, extent, heading, speed, T_max, grid_step = (s.betas, s.n_grid, s.extent, s.heading, s.speed,
+                                                                s.T_max, s.grid_step)
     offsets = tuple(float(v) for v in np.linspace(-extent, extent, n_grid))
     T_star, J_M, reached = {}, {}, {}
     for beta in betas:
