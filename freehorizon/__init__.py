@@ -1,8 +1,8 @@
 """freehorizon: infinite-horizon optimal control by free-final-time trajectory optimization.
 
-Importing this package turns on 64-bit floats in JAX (``jax_enable_x64``). That is a
-process-wide JAX setting: after ``import freehorizon`` your own ``jnp.array(1.0)`` is float64
-too. Every solver here assumes float64 (tolerances of 1e-8 and below are not reachable in
+Importing this package turns on 64-bit floats in JAX (``jax_enable_x64``; through
+``JAX_ENABLE_X64=1`` in the environment when JAX is not imported yet). That is a process-wide
+JAX setting: after ``import freehorizon`` your own ``jnp.array(1.0)`` is float64 too. Every solver here assumes float64 (tolerances of 1e-8 and below are not reachable in
 float32). Set ``JAX_ENABLE_X64=1`` yourself if you import JAX code before freehorizon.
 
 Compilation: each solver program (one per system structure, padded horizon and Options) is
@@ -18,13 +18,26 @@ before JAX runs its first computation; ``freehorizon.small_loops()`` says whethe
 ``FREEHORIZON_XLA_SMALL_LOOPS=0`` keeps XLA's default.
 """
 
+import importlib
+import os
+import sys
+import types
+
 from freehorizon import _xla
 
 _xla.configure()  # first: XLA reads its flags once, when the first JAX computation starts
 
-import jax  # noqa: E402
 
-jax.config.update("jax_enable_x64", True)
+def _enable_x64() -> None:
+    """float64 in JAX: the config now when JAX is imported, else its environment variable, which
+    JAX reads when it is imported (the public names below import JAX on first use)."""
+    if "jax" in sys.modules:
+        sys.modules["jax"].config.update("jax_enable_x64", True)
+    else:
+        os.environ["JAX_ENABLE_X64"] = "1"
+
+
+_enable_x64()
 
 
 def enable_compilation_cache(path=None) -> str | None:
@@ -44,53 +57,65 @@ def enable_compilation_cache(path=None) -> str | None:
 
 
 from freehorizon._xla import small_loops  # noqa: E402
-from freehorizon.problem import Problem  # noqa: E402
-from freehorizon.costs import quadratic_running_cost, quadratic_terminal_cost  # noqa: E402
-from freehorizon.ilqr import Options, Solution, Status, solve  # noqa: E402
-from freehorizon.horizon import (  # noqa: E402
-    HorizonResult,
-    HorizonStatus,
-    Rule,
-    ZERO_ONLY,
-    AUTHORS_RULE,
-    ZeroStart,
-    ReferenceStart,
-    ConstantStart,
-    RandomStart,
-    corner_starts,
-    first_hitting_time,
-    reference_solve,
-)
-from freehorizon.mpc import MPC, run_mpc  # noqa: E402
-from freehorizon.policy import Policy  # noqa: E402
-from freehorizon.simulate import simulate  # noqa: E402
+
+# The public API, each name in the module that defines it; imported on first use (PEP 562), so
+# ``import freehorizon`` itself does not import JAX (the command line checks its flags first).
+_PUBLIC = {
+    "Problem": "freehorizon.problem",
+    "quadratic_running_cost": "freehorizon.costs",
+    "quadratic_terminal_cost": "freehorizon.costs",
+    "Options": "freehorizon.ilqr",
+    "Solution": "freehorizon.ilqr",
+    "Status": "freehorizon.ilqr",
+    "solve": "freehorizon.ilqr",
+    "HorizonResult": "freehorizon.horizon",
+    "HorizonStatus": "freehorizon.horizon",
+    "Rule": "freehorizon.horizon",
+    "ZERO_ONLY": "freehorizon.horizon",
+    "AUTHORS_RULE": "freehorizon.horizon",
+    "ZeroStart": "freehorizon.horizon",
+    "ReferenceStart": "freehorizon.horizon",
+    "ConstantStart": "freehorizon.horizon",
+    "RandomStart": "freehorizon.horizon",
+    "corner_starts": "freehorizon.horizon",
+    "first_hitting_time": "freehorizon.horizon",
+    "reference_solve": "freehorizon.horizon",
+    "MPC": "freehorizon.mpc",
+    "run_mpc": "freehorizon.mpc",
+    "Policy": "freehorizon.policy",
+    "simulate": "freehorizon.simulate",
+}
+
+
+class _Package(types.ModuleType):
+    """This package's module type: a submodule named like the public function it defines
+    (``freehorizon.simulate``) does not replace that function as the package's attribute."""
+
+    def __setattr__(self, name: str, value) -> None:
+        if not (isinstance(value, types.ModuleType) and _PUBLIC.get(name) == value.__name__):
+            super().__setattr__(name, value)
+
+
+sys.modules[__name__].__class__ = _Package
+
+
+def __getattr__(name: str):
+    module = _PUBLIC.get(name)
+    if module is None:
+        raise AttributeError(f"module 'freehorizon' has no attribute {name!r}")
+    value = getattr(importlib.import_module(module), name)
+    globals()[name] = value  # later look-ups skip this function
+    return value
+
+
+def __dir__() -> list[str]:
+    return sorted({*globals(), *_PUBLIC})
+
 
 __all__ = [
     "enable_compilation_cache",
     "small_loops",
-    "Problem",
-    "quadratic_running_cost",
-    "quadratic_terminal_cost",
-    "Options",
-    "Solution",
-    "Status",
-    "solve",
-    "HorizonResult",
-    "HorizonStatus",
-    "Rule",
-    "ZERO_ONLY",
-    "AUTHORS_RULE",
-    "ZeroStart",
-    "ReferenceStart",
-    "ConstantStart",
-    "RandomStart",
-    "corner_starts",
-    "first_hitting_time",
-    "reference_solve",
-    "MPC",
-    "run_mpc",
-    "Policy",
-    "simulate",
+    *_PUBLIC,
 ]
 
 __version__ = "0.1.0"

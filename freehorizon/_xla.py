@@ -31,6 +31,7 @@ from __future__ import annotations
 
 import os
 import re
+import sys
 import warnings
 
 OPTION = "xla_cpu_small_while_loop_byte_threshold"
@@ -54,6 +55,8 @@ def with_small_loops(flags: str, nbytes: int = SMALL_LOOP_BYTES) -> str:
 
 def _jax_started() -> bool | None:
     """Whether JAX has created its backends (then XLA_FLAGS is read already); None if unknown."""
+    if "jax" not in sys.modules:  # not imported: not started (and not imported here)
+        return False
     try:
         from jax._src import xla_bridge
 

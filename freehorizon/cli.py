@@ -20,6 +20,13 @@ The rules of the command line, all in :class:`_Commands` (the root group):
 
 A compilation cache folder that cannot be used turns the cache off with one ``warning: ...``
 line on stderr; every command, ``list`` and ``--help`` included, still runs.
+
+Flags are checked before JAX or MuJoCo is imported, so a bad flag is answered at once: this
+module and the command modules import only Typer and the command helpers; each command imports
+the library inside its function, after Typer has parsed its flags, and checks them with the
+experiment's ``settings``, which import no JAX. The root's ``--cache`` takes effect when the
+command opens its results folder (:func:`freehorizon.commands._common.before_work`), that is,
+after the checks and before any work.
 """
 
 from __future__ import annotations
@@ -35,10 +42,7 @@ try:  # Typer vendors its own click (typer._click) since 0.20; its errors are th
 except ImportError:  # pragma: no cover - a Typer on the installed click
     from click.exceptions import NoArgsIsHelpError, UsageError
 
-import freehorizon
-from freehorizon import systems
-from freehorizon.cache import CacheWarning
-from freehorizon.commands import car, jax_system, limits, mpc, mujoco, reproduce, theory
+from freehorizon.commands import _common, car, jax_system, limits, mpc, mujoco, reproduce, theory
 from freehorizon.commands import map as map_commands
 
 BAD_ARGUMENT_EXIT = 2  # click's exit code for usage errors
@@ -120,15 +124,22 @@ def main(
     ),
 ) -> None:
     """Free-final-time optimal control (AC-OCP)."""
-    if cache:
-        with warnings.catch_warnings(record=True) as caught:
-            warnings.simplefilter("always", CacheWarning)
-            freehorizon.enable_compilation_cache()
-        for w in caught:
-            if issubclass(w.category, CacheWarning):
-                typer.echo(f"warning: {w.message}", err=True)
-            else:
-                warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
+    _common.before_work(_enable_cache if cache else None)
+
+
+def _enable_cache() -> None:
+    """Turn the compilation cache on; a folder it cannot use is one ``warning: ...`` line on stderr."""
+    import freehorizon
+    from freehorizon.cache import CacheWarning
+
+    with warnings.catch_warnings(record=True) as caught:
+        warnings.simplefilter("always", CacheWarning)
+        freehorizon.enable_compilation_cache()
+    for w in caught:
+        if issubclass(w.category, CacheWarning):
+            typer.echo(f"warning: {w.message}", err=True)
+        else:
+            warnings.warn_explicit(w.message, w.category, w.filename, w.lineno)
 
 
 app.add_typer(solve_app, name="solve")
@@ -140,6 +151,9 @@ app.add_typer(map_commands.app, name="map")
 @app.command("list")
 def list_systems() -> None:
     """List the registered systems, each with the `freehorizon solve ...` command that solves it."""
+    from freehorizon import systems
+
+    _common.start_work()
     names = systems.names()
     width = max(map(len, names))
     for name in names:

@@ -8,6 +8,7 @@ from __future__ import annotations
 
 import json
 import os
+import subprocess
 import sys
 
 import pytest
@@ -269,17 +270,20 @@ def test_x0_and_grid_to_are_settings_of_the_folder(tmp_path):
                  may_differ=("t_max", "grid_to"))
 
 
-@pytest.mark.parametrize("args", [["solve", "car", "--help"], ["list"], ["--help"]])
-def test_an_unusable_cache_folder_warns_once_and_the_command_runs(tmp_path, args):
+@pytest.mark.parametrize("args, warns", [(["list"], True), (["solve", "car", "--help"], False), (["--help"], False)])
+def test_an_unusable_cache_folder_warns_once_and_the_command_runs(tmp_path, args, warns):
+    """The cache is turned on when work starts (a help text does none): then one warning line."""
     (tmp_path / "file").write_text("")
     for folder in ("/proc/freehorizon-cache", str(tmp_path / "file")):
         r = CliRunner().invoke(app, args, env={"FREEHORIZON_CACHE_DIR": folder})
         assert r.exit_code == 0, r.output
         assert r.stdout.strip()
         warnings = r.stderr.strip().splitlines()
-        if args != ["--help"]:  # the root --help runs no callback
+        if warns:
             assert len(warnings) == 1 and warnings[0].startswith("warning: compilation cache off") \
                 and folder in warnings[0], r.stderr
+        else:
+            assert warnings == [], r.stderr
 
 
 @pytest.mark.parametrize("flags, box", [([], True), (["--box"], True), (["--squash"], False)])
@@ -309,3 +313,40 @@ def test_solve_fish_defaults_to_box_limits_on_ctrlrange(tmp_path, monkeypatch, f
         assert s.sigma.active and np.all(np.isinf(s.u_min)) and np.all(np.isinf(s.u_max))
     settings = json.loads((tmp_path / "fish" / STARTED).read_text())["settings"]
     assert settings["squash"] is (not box) and settings["anderson"] == 0  # the documented results' settings
+
+
+BEFORE_JAX = [["solve", "car", "--case", "9"], ["solve", "car", "--bogus"], ["solve", "car", "--t-max", "9"],
+              ["solve", "car", "--x0", "6,-6,nan,10"], ["experiment", "mpc", "--horizons", "20,0"],
+              ["experiment", "disturbance", "--levels", "-0.1"], ["experiment", "limits", "--case", "3"],
+              ["certify", "car", "--warm", "hot"], ["experiment", "m-convergence", "--Ms", "0"],
+              ["experiment", "discount", "--n-grid", "1"], ["solve", "unicycle", "--t-max", "0"],
+              ["solve", "pendulum", "--start", "up"], ["solve", "fish", "--case", "3"], ["solve", "carr"]]
+CHECK_BEFORE_JAX = """
+import json, sys
+from freehorizon.cli import app
+codes = []
+for args in json.loads(sys.argv[1]):
+    try:
+        app(["--no-cache", *args], prog_name="freehorizon")
+    except SystemExit as exc:
+        codes.append(exc.code)
+print(json.dumps({"codes": codes, "imported": sorted(m for m in ("jax", "mujoco") if m in sys.modules)}))
+"""
+
+
+def test_a_bad_flag_is_answered_before_jax_or_mujoco_is_imported():
+    """A fresh process that parses and refuses bad flags (exit code 2 each) has not imported JAX or MuJoCo."""
+    env = {**os.environ, "PYTHONPATH": os.pathsep.join(sys.path)}
+    out = subprocess.run([sys.executable, "-c", CHECK_BEFORE_JAX, json.dumps(BEFORE_JAX)], env=env,
+                         capture_output=True, text=True, timeout=300)
+    assert out.returncode == 0, out.stderr[-2000:]
+    seen = json.loads(out.stdout.strip().splitlines()[-1])
+    assert seen == {"codes": [2] * len(BEFORE_JAX), "imported": []}, out.stderr
+
+
+def test_the_experiments_list_the_cars_cases():
+    """The experiments check ``case`` before JAX is imported, against their own list of the car's cases."""
+    from freehorizon.experiments._common import CAR_CASES
+    from freehorizon.systems.car import CASES
+
+    assert CAR_CASES == tuple(sorted(CASES))

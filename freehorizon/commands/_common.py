@@ -3,7 +3,9 @@
 - :func:`rich_progress` turns :class:`freehorizon.progress.ProgressEvent` s into rich bars on
   stderr, one bar per ``event.stage`` (total and info from the event), so ``--json`` keeps stdout
   to exactly one JSON object; under ``--json`` the bars are transient (erased when done).
-- :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`.
+- :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`;
+  then it runs the action the root command left for :func:`before_work` (the compilation
+  cache, which imports JAX), so every flag is checked before JAX is imported.
   The rule for a results folder: one process writes it, holding ``.lock`` (its pid inside;
   :class:`freehorizon._files.Lock`) from :func:`open_results` to :meth:`ResultsFolder.finish`;
   a second process on the folder is refused at once with one line naming that pid, and a killed
@@ -43,7 +45,6 @@ import typer
 
 from freehorizon import _files as files
 from freehorizon.progress import Progress, ProgressEvent
-from freehorizon.report.serialize import to_jsonable
 
 T = TypeVar("T")
 
@@ -169,6 +170,8 @@ class ResultsFolder:
         ``json_out`` the payload is printed as one JSON line on stdout (without the keys in
         ``stdout_omits``, e.g. a MuJoCo plan's ``xs``/``us``), else ``summary`` and the folder.
         """
+        from freehorizon.report.serialize import to_jsonable  # NumPy: not needed to check a flag
+
         payload = to_jsonable(payload)
         payload["settings"] = self.settings
         payload["files"] = [str(f) for f in files] + [str(self.path / RESULT)]
@@ -181,6 +184,24 @@ class ResultsFolder:
             typer.echo(summary)
             typer.echo(f"wrote {self.path}")
         return payload
+
+
+# What the root command asks to run once before any work (turning the compilation cache on): it
+# runs when a command opens its results folder, after every flag is checked (:func:`before_work`).
+_PENDING: dict[str, Callable[[], None] | None] = {"action": None}
+
+
+def before_work(action: Callable[[], None] | None) -> None:
+    """Run ``action`` once, when this command opens its results folder (or calls :func:`start_work`);
+    it replaces what an earlier command of the process left pending (None: nothing)."""
+    _PENDING["action"] = action
+
+
+def start_work() -> None:
+    """Run the pending :func:`before_work` action, once: the flags are checked, work begins."""
+    action, _PENDING["action"] = _PENDING["action"], None
+    if action is not None:
+        action()
 
 
 def open_results(out: str | Path, settings: dict, *, force: bool = False, checkpoints: Sequence[str] = (),
@@ -226,6 +247,7 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
         lock.release(remove=True)
         _HELD.pop(path.resolve(), None)
         raise
+    start_work()
     return ResultsFolder(path, settings, lock)
 
 

@@ -33,12 +33,7 @@ from typing import Annotated
 import numpy as np
 import typer
 
-from freehorizon.batch import GridSpec, first_hitting_times
-from freehorizon.batch.executors import open_executor, parse_cluster
-from freehorizon.batch.result import check_grid_size
-from freehorizon.batch.run import CHUNK_SIZE
 from freehorizon.commands._common import AsJson, Force, check_arg, open_results, rich_progress
-from freehorizon.report.plots import maps as map_plots
 
 CHUNKS = "chunks"
 MAP = "map.npz"
@@ -59,12 +54,14 @@ def parse_range(text: str, flag: str) -> tuple[float, float]:
     return bounds
 
 
-def _check_common(grid: int, beta: float, t_max: int, chunk_size: int, cluster: str | None,
+def _check_common(grid: int, beta: float, t_max: int, chunk_size: int | None, cluster: str | None,
                   scheduler: str | None) -> int | None:
     check_arg(grid >= 2, "--grid", "be >= 2 (points per axis)", grid)
     check_arg(0 < beta <= 1, "--beta", "lie in (0, 1] (1: no discount)", beta)
     check_arg(t_max >= 1, "--t-max", "be >= 1", t_max)
-    check_arg(chunk_size >= 1, "--chunk-size", "be >= 1", chunk_size)
+    check_arg(chunk_size is None or chunk_size >= 1, "--chunk-size", "be >= 1", chunk_size)
+    from freehorizon.batch.executors import parse_cluster  # imports JAX: after the flags' own checks
+
     workers = parse_cluster(cluster)
     check_arg(workers is None or scheduler is None, "--scheduler", "not be given with --cluster (one cluster at a "
               "time)", scheduler)
@@ -72,7 +69,7 @@ def _check_common(grid: int, beta: float, t_max: int, chunk_size: int, cluster: 
 
 
 def _run_map(label: str, factory, goal, ranges: dict[str, tuple[float, float]], fixed: dict[str, float], *,
-             axes: tuple[tuple[str, str], tuple[str, str]], grid: int, beta: float, t_max: int, chunk_size: int,
+             axes: tuple[tuple[str, str], tuple[str, str]], grid: int, beta: float, t_max: int, chunk_size: int | None,
              cluster: str | None, scheduler: str | None, out: Path | None, force: bool, as_json: bool) -> None:
     """The shared body: check the common flags, claim ``out``, solve the grid, write map.npz, the figures
     and result.json.
@@ -83,6 +80,13 @@ def _run_map(label: str, factory, goal, ranges: dict[str, tuple[float, float]], 
     and ``goal[:2]`` marks the target in the figures.
     """
     workers = _check_common(grid, beta, t_max, chunk_size, cluster, scheduler)
+    from freehorizon.batch import GridSpec, first_hitting_times
+    from freehorizon.batch.executors import open_executor
+    from freehorizon.batch.result import check_grid_size
+    from freehorizon.batch.run import CHUNK_SIZE
+    from freehorizon.report.plots import maps as map_plots
+
+    chunk_size = CHUNK_SIZE if chunk_size is None else chunk_size
     check_grid_size((grid, grid), len(ranges) + len(fixed), "--grid")  # before the axes are allocated
     (a, b), names = ranges.values(), tuple(name for name, _ in axes)  # the npz's axis_<name> keys
     spec = GridSpec((0, 1), (np.linspace(*a, grid), np.linspace(*b, grid)), np.array([a[0], b[0], *fixed.values()]),
@@ -142,7 +146,8 @@ def _default_out(name: str, grid: int, beta: float) -> Path:
 Grid = Annotated[int, typer.Option("--grid", help="Points per axis (>= 2): grid^2 starts.")]
 Beta = Annotated[float, typer.Option("--beta", help="Discount in (0, 1]; < 1 also draws the region of attraction.")]
 TMax = Annotated[int, typer.Option("--t-max", help="Largest horizon searched (>= 1).")]
-ChunkSize = Annotated[int, typer.Option("--chunk-size", help="Starts per chunk (one vmapped program each).")]
+ChunkSize = Annotated[int, typer.Option("--chunk-size", help="Starts per chunk (one vmapped program each; default: "
+                                         "freehorizon.batch.run.CHUNK_SIZE).")]
 Cluster = Annotated[str, typer.Option("--cluster", help="local:N: a Dask LocalCluster of N worker processes.")]
 Scheduler = Annotated[str, typer.Option("--scheduler", help="Address of a running Dask scheduler (tcp://HOST:PORT).")]
 
@@ -156,7 +161,7 @@ def map_car(
     speed: float = typer.Option(0.0, "--speed", help="Speed v of every start (m/s)."),
     beta: Beta = 1.0,
     t_max: TMax = 150,
-    chunk_size: ChunkSize = CHUNK_SIZE,
+    chunk_size: ChunkSize = None,
     cluster: Cluster = None,
     scheduler: Scheduler = None,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/map-car-grid<N>[-beta<B>])."),
@@ -182,7 +187,7 @@ def map_pendulum(
     grid: Grid = 41,
     beta: Beta = 1.0,
     t_max: TMax = 100,
-    chunk_size: ChunkSize = CHUNK_SIZE,
+    chunk_size: ChunkSize = None,
     cluster: Cluster = None,
     scheduler: Scheduler = None,
     out: Path = typer.Option(None, "--out", help="Results folder (default results/map-pendulum-grid<N>[-beta<B>])."),

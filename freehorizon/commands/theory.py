@@ -18,12 +18,11 @@ the start is a setting of the folder.
 
 from __future__ import annotations
 
-import enum
 import pathlib
 
 import typer
 
-from freehorizon.commands._common import comma_list, flags_named, open_results, parse_x0, rich_progress
+from freehorizon.commands._common import check_arg, comma_list, flags_named, open_results, parse_x0, rich_progress
 
 # The state entries of each system's --x0 (the sweep's x0=).
 STATES = {"pendulum": ("theta", "omega"), "cartpole": ("p", "v", "theta", "omega")}
@@ -33,13 +32,6 @@ CERTIFY_FLAGS = {"case": "--case", "T_max": "--t-max", "T_min": "--t-min", "warm
 DISCOUNT_FLAGS = {"betas": "--betas", "n_grid": "--n-grid", "extent": "--extent", "heading": "--heading",
                   "speed": "--speed", "T_max": "--t-max", "grid_step": "--grid-step"}
 M_CONVERGENCE_FLAGS = {"cases": "--cases", "Ms": "--Ms", "T_max": "--t-max", "T_ref": "--t-ref", "warm": "--warm"}
-
-
-class PendulumStart(str, enum.Enum):
-    """``--start``: the registered pendulum problems (``pendulum``, ``pendulum-75deg``)."""
-
-    down = "down"
-    deg75 = "75deg"
 
 
 def _solve_system(name: str, json_out: bool, out, force: bool, x0: str | None = None) -> None:
@@ -59,14 +51,15 @@ def _solve_system(name: str, json_out: bool, out, force: bool, x0: str | None = 
 
 
 def solve_pendulum(
-    start: PendulumStart = typer.Option("down", help="Start: 'down' (hanging) or '75deg'."),
+    start: str = typer.Option("down", help="Start: 'down' (hanging) or '75deg'."),
     x0: str = typer.Option(None, "--x0", help="Start theta,omega (rad, rad/s; theta = 0 hanging) instead of --start."),
     json_out: bool = typer.Option(False, "--json", help="Print one JSON object on stdout."),
     out: pathlib.Path = typer.Option(None, "--out", help="Results folder (default results/pendulum[-75deg])."),
     force: bool = typer.Option(False, "--force", help="Replace a results folder of other settings."),
 ) -> None:
     """Pendulum swing-up with the LQR terminal cost: T sweep, transfer + LQR tail vs the 150-step reference."""
-    _solve_system("pendulum" if start is PendulumStart.down else f"pendulum-{start.value}", json_out, out, force, x0)
+    check_arg(start in ("down", "75deg"), "--start", "be 'down' or '75deg'", start)  # the flag's words
+    _solve_system("pendulum" if start == "down" else f"pendulum-{start}", json_out, out, force, x0)
 
 
 def solve_cartpole(
