@@ -12,6 +12,7 @@ before the run, and a benchmark's ratios are only meaningful within one run.
 
 from __future__ import annotations
 
+import argparse
 import dataclasses
 import datetime
 import json
@@ -199,6 +200,21 @@ def report(
         with results.open("a") as fh:
             fh.write(header + text + "\n")
     return text
+
+
+def not_installed(package: str, exc: ImportError) -> str:
+    """The note of a benchmark whose peer ``package`` is missing: what failed and how to install it."""
+    return f"{package} is not installed ({exc}); `pip install -e .[bench]`"
+
+
+def parser(doc: str, *, json: bool = True) -> argparse.ArgumentParser:
+    """A benchmark's argument parser (described by its docstring's first line) with the flags
+    every benchmark takes: ``--no-append`` and, when ``json``, ``--json``."""
+    ap = argparse.ArgumentParser(description=doc.splitlines()[0])
+    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
+    if json:
+        ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
+    return ap
 
 
 def run_with_json(json_out: bool, call: Callable[[], object]):

@@ -19,7 +19,6 @@ Three ways to get it, timed in one run:
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import statistics
 import sys
@@ -31,7 +30,7 @@ if __package__ in (None, ""):
 
 import numpy as np
 
-from benchmarks._common import Timing, machine, markdown_table, measure, report, run_with_json
+from benchmarks._common import Timing, machine, markdown_table, measure, parser, report, run_with_json
 
 import freehorizon as fh
 from freehorizon.systems import car as carmod
@@ -103,13 +102,10 @@ def run(
             len(bf.table), sum(r.iterations for r in bf.table), t_bf.median_s, 0.0)
     )
     T_fixed = T_star if T_star is not None else T_max
-    missing, ratio, authors_ratio = None, None, None
-    try:
-        from benchmarks.car_ipopt import DELTA_BOUND, IpoptCar
+    ratio, authors_ratio = None, None
+    from benchmarks.car_ipopt import DELTA_BOUND, ipopt_car
 
-        nlp = IpoptCar(T_fixed, problem.x0)
-    except ImportError as exc:
-        missing = f"casadi is not installed ({exc}); `pip install -e .[bench]`"
+    nlp, missing = ipopt_car(T_fixed, problem.x0)
     if missing is None:
         t_ip, r = measure(lambda: nlp.solve(np.zeros((T_fixed, 2))), repeats=repeats, warmup=1)
         phi_ip = problem.phi(r["xs"][-1])
@@ -155,13 +151,11 @@ def run(
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--T-max", dest="T_max", type=int, default=150)
     ap.add_argument("--case", type=int, default=1, choices=sorted(carmod.CASES))
     ap.add_argument("--repeats", type=int, default=3)
     ap.add_argument("--brute-repeats", type=int, default=1)
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     run_with_json(args.json, lambda: run(args.T_max, case=args.case, repeats=args.repeats,
                                          brute_repeats=args.brute_repeats, append=not args.no_append))

@@ -17,7 +17,6 @@ per lane, and they are most of an iteration. ``--quick`` runs 5 starts at T_max 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -30,7 +29,7 @@ import jax
 import jax.numpy as jnp
 import numpy as np
 
-from benchmarks._common import machine, markdown_table, report, run_with_json
+from benchmarks._common import machine, markdown_table, parser, report, run_with_json
 
 import freehorizon as fh
 from freehorizon.batch import BatchStatus
@@ -144,14 +143,12 @@ def run(N: int = 1000, T_max: int = 100, *, rule: str = "default", lanes: int = 
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--starts", type=int, default=1000, help="random starts")
     ap.add_argument("--T-max", type=int, default=100, help="largest horizon of each search")
     ap.add_argument("--rule", choices=sorted(RULES), default="default", help="the Rule of every search")
     ap.add_argument("--lanes", type=int, default=32, help="lanes of the vmapped pieces table")
     ap.add_argument("--quick", action="store_true", help="5 starts, T_max = 45, 8 lanes: a smoke test")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     N, T_max, lanes = (5, 45, 8) if args.quick else (args.starts, args.T_max, args.lanes)
     run_with_json(args.json, lambda: run(N, T_max, rule=args.rule, lanes=lanes, append=not args.no_append))

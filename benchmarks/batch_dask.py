@@ -21,7 +21,6 @@ chunks of 2 (a smoke run; its ratio says little: too few chunks to even out).
 
 from __future__ import annotations
 
-import argparse
 import math
 import sys
 import time
@@ -32,7 +31,7 @@ if __package__ in (None, ""):
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import RESULTS, markdown_table, report  # noqa: E402
+from benchmarks._common import RESULTS, markdown_table, parser, report  # noqa: E402
 from freehorizon.batch import Dask, GridSpec, first_hitting_times  # noqa: E402
 from freehorizon.batch.executors import local_cluster, solve_chunk_task  # noqa: E402
 from freehorizon.horizon import ZERO_ONLY, Rule  # noqa: E402
@@ -84,14 +83,13 @@ def run_on(workers: int, system, spec: GridSpec, *, T_max: int, rule: Rule, chun
 
 
 def main(argv=None, *, results: Path = RESULTS) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, json=False)
     ap.add_argument("--starts", type=int, default=1000, help="starts of the map (rounded to a grid)")
     ap.add_argument("--t-max", type=int, default=150)
     ap.add_argument("--chunk-size", type=int, default=25, help="starts per chunk (one Dask task each)")
     ap.add_argument("--rule", choices=sorted(RULES), default="default")
     ap.add_argument("--workers", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--quick", action="store_true", help="24 starts, T_max 60, the scan rule, chunks of 2")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args(argv)
     if args.quick:
         args.starts, args.t_max, args.rule, args.chunk_size = 24, 60, "scan", 2

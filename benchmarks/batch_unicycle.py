@@ -22,7 +22,6 @@ lower. ``--quick`` runs 20 starts (a smoke test).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import multiprocessing
 import sys
@@ -34,7 +33,7 @@ if __package__ in (None, ""):
 
 import numpy as np
 
-from benchmarks._common import machine, markdown_table, report, run_with_json
+from benchmarks._common import machine, markdown_table, not_installed, parser, report, run_with_json
 from benchmarks.unicycle import CROCODDYL_TH_STOP, TIGHT
 
 import freehorizon as fh
@@ -148,7 +147,7 @@ def run(N: int = 1000, T: int = 200, *, lanes: int = 16, append: bool = True) ->
         t_c2, c2 = two_processes(crocoddyl_fddp, x0s, T)
         rows.append(row("crocoddyl FDDP (2 processes)", t_c2, c2))
     except ImportError as exc:
-        missing = f"crocoddyl is not installed ({exc}); `pip install -e .[bench]`"
+        missing = not_installed("crocoddyl", exc)
     fh_best = min(r.seconds for r in rows if r.solver.startswith("freehorizon"))
     croc = [r.seconds for r in rows if r.solver.startswith("crocoddyl")]
     ratio = fh_best / min(croc) if croc else None
@@ -176,13 +175,11 @@ def run(N: int = 1000, T: int = 200, *, lanes: int = 16, append: bool = True) ->
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--starts", type=int, default=1000, help="random starts (solves per row)")
     ap.add_argument("--T", type=int, default=200, help="horizon (crocoddyl's benchmark: 200)")
     ap.add_argument("--lanes", type=int, default=16, help="starts per vmapped call")
     ap.add_argument("--quick", action="store_true", help="20 starts, 16 lanes: a smoke test")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     N, lanes = (20, 16) if args.quick else (args.starts, args.lanes)
     run_with_json(args.json, lambda: run(N, args.T, lanes=lanes, append=not args.no_append))

@@ -21,7 +21,6 @@ ratio is freehorizon / crocoddyl BoxFDDP.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -32,7 +31,7 @@ if __package__ in (None, ""):
 
 import numpy as np
 
-from benchmarks._common import machine, markdown_table, measure_interleaved, ms, report, run_with_json
+from benchmarks._common import machine, markdown_table, measure_interleaved, ms, not_installed, parser, report, run_with_json
 from benchmarks.unicycle import CROCODDYL_TH_STOP, TIGHT
 
 import freehorizon as fh
@@ -129,7 +128,7 @@ def run(
         try:
             solvers.update(crocoddyl_box_solvers(T, x0, u_max))
         except ImportError as exc:
-            missing = f"crocoddyl is not installed ({exc}); `pip install -e .[bench]`"
+            missing = not_installed("crocoddyl", exc)
         timed = measure_interleaved(solvers, repeats=repeats, warmup=warmup)
         ref = next(iter(timed.values()))[1][2]
         here = [Row(start, label, it, cost, abs(cost - ref) / abs(ref), ms(t.median_s), ms(t.min_s), t.first_s, ok,
@@ -165,14 +164,12 @@ def run(
 
 
 def main(argv=None) -> BoxCrocoddylBenchmark:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--T", type=int, default=200, help="horizon (crocoddyl's benchmark: 200)")
     ap.add_argument("--repeats", type=int, default=20, help="timed solves per solver and start")
     ap.add_argument("--warmup", type=int, default=2, help="untimed solves after the first call")
     ap.add_argument("--quick", action="store_true",
                     help=f"smoke run: T = {QUICK['T']}, 1 timed solve, no warm-up, nothing appended")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     T, repeats, warmup = (QUICK["T"], QUICK["repeats"], QUICK["warmup"]) if args.quick else (args.T, args.repeats,
                                                                                            args.warmup)

@@ -20,7 +20,6 @@ warm-up, the three solvers' timed calls interleaved; the ratio is freehorizon / 
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -30,8 +29,8 @@ if __package__ in (None, ""):
 
 import numpy as np
 
-from benchmarks._common import machine, markdown_table, measure_interleaved, ms, report, run_with_json
-from benchmarks.car_ipopt import IPOPT_TOL, TIGHT, IpoptCar
+from benchmarks._common import machine, markdown_table, measure_interleaved, ms, parser, report, run_with_json
+from benchmarks.car_ipopt import IPOPT_TOL, TIGHT, ipopt_car
 
 import freehorizon as fh
 from freehorizon.systems import car as carmod
@@ -90,11 +89,7 @@ def run(
         return last["sol"]
 
     solvers = {"fh": fh_solve}  # first in the dict: its first call precedes IPOPT's from its solution
-    missing = None
-    try:
-        nlp = IpoptCar(T, problem.x0, delta_bound=steer_max)
-    except ImportError as exc:
-        missing = f"casadi is not installed ({exc}); `pip install -e .[bench]`"
+    nlp, missing = ipopt_car(T, problem.x0, delta_bound=steer_max)
     if missing is None:
         zeros = np.zeros((T, 2))
         solvers["ipopt zero"] = lambda: nlp.solve(zeros)
@@ -139,7 +134,7 @@ def run(
 
 
 def main(argv=None) -> BoxIpoptBenchmark:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--T", type=int, default=80, help="horizon (the paper's T* on the 10-step grid: 80)")
     ap.add_argument("--case", type=int, default=1, choices=sorted(carmod.CASES))
     ap.add_argument("--steer-max", type=float, default=STEER_MAX, help="steering limit D (rad)")
@@ -147,8 +142,6 @@ def main(argv=None) -> BoxIpoptBenchmark:
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--quick", action="store_true",
                     help=f"smoke run: T = {QUICK['T']}, 1 timed solve, no warm-up, nothing appended")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     T, repeats, warmup = (QUICK["T"], QUICK["repeats"], QUICK["warmup"]) if args.quick else (args.T, args.repeats,
                                                                                            args.warmup)

@@ -19,7 +19,6 @@ the same function, whatever local minimum each finds from zero.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -31,7 +30,7 @@ if __package__ in (None, ""):
 import numpy as np
 
 from benchmarks._common import (
-    machine, markdown_table, measure, ms, profile_pieces, profile_table, report, run_with_json,
+    machine, markdown_table, measure, ms, not_installed, parser, profile_pieces, profile_table, report, run_with_json,
 )
 
 import freehorizon as fh
@@ -40,6 +39,14 @@ from freehorizon.systems import car as carmod
 TIGHT = fh.Options(max_iter=500, rtol=1e-14, gtol=1e-16, utol=1e-14)
 IPOPT_TOL = 1e-10
 DELTA_BOUND = 1.0
+
+
+def ipopt_car(T: int, x0, **kwargs) -> tuple[IpoptCar | None, str | None]:
+    """``(IpoptCar(T, x0, **kwargs), None)``, or ``(None, the note)`` without CasADi."""
+    try:
+        return IpoptCar(T, x0, **kwargs), None
+    except ImportError as exc:
+        return None, not_installed("casadi", exc)
 
 
 class IpoptCar:
@@ -181,11 +188,8 @@ def run(
         Row("freehorizon iLQR (tight)", sol.iterations, ref, 0.0, ms(timing.median_s), ms(timing.min_s),
             timing.compile_s, sol.status.name, float(np.abs(sol.us[:, 1]).max()))
     )
-    missing, ratio, split = None, None, None
-    try:
-        nlp = IpoptCar(T, problem.x0)
-    except ImportError as exc:
-        missing = f"casadi is not installed ({exc}); `pip install -e .[bench]`"
+    ratio, split = None, None
+    nlp, missing = ipopt_car(T, problem.x0)
     if missing is None:
         zeros = np.zeros((T, 2))
         timing_ip, r = measure(lambda: nlp.solve(zeros), repeats=repeats, warmup=warmup)
@@ -231,14 +235,12 @@ def run(
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--T", type=int, default=80, help="horizon (the paper's T* on the 10-step grid: 80)")
     ap.add_argument("--case", type=int, default=1, choices=sorted(carmod.CASES))
     ap.add_argument("--repeats", type=int, default=10)
     ap.add_argument("--warmup", type=int, default=1)
     ap.add_argument("--no-profile", action="store_true")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     run_with_json(args.json, lambda: run(args.T, case=args.case, repeats=args.repeats, warmup=args.warmup,
                                          profile=not args.no_profile, append=not args.no_append))

@@ -21,7 +21,6 @@ brute / bound is the largest ratio any such scan could show.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import statistics
 import sys
@@ -32,7 +31,7 @@ if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
 import freehorizon as fh  # noqa: E402
-from benchmarks._common import RESULTS, markdown_table, measure, report  # noqa: E402
+from benchmarks._common import RESULTS, markdown_table, measure, parser, report  # noqa: E402
 from freehorizon.systems.car import car  # noqa: E402
 
 GOAL_RATIO = 10.0  # issue 18: half the bound (brute / bound, about 18x-21x)
@@ -149,11 +148,10 @@ def _relative(a, b) -> float:
 
 
 def main(argv=None, *, results: Path = RESULTS) -> dict:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__, json=False)
     ap.add_argument("--case", type=int, nargs="*", default=[1, 2])
     ap.add_argument("--t-max", type=int, default=150)
     ap.add_argument("--repeats", type=int, default=3, help="timed runs of each side; medians are reported")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args(argv)
     out = {case: run_case(case, args.t_max, args.repeats) for case in args.case}
     table = markdown_table(

@@ -27,7 +27,6 @@ at least 98 % of those starts.
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -38,7 +37,7 @@ if __package__ in (None, ""):
 
 import numpy as np  # noqa: E402
 
-from benchmarks._common import RESULTS, markdown_table, report, run_with_json  # noqa: E402
+from benchmarks._common import RESULTS, markdown_table, parser, report, run_with_json  # noqa: E402
 
 import freehorizon as fh  # noqa: E402
 from freehorizon.systems import car as carmod  # noqa: E402
@@ -194,12 +193,10 @@ def run(count: int, ipopt: int, seed: int) -> LocalOptimaBenchmark:
 
 
 def main(argv=None, *, results: Path = RESULTS) -> LocalOptimaBenchmark:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--starts", type=int, default=200)
     ap.add_argument("--ipopt", type=int, default=50, help="starts also solved by IPOPT at the default rule's T*")
     ap.add_argument("--seed", type=int, default=0)
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true")
     args = ap.parse_args(argv)
     return run_with_json(args.json, lambda: _report(run(args.starts, args.ipopt, args.seed), args, results))
 

@@ -21,7 +21,6 @@ threads do not overlap, so that mode keeps one core busy.
 
 from __future__ import annotations
 
-import argparse
 import json
 import os
 import sys
@@ -34,7 +33,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks._common import markdown_table, report  # noqa: E402
+from benchmarks._common import markdown_table, parser, report  # noqa: E402
 
 from freehorizon import Options, ilqr  # noqa: E402
 from freehorizon.systems.fish import fish  # noqa: E402
@@ -84,13 +83,11 @@ def worker_cpu_seconds(backend) -> float:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--T", type=int, default=600)
     ap.add_argument("--iters", type=int, default=5)
     ap.add_argument("--threads", type=int, default=2)
     ap.add_argument("--parallel", choices=("process", "thread"), default=None)
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     args = ap.parse_args()
     s = fish(1, threads=args.threads)
     if args.parallel is not None:

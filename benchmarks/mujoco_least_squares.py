@@ -24,7 +24,6 @@ the better least-squares J_T, or lower:  J_fh <= 1.01 min(J_ls(seed), J_ls(plan)
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import json
 import sys
@@ -36,7 +35,7 @@ import numpy as np
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks._common import markdown_table, report, run_with_json  # noqa: E402
+from benchmarks._common import markdown_table, parser, report, run_with_json  # noqa: E402
 
 import mujoco  # noqa: E402
 from mujoco import minimize, rollout  # noqa: E402
@@ -177,14 +176,12 @@ def run(case: int, T: int | None, result: Path | None, max_iter: int, threads: i
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--case", type=int, default=1, choices=(1, 2))
     ap.add_argument("--T", type=int, default=None, help="horizon (default 130) when no --result is given")
     ap.add_argument("--result", type=Path, default=None, help="a sweep's result.json: its plan at T* is checked")
     ap.add_argument("--max-iter", type=int, default=100, help="least_squares iterations")
     ap.add_argument("--threads", type=int, default=2)
-    ap.add_argument("--json", action="store_true")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
     a = ap.parse_args(argv)
     run_with_json(a.json, lambda: run(a.case, a.T, a.result, a.max_iter, a.threads, not a.no_append))
 

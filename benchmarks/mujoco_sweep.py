@@ -19,7 +19,6 @@ each), so no row pays compilation. Printed: T*
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 import time
@@ -28,7 +27,7 @@ from pathlib import Path
 if __package__ in (None, ""):
     sys.path.insert(0, str(Path(__file__).resolve().parent.parent))
 
-from benchmarks._common import markdown_table, report, run_with_json  # noqa: E402
+from benchmarks._common import markdown_table, parser, report, run_with_json  # noqa: E402
 
 from freehorizon import Options  # noqa: E402
 from freehorizon.experiments.mujoco import SweepConfig, sweep  # noqa: E402
@@ -100,11 +99,9 @@ def run(case: int, quick: bool) -> SweepBenchmark:
 
 
 def main():
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--case", type=int, choices=(1, 2), default=1)
     ap.add_argument("--quick", action="store_true", help="smoke test: a 2-horizon grid, 3 iterations")
-    ap.add_argument("--json", action="store_true", help="print the result as one JSON object on stdout")
-    ap.add_argument("--no-append", action="store_true", help="do not append to RESULTS.md")
     args = ap.parse_args()
 
     def call():

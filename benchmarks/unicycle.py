@@ -18,7 +18,6 @@ each piece timed alone, its calls per solve read from the solution's trace).
 
 from __future__ import annotations
 
-import argparse
 import dataclasses
 import sys
 from pathlib import Path
@@ -30,7 +29,7 @@ if __package__ in (None, ""):
 import numpy as np
 
 from benchmarks._common import (
-    machine, markdown_table, measure_interleaved, ms, profile_pieces, profile_table, report, run_with_json,
+    machine, markdown_table, measure_interleaved, ms, not_installed, parser, profile_pieces, profile_table, report, run_with_json,
 )
 
 import freehorizon as fh
@@ -127,7 +126,7 @@ def run(
     try:
         solvers.update(crocoddyl_solvers(T, x0))
     except ImportError as exc:
-        missing = f"crocoddyl is not installed ({exc}); `pip install -e .[bench]`"
+        missing = not_installed("crocoddyl", exc)
     # Interleave the single-threaded solvers; crocoddyl's multi-threaded runs go after them, each
     # alone: their OpenMP threads keep spinning after a solve and would slow whatever runs next.
     single = {k: v for k, v in solvers.items() if "(1 thread)" in k or not k.startswith("crocoddyl")}
@@ -172,13 +171,11 @@ def run(
 
 
 def main(argv=None) -> None:
-    ap = argparse.ArgumentParser(description=__doc__.splitlines()[0])
+    ap = parser(__doc__)
     ap.add_argument("--T", type=int, default=200, help="horizon (crocoddyl's benchmark: 200)")
     ap.add_argument("--repeats", type=int, default=50, help="timed solves per solver")
     ap.add_argument("--warmup", type=int, default=3, help="untimed solves after the first call")
     ap.add_argument("--no-profile", action="store_true", help="skip the per-piece timing of freehorizon")
-    ap.add_argument("--no-append", action="store_true", help="print only; do not append to RESULTS.md")
-    ap.add_argument("--json", action="store_true", help="print one JSON object on stdout (tables go to stderr)")
     args = ap.parse_args(argv)
     run_with_json(args.json, lambda: run(args.T, repeats=args.repeats, warmup=args.warmup,
                                          profile=not args.no_profile, append=not args.no_append))

@@ -2,8 +2,9 @@
 
 Importing this package turns on 64-bit floats in JAX (``jax_enable_x64``; through
 ``JAX_ENABLE_X64=1`` in the environment when JAX is not imported yet). That is a process-wide
-JAX setting: after ``import freehorizon`` your own ``jnp.array(1.0)`` is float64 too. Every solver here assumes float64 (tolerances of 1e-8 and below are not reachable in
-float32). Set ``JAX_ENABLE_X64=1`` yourself if you import JAX code before freehorizon.
+JAX setting: after ``import freehorizon`` your own ``jnp.array(1.0)`` is float64 too. Every
+solver here assumes float64 (tolerances of 1e-8 and below are not reachable in float32). Set
+``JAX_ENABLE_X64=1`` yourself if you import JAX code before freehorizon.
 
 Compilation: each solver program (one per system structure, padded horizon and Options) is
 compiled by XLA on first use, a few seconds each. :func:`enable_compilation_cache` keeps the

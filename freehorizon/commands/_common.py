@@ -23,6 +23,8 @@
   combine); :func:`flags_named` turns a library's check of an argument into an error naming the
   flag, so every command checks its flags and its ``--out`` before it computes anything, each
   rule in one place.
+- :func:`resumable` wraps a checkpointed run: Ctrl-C is one ``interrupted: ...`` line on stderr
+  naming the checkpoint folder and exit code 130 (rerunning the same command resumes).
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
 - :func:`parse_x0` parses ``--x0`` ("6,-6,1.05,10"): exactly the state's entries, each finite.
@@ -314,6 +316,21 @@ def _remove(path: Path) -> None:
         path.unlink()
     except FileNotFoundError:
         pass
+
+
+INTERRUPTED_EXIT = 130  # the shell's code for a run stopped by SIGINT (Ctrl-C)
+
+
+@contextlib.contextmanager
+def resumable(checkpoint: Path) -> Iterator[None]:
+    """Turn Ctrl-C (a KeyboardInterrupt) inside into one line on stderr, saying that the solved
+    horizons are kept in ``checkpoint`` and how to resume, and exit code 130."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: the solved horizons are kept in {checkpoint}; rerun the same command to resume.",
+                   err=True)
+        raise typer.Exit(INTERRUPTED_EXIT) from None
 
 
 @contextlib.contextmanager

@@ -27,11 +27,11 @@ from pathlib import Path
 
 import typer
 
-from freehorizon.commands._common import AsJson, Force, check_arg, flags_named, open_results, parse_x0, rich_progress
+from freehorizon.commands._common import (AsJson, Force, check_arg, flags_named, open_results, parse_x0, resumable,
+                                          rich_progress)
 
 GRID_STEP = 10  # the paper's grid pass: T = 10, 20, ...
 CHECKPOINT = "checkpoint"
-INTERRUPTED_EXIT = 130  # the shell's code for a run stopped by SIGINT (Ctrl-C)
 X0_NAMES = ("p_x", "p_y", "theta", "v")
 # The flag of each argument of freehorizon.experiments.car.settings (its errors name the flag).
 FLAGS = {"case": "--case", "T_max": "--t-max", "grid_to": "--grid-to", "accel_max": "--accel-max",
@@ -66,13 +66,8 @@ def solve_car(
     folder = open_results(Path(out) if out is not None else Path("results") / run.name,
                           {"command": "solve car", **starts, "t_max": t_max, **extra, **limits}, force=force,
                           checkpoints=(CHECKPOINT,), may_differ=("t_max", "grid_to"))
-    try:
-        with rich_progress(transient=as_json) as progress:
-            result = car_experiment.run(run, checkpoint_dir=folder.path / CHECKPOINT, progress=progress)
-    except KeyboardInterrupt:
-        typer.echo(f"interrupted: the solved horizons are kept in {folder.path / CHECKPOINT}; rerun the same "
-                   "command to resume.", err=True)
-        raise typer.Exit(INTERRUPTED_EXIT) from None
+    with resumable(folder.path / CHECKPOINT), rich_progress(transient=as_json) as progress:
+        result = car_experiment.run(run, checkpoint_dir=folder.path / CHECKPOINT, progress=progress)
     from freehorizon.report.plots import car as car_plots
 
     files = [folder.write_text("trajectory.csv", car_experiment.trajectory_csv(result))]

@@ -18,10 +18,9 @@ from pathlib import Path
 
 import typer
 
-from freehorizon.commands._common import flags_named, open_results, parse_x0, rich_progress
+from freehorizon.commands._common import flags_named, open_results, parse_x0, resumable, rich_progress
 
 CHECKPOINT = "checkpoint"
-INTERRUPTED_EXIT = 130  # the shell's code for a run stopped by SIGINT (Ctrl-C)
 # The flag of each argument of freehorizon.experiments.system.settings (its errors name the flag).
 FLAGS = {"x0": "--x0", "T_max": "--t-max"}
 
@@ -37,13 +36,8 @@ def solve_system(name: str, x0: str | None, t_max: int, out, force: bool, as_jso
                           {"command": f"solve {name}", "t_max": run.T_max,
                            **({} if run.x0 is None else {"x0": list(run.x0)})}, force=force,
                           checkpoints=(CHECKPOINT,), may_differ=("t_max",))
-    try:
-        with rich_progress(transient=as_json) as progress:
-            res = system_experiment.run(run, checkpoint_dir=folder.path / CHECKPOINT, progress=progress)
-    except KeyboardInterrupt:
-        typer.echo(f"interrupted: the solved horizons are kept in {folder.path / CHECKPOINT}; rerun the same "
-                   "command to resume.", err=True)
-        raise typer.Exit(INTERRUPTED_EXIT) from None
+    with resumable(folder.path / CHECKPOINT), rich_progress(transient=as_json) as progress:
+        res = system_experiment.run(run, checkpoint_dir=folder.path / CHECKPOINT, progress=progress)
     from freehorizon.report.plots import car as curve_plots
 
     files = [folder.write_text("trajectory.csv", res.trajectory_csv())]
