@@ -3,7 +3,9 @@
 - :func:`rich_progress` turns :class:`freehorizon.progress.ProgressEvent` s into rich bars on
   stderr, one bar per ``event.stage`` (total and info from the event), so ``--json`` keeps stdout
   to exactly one JSON object; under ``--json`` the bars are transient (erased when done).
-- :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`.
+- :func:`open_results` checks ``--out`` before any work and returns a :class:`ResultsFolder`;
+  then it runs the action the root command left for :func:`before_work` (the compilation
+  cache, which imports JAX), so every flag is checked before JAX is imported.
   The rule for a results folder: one process writes it, holding ``.lock`` (its pid inside;
   :class:`freehorizon._files.Lock`) from :func:`open_results` to :meth:`ResultsFolder.finish`;
   a second process on the folder is refused at once with one line naming that pid, and a killed
@@ -21,6 +23,8 @@
   combine); :func:`flags_named` turns a library's check of an argument into an error naming the
   flag, so every command checks its flags and its ``--out`` before it computes anything, each
   rule in one place.
+- :func:`resumable` wraps a checkpointed run: Ctrl-C is one ``interrupted: ...`` line on stderr
+  naming the checkpoint folder and exit code 130 (rerunning the same command resumes).
 - :func:`comma_list` parses a comma-separated flag ("20,40,80"); a bad item is a ValueError
   naming the flag, which the command line prints as ``error: <message>`` (exit code 2).
 - :func:`parse_x0` parses ``--x0`` ("6,-6,1.05,10"): exactly the state's entries, each finite.
@@ -43,7 +47,6 @@ import typer
 
 from freehorizon import _files as files
 from freehorizon.progress import Progress, ProgressEvent
-from freehorizon.report.serialize import to_jsonable
 
 T = TypeVar("T")
 
@@ -169,6 +172,8 @@ class ResultsFolder:
         ``json_out`` the payload is printed as one JSON line on stdout (without the keys in
         ``stdout_omits``, e.g. a MuJoCo plan's ``xs``/``us``), else ``summary`` and the folder.
         """
+        from freehorizon.report.serialize import to_jsonable  # NumPy: not needed to check a flag
+
         payload = to_jsonable(payload)
         payload["settings"] = self.settings
         payload["files"] = [str(f) for f in files] + [str(self.path / RESULT)]
@@ -181,6 +186,24 @@ class ResultsFolder:
             typer.echo(summary)
             typer.echo(f"wrote {self.path}")
         return payload
+
+
+# What the root command asks to run once before any work (turning the compilation cache on): it
+# runs when a command opens its results folder, after every flag is checked (:func:`before_work`).
+_PENDING: dict[str, Callable[[], None] | None] = {"action": None}
+
+
+def before_work(action: Callable[[], None] | None) -> None:
+    """Run ``action`` once, when this command opens its results folder (or calls :func:`start_work`);
+    it replaces what an earlier command of the process left pending (None: nothing)."""
+    _PENDING["action"] = action
+
+
+def start_work() -> None:
+    """Run the pending :func:`before_work` action, once: the flags are checked, work begins."""
+    action, _PENDING["action"] = _PENDING["action"], None
+    if action is not None:
+        action()
 
 
 def open_results(out: str | Path, settings: dict, *, force: bool = False, checkpoints: Sequence[str] = (),
@@ -226,6 +249,7 @@ def open_results(out: str | Path, settings: dict, *, force: bool = False, checkp
         lock.release(remove=True)
         _HELD.pop(path.resolve(), None)
         raise
+    start_work()
     return ResultsFolder(path, settings, lock)
 
 
@@ -292,6 +316,21 @@ def _remove(path: Path) -> None:
         path.unlink()
     except FileNotFoundError:
         pass
+
+
+INTERRUPTED_EXIT = 130  # the shell's code for a run stopped by SIGINT (Ctrl-C)
+
+
+@contextlib.contextmanager
+def resumable(checkpoint: Path) -> Iterator[None]:
+    """Turn Ctrl-C (a KeyboardInterrupt) inside into one line on stderr, saying that the solved
+    horizons are kept in ``checkpoint`` and how to resume, and exit code 130."""
+    try:
+        yield
+    except KeyboardInterrupt:
+        typer.echo(f"interrupted: the solved horizons are kept in {checkpoint}; rerun the same command to resume.",
+                   err=True)
+        raise typer.Exit(INTERRUPTED_EXIT) from None
 
 
 @contextlib.contextmanager
