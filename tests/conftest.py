@@ -26,9 +26,15 @@ INTEGRATION = {
     # many searches end to end
     "test_batch", "test_car_grid", "test_local_optima", "test_mpc_policy", "test_mujoco_convergence",
     "test_search_speed", "test_car", "test_limits",
+    # child processes: resume after kills, two processes on one folder, a non-editable install
+    "test_resume", "test_cli_folders",
+    # NaN and overflow dynamics under every rule: searches to T = 10 from several starts
+    "test_nan_dynamics",
 }
 # ... and single tests of fast modules that solve long car or cart-pole horizons many times over
 INTEGRATION_TESTS = {
+    "test_fingerprint::test_euler_closures_differ_under_a_normal_install",
+    "test_fingerprint::test_the_same_user_model_has_one_fingerprint_in_every_process",
     "test_anderson::test_jax_system_reaches_the_same_optimum_with_acceleration",
     "test_box::test_car_with_an_active_steering_limit",
     "test_ilqr::test_a_sweep_is_bit_identical_in_any_padded_capacity",
