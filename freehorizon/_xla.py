@@ -7,8 +7,8 @@ kernel instead (its ``SmallWhileLoopHoistingPass``) when one iteration accesses 
 ``xla_cpu_small_while_loop_byte_threshold`` bytes and calls no custom call (LAPACK: the m > 4
 factorizations); its default, 1 KiB, admits almost none of freehorizon's sweeps. At
 ``SMALL_LOOP_BYTES`` the backward pass, the rollouts and the iteration loop of a small system
-each become one kernel: the unicycle's T = 200 solve runs in about half the time, the car's
-T = 80 solve about 10 % faster (benchmarks/RESULTS.md). A loop whose iteration accesses more
+each become one kernel, so small solves run in a fraction of the time (the measured ratios are
+in benchmarks/RESULTS.md). A loop whose iteration accesses more
 (large matrices) keeps XLA's per-operation kernels, which run on several threads.
 
 XLA reads ``XLA_FLAGS`` once per process, when the first JAX computation starts. So
@@ -80,7 +80,7 @@ def configure() -> None:
         if started:  # too late: XLA keeps the flags it read
             warnings.warn(
                 "JAX ran a computation before `import freehorizon`, so XLA compiles small loops op by op "
-                "and small solves run about 2x slower (results are the same). Import freehorizon before "
+                "and small solves run slower (results are the same). Import freehorizon before "
                 f"using JAX, or start Python with XLA_FLAGS=--xla_backend_extra_options={OPTION}="
                 f"{SMALL_LOOP_BYTES} (or {OPT_OUT}=0 to silence this).",
                 SmallLoopsWarning,
