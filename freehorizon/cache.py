@@ -29,8 +29,11 @@ import hashlib
 import os
 import tempfile
 import warnings
+from pathlib import Path
 
 import jax
+
+from freehorizon import _files
 
 MAGIC = b"FHC1"
 DIGEST_BYTES = 32
@@ -94,18 +97,7 @@ class VerifiedCache:
         return None
 
     def put(self, key: str, value: bytes) -> None:
-        path = self._file(key)
-        fd, tmp = tempfile.mkstemp(dir=self.folder, prefix=".entry-", suffix=".tmp")
-        try:
-            with os.fdopen(fd, "wb") as fh:
-                fh.write(MAGIC + _digest(key, value) + value)
-            os.replace(tmp, path)
-        except BaseException:
-            try:
-                os.unlink(tmp)
-            except FileNotFoundError:
-                pass
-            raise
+        _files.write(Path(self._file(key)), MAGIC + _digest(key, value) + value, "compilation cache folder")
 
     def clear(self) -> None:
         """JAX's interface: nothing is held in memory."""
